@@ -1,1 +1,35 @@
-fn main() {}
+//! The `umesh` command-line tool: argument parsing, reports and exit codes
+//! over the umesh libraries. Each subcommand lives in its own module.
+
+mod info;
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+/// Converts high-resolution triangle meshes into micro-meshes.
+#[derive(Parser, Debug)]
+#[command(name = "umesh", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Report the size, topology and defects of mesh files.
+    Info(info::InfoArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Info(args) => info::run(&args),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("umesh: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -155,13 +155,13 @@ fn weld_map_epsilon(positions: &[Vec3], eps: f32) -> Vec<u32> {
         'search: for dz in -1..=1 {
             for dy in -1..=1 {
                 for dx in -1..=1 {
-                    if let Some(list) = grid.get(&[c.x + dx, c.y + dy, c.z + dz]) {
-                        if let Some(&j) =
-                            list.iter().find(|&&j| positions[j as usize].distance(p) <= eps)
-                        {
-                            found = Some(j);
-                            break 'search;
-                        }
+                    let list = grid.get(&[c.x + dx, c.y + dy, c.z + dz]);
+                    let near = list.and_then(|l| {
+                        l.iter().copied().find(|&j| positions[j as usize].distance(p) <= eps)
+                    });
+                    if near.is_some() {
+                        found = near;
+                        break 'search;
                     }
                 }
             }
