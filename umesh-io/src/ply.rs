@@ -299,6 +299,10 @@ fn read_body(
     let mut vertex_count = None;
     let mut saw_faces = false;
     for el in &header.elements {
+        if el.properties.is_empty() {
+            // Instances of an element without properties occupy no bytes.
+            continue;
+        }
         // Never trust a count for allocation: each element takes at least a byte.
         let reserve = el.count.min(body_len as u64) as usize;
         let fail = |src: &dyn Body, i: u64, msg: String| {

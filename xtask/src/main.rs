@@ -1,1 +1,54 @@
-fn main() {}
+//! `cargo xtask`: project automation — `tidy`, `dataset`, `ci`.
+
+use anyhow::{Context, Result, bail};
+use std::path::PathBuf;
+use std::process::{Command, ExitCode};
+
+fn cargo(args: &[&str]) -> Result<()> {
+    let status = Command::new(env!("CARGO")).args(args).status().context("running cargo")?;
+    if !status.success() {
+        bail!("cargo {} failed", args.join(" "));
+    }
+    Ok(())
+}
+
+fn dataset(data: Option<PathBuf>) -> Result<()> {
+    let root = xtask::workspace_root();
+    let data = data.unwrap_or_else(|| root.join("../shared/data"));
+    cargo(&["build", "--release", "--quiet", "-p", "umesh-cli"])?;
+    xtask::dataset::run(&data, &root.join("target/release/umesh"))
+}
+
+fn run() -> Result<()> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    match args.iter().map(String::as_str).collect::<Vec<_>>().as_slice() {
+        ["tidy"] => {
+            xtask::tidy::run(&xtask::workspace_root())?;
+            println!("tidy: ok");
+            Ok(())
+        }
+        ["dataset"] => dataset(None),
+        ["dataset", "--data", dir] => dataset(Some(PathBuf::from(dir))),
+        ["ci"] => {
+            cargo(&["fmt", "--all", "--check"])?;
+            cargo(&["clippy", "--workspace", "--all-targets", "--quiet", "--", "-D", "warnings"])?;
+            cargo(&["test", "--workspace", "--quiet"])?;
+            dataset(None)
+        }
+        _ => bail!(
+            "usage: cargo xtask <command>\n\n  tidy                 dependency edges, //! headers, no ignored tests\n  \
+             dataset [--data DIR] umesh info over shared/data/meshes against MANIFEST.md\n  \
+             ci                   fmt, clippy, tests, dataset"
+        ),
+    }
+}
+
+fn main() -> ExitCode {
+    match run() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("xtask: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

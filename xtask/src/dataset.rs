@@ -1,0 +1,220 @@
+//! `cargo xtask dataset`: runs `umesh info --json` over every mesh in
+//! `shared/data/meshes` and compares each figure with the table in
+//! `shared/data/MANIFEST.md`. A missing data folder is a failure, not a skip.
+
+use anyhow::{Context, Result, bail, ensure};
+use serde_json::Value;
+use std::path::Path;
+
+/// One row of the MANIFEST table.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Expected {
+    /// File name inside `meshes/`.
+    pub file: String,
+    /// Triangles.
+    pub faces: u64,
+    /// Vertices stored in the file.
+    pub vertices: u64,
+    /// Vertices after bit-identical welding.
+    pub vertices_welded: u64,
+    /// Closed, manifold, consistently oriented.
+    pub watertight: bool,
+    /// Boundary edges.
+    pub boundary_edges: u64,
+    /// Boundary loops.
+    pub boundary_loops: u64,
+    /// Non-manifold edges.
+    pub non_manifold_edges: u64,
+    /// Connected components.
+    pub components: u64,
+    /// Genus where defined.
+    pub genus: Option<u64>,
+    /// Bounding box, each coordinate with its printed tolerance.
+    pub bbox: [(f64, f64); 6],
+}
+
+/// Parses the mesh table of MANIFEST.md.
+///
+/// # Errors
+/// When a row does not have the expected columns.
+pub fn parse_manifest(text: &str) -> Result<Vec<Expected>> {
+    let mut out = Vec::new();
+    for line in text.lines().filter(|l| l.starts_with("| shared/data/meshes/")) {
+        let cells: Vec<&str> = line.trim_matches('|').split('|').map(str::trim).collect();
+        ensure!(cells.len() == 11, "MANIFEST row has {} columns, expected 11: {line}", cells.len());
+        let int = |s: &str| -> Result<u64> {
+            let digits: String = s
+                .replace("**", "")
+                .replace(',', "")
+                .trim()
+                .chars()
+                .take_while(char::is_ascii_digit)
+                .collect();
+            digits.parse().with_context(|| format!("not a count: {s:?}"))
+        };
+        // "49 (2)", or a bare "0" for a closed mesh.
+        let (be, loops) = cells[6].split_once('(').unwrap_or((cells[6], "0"));
+        let genus = if cells[9].contains('–') || cells[9].contains('-') {
+            None
+        } else {
+            Some(int(cells[9])?)
+        };
+        let nums: Vec<(f64, f64)> = cells[10]
+            .replace('−', "-")
+            .split(|c: char| !(c.is_ascii_digit() || c == '.' || c == '-'))
+            .filter(|s| !s.is_empty() && *s != "-")
+            .map(|s| {
+                let decimals = s.split_once('.').map_or(0, |(_, d)| d.len());
+                let v: f64 = s.parse().with_context(|| format!("bad bbox number {s:?}"))?;
+                Ok((v, 0.51 * 10f64.powi(-(decimals as i32))))
+            })
+            .collect::<Result<_>>()?;
+        ensure!(nums.len() == 6, "bbox column has {} numbers: {}", nums.len(), cells[10]);
+        out.push(Expected {
+            file: cells[0].rsplit('/').next().unwrap_or(cells[0]).to_string(),
+            faces: int(cells[2])?,
+            vertices: int(cells[3])?,
+            vertices_welded: int(cells[4])?,
+            watertight: cells[5].contains("yes"),
+            boundary_edges: int(be)?,
+            boundary_loops: int(loops)?,
+            non_manifold_edges: int(cells[7])?,
+            components: int(cells[8])?,
+            genus,
+            bbox: [nums[0], nums[1], nums[2], nums[3], nums[4], nums[5]],
+        });
+    }
+    Ok(out)
+}
+
+/// Compares one `umesh info --json` object with its MANIFEST row; returns
+/// the mismatches.
+#[must_use]
+pub fn compare(expected: &Expected, got: &Value) -> Vec<String> {
+    let mut bad = Vec::new();
+    let mut count = |key: &str, want: u64| {
+        if got[key].as_u64() != Some(want) {
+            bad.push(format!("{key}: umesh says {}, MANIFEST says {want}", got[key]));
+        }
+    };
+    count("faces", expected.faces);
+    count("vertices", expected.vertices);
+    count("vertices_welded", expected.vertices_welded);
+    count("boundary_edges", expected.boundary_edges);
+    count("boundary_loops", expected.boundary_loops);
+    count("non_manifold_edges", expected.non_manifold_edges);
+    count("components", expected.components);
+    if got["watertight"].as_bool() != Some(expected.watertight) {
+        bad.push(format!(
+            "watertight: umesh says {}, MANIFEST says {}",
+            got["watertight"], expected.watertight
+        ));
+    }
+    if got["genus"].as_u64() != expected.genus {
+        bad.push(format!("genus: umesh says {}, MANIFEST says {:?}", got["genus"], expected.genus));
+    }
+    for (k, &(want, tol)) in expected.bbox.iter().enumerate() {
+        let key = if k < 3 { "bbox_min" } else { "bbox_max" };
+        let v = got[key][k % 3].as_f64();
+        if v.is_none_or(|v| (v - want).abs() > tol) {
+            bad.push(format!("{key}[{}]: umesh says {:?}, MANIFEST says {want} ± {tol}", k % 3, v));
+        }
+    }
+    bad
+}
+
+/// Runs the check with the `umesh` binary at `umesh` over `data`.
+///
+/// # Errors
+/// When the data folder or manifest is missing, a file fails to load, or
+/// any figure disagrees.
+pub fn run(data: &Path, umesh: &Path) -> Result<()> {
+    let manifest_path = data.join("MANIFEST.md");
+    let manifest = std::fs::read_to_string(&manifest_path).with_context(|| {
+        format!(
+            "the dataset check needs {} (shared/data beside the checkout)",
+            manifest_path.display()
+        )
+    })?;
+    let rows = parse_manifest(&manifest)?;
+    ensure!(!rows.is_empty(), "{} lists no meshes", manifest_path.display());
+    let files: Vec<_> = rows.iter().map(|r| data.join("meshes").join(&r.file)).collect();
+    let output = std::process::Command::new(umesh)
+        .arg("info")
+        .arg("--json")
+        .args(&files)
+        .output()
+        .with_context(|| format!("running {}", umesh.display()))?;
+    let stdout = String::from_utf8(output.stdout).context("umesh info printed non-UTF-8")?;
+    let objects: Vec<Value> = stdout
+        .lines()
+        .map(serde_json::from_str)
+        .collect::<Result<_, _>>()
+        .context("umesh info --json output")?;
+    ensure!(
+        objects.len() == rows.len(),
+        "umesh info printed {} objects for {} files",
+        objects.len(),
+        rows.len()
+    );
+    let mut failures = Vec::new();
+    for (row, obj) in rows.iter().zip(&objects) {
+        if let Some(err) = obj.get("error") {
+            failures.push(format!("{}: failed to load: {err}", row.file));
+            continue;
+        }
+        let bad = compare(row, obj);
+        if bad.is_empty() {
+            println!(
+                "ok    {:<20} {} faces, {} vertices",
+                row.file, row.faces, row.vertices_welded
+            );
+        } else {
+            println!("FAIL  {}", row.file);
+            failures.extend(bad.into_iter().map(|b| format!("{}: {b}", row.file)));
+        }
+    }
+    if !failures.is_empty() {
+        bail!("dataset check: {} mismatch(es):\n  {}", failures.len(), failures.join("\n  "));
+    }
+    println!("dataset check: {} passed, 0 failed", rows.len());
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const ROWS: &str = "\
+| shared/data/meshes/pizza.obj | OBJ with UVs (`v/vt`) | 49,954 | 24,916 (+48,612 `vt`) | 24,916 | no | 168 (1) | 0 | 1 | 73 | (−0.598, −0.0188, −0.5723) → (0.5003, 0.0904, 0.4882) |
+| shared/data/meshes/motorBike.obj.gz | OBJ, gzip | 331,653 | 132,871 | 132,871 | **no** | 49 (2) | **100,089** | 4 | – | (−0.2917, −0.3503, −0.0000) → (1.7512, 0.3323, 1.3515) |
+";
+
+    #[test]
+    fn manifest_rows_parse() {
+        let rows = parse_manifest(ROWS).unwrap();
+        assert_eq!(rows.len(), 2);
+        assert_eq!(rows[0].vertices, 24_916);
+        assert_eq!(rows[0].genus, Some(73));
+        assert_eq!(rows[1].non_manifold_edges, 100_089);
+        assert_eq!((rows[1].boundary_edges, rows[1].boundary_loops), (49, 2));
+        assert_eq!(rows[1].genus, None);
+        assert!(!rows[1].watertight);
+        assert_eq!(rows[1].bbox[2].0, 0.0);
+        assert!((rows[1].bbox[2].1 - 0.51e-4).abs() < 1e-12);
+    }
+
+    #[test]
+    fn comparison_reports_each_mismatch() {
+        let rows = parse_manifest(ROWS).unwrap();
+        let mut got = serde_json::json!({
+            "faces": 49954, "vertices": 24916, "vertices_welded": 24916, "boundary_edges": 168,
+            "boundary_loops": 1, "non_manifold_edges": 0, "components": 1, "watertight": false,
+            "genus": 73, "bbox_min": [-0.598, -0.0188, -0.5723], "bbox_max": [0.5003, 0.0904, 0.4882]
+        });
+        assert!(compare(&rows[0], &got).is_empty());
+        got["genus"] = serde_json::Value::Null;
+        got["bbox_max"][1] = 0.0915.into();
+        assert_eq!(compare(&rows[0], &got).len(), 2);
+    }
+}

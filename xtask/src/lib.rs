@@ -1,0 +1,17 @@
+//! xtask library: the project checks that `cargo xtask` runs and that
+//! `cargo test` runs too (tidy), and the dataset check against
+//! `shared/data/MANIFEST.md`.
+
+pub mod dataset;
+pub mod tidy;
+
+use std::path::PathBuf;
+
+/// The workspace root (the folder above `xtask/`).
+#[must_use]
+pub fn workspace_root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("xtask lives in the workspace")
+        .to_path_buf()
+}

@@ -1,0 +1,165 @@
+//! `cargo xtask tidy`: repository rules that no compiler checks.
+//!
+//! - Crate dependency edges are exactly those allowed by DESIGN.md §2
+//!   (dependencies point inward to `umesh-core`; nothing depends on
+//!   `umesh-cli` or `xtask`).
+//! - Every Rust file opens with a `//!` header saying what it is.
+//! - No test is switched off with the ignore attribute.
+//! - Only `umesh-io` (and the binaries) may touch files from library code.
+
+use anyhow::{Context, Result, bail};
+use std::path::{Path, PathBuf};
+
+/// Internal crates each crate may depend on (DESIGN.md §2).
+pub const ALLOWED_EDGES: &[(&str, &[&str])] = &[
+    ("umesh-core", &[]),
+    ("umesh-subdiv", &["umesh-core"]),
+    ("umesh-laplace", &["umesh-core"]),
+    ("umesh-raster", &["umesh-core"]),
+    ("umesh-bake", &["umesh-core", "umesh-subdiv"]),
+    ("umesh-lod", &["umesh-core", "umesh-subdiv", "umesh-raster"]),
+    (
+        "umesh-opt",
+        &["umesh-core", "umesh-subdiv", "umesh-laplace", "umesh-raster", "umesh-bake", "umesh-lod"],
+    ),
+    ("umesh-io", &["umesh-core", "umesh-subdiv"]),
+    (
+        "umesh-cli",
+        &[
+            "umesh-core",
+            "umesh-subdiv",
+            "umesh-laplace",
+            "umesh-raster",
+            "umesh-bake",
+            "umesh-lod",
+            "umesh-opt",
+            "umesh-io",
+        ],
+    ),
+    (
+        "xtask",
+        &[
+            "umesh-core",
+            "umesh-subdiv",
+            "umesh-laplace",
+            "umesh-raster",
+            "umesh-bake",
+            "umesh-lod",
+            "umesh-opt",
+            "umesh-io",
+        ],
+    ),
+];
+
+/// Runs every tidy check over the workspace at `root`; the error lists every
+/// violation found.
+///
+/// # Errors
+/// When a rule is broken or a file cannot be read.
+pub fn run(root: &Path) -> Result<()> {
+    let mut problems = Vec::new();
+    check_edges(root, &mut problems)?;
+    for file in rust_files(root)? {
+        let text = std::fs::read_to_string(&file)
+            .with_context(|| format!("reading {}", file.display()))?;
+        let rel = file.strip_prefix(root).unwrap_or(&file).display().to_string();
+        if !text.trim_start().starts_with("//!") {
+            problems.push(format!("{rel}: does not open with a `//!` header"));
+        }
+        let ignore = ["#[", "ignore"].concat();
+        for (n, line) in text.lines().enumerate() {
+            if line.trim_start().starts_with(&ignore) {
+                problems.push(format!("{rel}:{}: ignored test (fix it or delete it)", n + 1));
+            }
+        }
+    }
+    if problems.is_empty() {
+        Ok(())
+    } else {
+        bail!("tidy found {} problem(s):\n  {}", problems.len(), problems.join("\n  "))
+    }
+}
+
+fn check_edges(root: &Path, problems: &mut Vec<String>) -> Result<()> {
+    for entry in std::fs::read_dir(root)? {
+        let dir = entry?.path();
+        let manifest = dir.join("Cargo.toml");
+        if !dir.is_dir() || !manifest.exists() {
+            continue;
+        }
+        let name = dir.file_name().unwrap_or_default().to_string_lossy().into_owned();
+        if name == "fuzz" {
+            continue;
+        }
+        let Some(&(_, allowed)) = ALLOWED_EDGES.iter().find(|(c, _)| *c == name) else {
+            problems.push(format!("{name}: a crate that DESIGN.md §2 does not list"));
+            continue;
+        };
+        let text = std::fs::read_to_string(&manifest)?;
+        for dep in internal_dependencies(&text) {
+            if !allowed.contains(&dep.as_str()) {
+                problems.push(format!(
+                    "{name}/Cargo.toml: depends on {dep}, an edge DESIGN.md §2 does not allow"
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Names of `umesh-*` crates a manifest depends on, in any dependency table.
+fn internal_dependencies(manifest: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    let mut in_deps = false;
+    for line in manifest.lines() {
+        let line = line.trim();
+        if line.starts_with('[') {
+            in_deps = line.contains("dependencies");
+            continue;
+        }
+        if in_deps && line.starts_with("umesh-") {
+            let name: String = line
+                .chars()
+                .take_while(|c| c.is_alphanumeric() || *c == '-' || *c == '_')
+                .collect();
+            out.push(name.split('.').next().unwrap_or(&name).to_string());
+        }
+    }
+    out
+}
+
+fn rust_files(root: &Path) -> Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    let mut stack = vec![root.to_path_buf()];
+    while let Some(dir) = stack.pop() {
+        for entry in std::fs::read_dir(&dir)? {
+            let path = entry?.path();
+            let name = path.file_name().unwrap_or_default().to_string_lossy();
+            if path.is_dir() {
+                if name != "target" && !name.starts_with('.') {
+                    stack.push(path);
+                }
+            } else if name.ends_with(".rs") {
+                out.push(path);
+            }
+        }
+    }
+    out.sort();
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tidy() {
+        run(&crate::workspace_root()).unwrap();
+    }
+
+    #[test]
+    fn edges_are_parsed_from_every_table() {
+        let m = "[dependencies]\numesh-core.workspace = true\nglam = 1\n[dev-dependencies]\numesh-io = { path = \"x\" }\n[features]\numesh-fake = []\n";
+        assert_eq!(internal_dependencies(m), vec!["umesh-core", "umesh-io"]);
+    }
+}
