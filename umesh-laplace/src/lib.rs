@@ -1,0 +1,88 @@
+//! umesh-laplace: Laplacians of triangle meshes and the Laplacian
+//! reparameterization of Nicolet et al. 2021 (*Large Steps in Inverse
+//! Rendering of Geometry*), which the micro-mesh optimizer uses for both the
+//! base offsets and the displacements (Dou et al. 2024, Eq. 2, 5, 10).
+//!
+//! # The matrices
+//!
+//! `L = D − W` in large-steps' convention (so that λ values carry over from
+//! the paper and its code): not halved, no mass matrix, positive
+//! semidefinite.
+//! - [`Weights::Uniform`]: `w_ij = 1` once per distinct edge, `D_ii` the valence.
+//! - [`Weights::Cotangent`]: `w_ij = cot α_ij + cot β_ij`, the angles opposite
+//!   edge ij (one term on a boundary edge; every incident face adds its term
+//!   on a non-manifold edge). Each face's cotangents come from its side
+//!   lengths, `cot A = (b² + c² − a²) / (4·area)`, with the area by Heron's
+//!   formula clamped as large-steps does, `area = sqrt(max(s(s−a)(s−b)(s−c),
+//!   1e-12))`. Obtuse angles give negative weights, which is correct (the
+//!   cotangent Laplacian is the P1 finite-element stiffness matrix and stays
+//!   positive semidefinite); a zero-area triangle gets the clamped area
+//!   instead of an infinite weight, so `I + λL` stays positive definite but
+//!   can be badly conditioned — clean such faces first
+//!   (`umesh_core::cleanup`).
+//!
+//! The system matrix is `A = I + λL` ([`Form::Lambda`]) or
+//! `A = (1 − α)I + αL` ([`Form::Alpha`], α ∈ [0, 1)). A vertex no face
+//! references gets the identity row.
+//!
+//! # Key design decision
+//!
+//! The sparsity pattern, the symbolic Cholesky analysis (AMD ordering,
+//! elimination tree, supernodes) and every buffer are built once per
+//! topology in [`Reparam::new`]; [`Reparam::refactor`] refills the values in
+//! place from new positions and refactors numerically without allocating.
+//! Solves are sequential (`Par::Seq`): on these 2-core machines faer's
+//! parallel triangular solve is several times slower (BENCHMARKS.md).
+//!
+//! # Example
+//!
+//! ```
+//! use umesh_laplace::{Form, Reparam, ReparamParams, Weights};
+//!
+//! let mesh = umesh_core::sample::icosphere(4);
+//! let params = ReparamParams { weights: Weights::Cotangent, form: Form::Lambda(10.0), ..Default::default() };
+//! let mut reparam = Reparam::new(&mesh, &params).unwrap();
+//! let x: Vec<f64> = (0..mesh.vertex_count() * 3).map(|i| (i as f64 * 0.1).sin()).collect();
+//! let mut u = vec![0.0; x.len()];
+//! reparam.to_differential(&x, 3, &mut u);      // u = A x
+//! reparam.from_differential(&mut u, 3);        // u = A⁻¹ u = x
+//! assert!(u.iter().zip(&x).all(|(a, b)| (a - b).abs() < 1e-9));
+//! ```
+#![deny(missing_docs)]
+
+mod laplacian;
+mod reparam;
+
+pub use laplacian::{Pattern, Weights, edge_weights, laplacian};
+pub use reparam::{Form, Reparam, ReparamParams};
+
+/// What can go wrong building or factorizing a reparameterization.
+#[derive(Debug, thiserror::Error, PartialEq)]
+#[non_exhaustive]
+pub enum Error {
+    /// The matrix is not numerically positive definite; `column` is the
+    /// vertex (original numbering) whose pivot was not positive.
+    #[error("the matrix is not positive definite: non-positive pivot at column {column}")]
+    NotPositiveDefinite {
+        /// Offending column (vertex id).
+        column: usize,
+    },
+    /// A parameter is out of range.
+    #[error("invalid parameter: {0}")]
+    InvalidParameter(String),
+    /// The mesh passed to `refactor` does not have the topology of the one
+    /// the reparameterization was built for.
+    #[error("positions for {got} vertices, but the reparameterization has {expected}")]
+    TopologyMismatch {
+        /// Vertices of the original mesh.
+        expected: usize,
+        /// Vertices given.
+        got: usize,
+    },
+    /// The mesh is unusable (an index out of range, a non-finite position).
+    #[error("invalid mesh: {0}")]
+    InvalidMesh(String),
+    /// faer failed for another reason (out of memory, index overflow).
+    #[error("sparse factorization failed: {0}")]
+    Factorization(String),
+}

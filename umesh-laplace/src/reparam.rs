@@ -1,0 +1,329 @@
+//! The reparameterization value: `A = c₀I + c₁L` with its Cholesky factor,
+//! mapping parameters to their "differential" coordinates and back
+//! (Nicolet et al. 2021, §4–5).
+//!
+//! `to_differential(x) = A x`; `from_differential(u) = A⁻¹ u`; and because
+//! `A` is symmetric the gradient pull-back through `x = A⁻¹u` is
+//! `∂Φ/∂u = A⁻¹ ∂Φ/∂x`, the same solve ([`Reparam::pull_back`]).
+//!
+//! Multi-column data is row-major `n × k` (`[x₀ y₀ z₀ x₁ y₁ z₁ …]`, the
+//! memory layout of `[DVec3]`), so per-vertex vectors need no transposition.
+
+use crate::Error;
+use crate::laplacian::{Pattern, Weights, edge_weights};
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::cholesky::llt::factor::LltRegularization;
+use faer::sparse::linalg::cholesky::{
+    CholeskySymbolicParams, LltRef, SymbolicCholesky, SymmetricOrdering,
+    factorize_symbolic_cholesky,
+};
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
+use faer::{Conj, MatMut, Par, Side};
+use glam::{DVec3, Vec3};
+use umesh_core::TriMesh;
+
+/// Which matrix is factorized.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Form {
+    /// `A = I + λL`, λ ≥ 0 (the micro-mesh paper's form).
+    Lambda(f64),
+    /// `A = (1 − α)I + αL`, α ∈ [0, 1) (large-steps' `alpha` form).
+    Alpha(f64),
+}
+
+impl Form {
+    fn coefficients(self) -> Result<(f64, f64), Error> {
+        match self {
+            Form::Lambda(l) if l >= 0.0 && l.is_finite() => Ok((1.0, l)),
+            Form::Alpha(a) if (0.0..1.0).contains(&a) => Ok((1.0 - a, a)),
+            Form::Lambda(l) => {
+                Err(Error::InvalidParameter(format!("λ must be finite and ≥ 0, got {l}")))
+            }
+            Form::Alpha(a) => Err(Error::InvalidParameter(format!("α must be in [0, 1), got {a}"))),
+        }
+    }
+}
+
+/// Options of [`Reparam::new`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReparamParams {
+    /// Laplacian weights.
+    pub weights: Weights,
+    /// Matrix form and its coefficient.
+    pub form: Form,
+    /// Factorize with rayon (`Par::rayon(0)`) instead of sequentially.
+    /// Solves are always sequential.
+    pub parallel_factorization: bool,
+}
+
+impl Default for ReparamParams {
+    fn default() -> Self {
+        Self {
+            weights: Weights::Cotangent,
+            form: Form::Lambda(10.0),
+            parallel_factorization: false,
+        }
+    }
+}
+
+/// `A = c₀I + c₁L` of one mesh topology, factorized.
+pub struct Reparam {
+    pattern: Pattern,
+    params: ReparamParams,
+    coefficients: (f64, f64),
+    weights: Vec<f64>,
+    values: Vec<f64>,
+    symbolic: SymbolicCholesky<usize>,
+    factor: Vec<f64>,
+    factor_scratch: MemBuffer,
+    solve_scratch: MemBuffer,
+    solve_columns: usize,
+}
+
+impl std::fmt::Debug for Reparam {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Reparam")
+            .field("n", &self.pattern.n)
+            .field("nnz", &self.pattern.nnz())
+            .field("factor_nnz", &self.factor.len())
+            .field("params", &self.params)
+            .finish()
+    }
+}
+
+impl Reparam {
+    /// Builds the pattern, the symbolic analysis and every buffer for
+    /// `mesh`'s topology, then factorizes at `mesh`'s positions.
+    ///
+    /// # Errors
+    /// An invalid parameter or mesh, or a matrix that is not positive definite.
+    pub fn new(mesh: &TriMesh, params: &ReparamParams) -> Result<Self, Error> {
+        let coefficients = params.form.coefficients()?;
+        if coefficients.0 <= 0.0 && params.weights == Weights::Uniform {
+            return Err(Error::InvalidParameter("α = 1 leaves the Laplacian singular".into()));
+        }
+        let n = mesh.positions.len();
+        if let Some(f) = mesh.triangles.iter().position(|t| t.iter().any(|&i| i as usize >= n)) {
+            return Err(Error::InvalidMesh(format!("face {f} has an index out of range")));
+        }
+        let pattern = Pattern::new(mesh);
+        let symbolic = factorize_symbolic_cholesky(
+            pattern_ref(&pattern),
+            Side::Lower,
+            SymmetricOrdering::Amd,
+            CholeskySymbolicParams::default(),
+        )
+        .map_err(|e| Error::Factorization(format!("{e:?}")))?;
+        let par = factor_par(params);
+        let factor_scratch =
+            MemBuffer::new(symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()));
+        let solve_columns = 3;
+        let solve_scratch =
+            MemBuffer::new(symbolic.solve_in_place_scratch::<f64>(solve_columns, Par::Seq));
+        let mut this = Self {
+            weights: vec![0.0; pattern.edges.len()],
+            values: vec![0.0; pattern.nnz()],
+            factor: vec![0.0; symbolic.len_val()],
+            pattern,
+            params: params.clone(),
+            coefficients,
+            symbolic,
+            factor_scratch,
+            solve_scratch,
+            solve_columns,
+        };
+        this.refactor(&mesh.positions)?;
+        Ok(this)
+    }
+
+    /// Matrix order.
+    #[must_use]
+    pub fn len(&self) -> usize {
+        self.pattern.n
+    }
+
+    /// Whether the matrix is empty (a mesh without vertices).
+    #[must_use]
+    pub fn is_empty(&self) -> bool {
+        self.pattern.n == 0
+    }
+
+    /// Stored entries of `A` and of its Cholesky factor.
+    #[must_use]
+    pub fn nnz(&self) -> (usize, usize) {
+        (self.pattern.nnz(), self.factor.len())
+    }
+
+    /// Refills `A` from new positions of the same mesh and refactorizes
+    /// numerically, reusing the symbolic analysis and every buffer.
+    ///
+    /// # Errors
+    /// A position count that does not match, a non-finite position, or a
+    /// matrix that is not positive definite.
+    pub fn refactor(&mut self, positions: &[Vec3]) -> Result<(), Error> {
+        if positions.len() != self.pattern.n {
+            return Err(Error::TopologyMismatch { expected: self.pattern.n, got: positions.len() });
+        }
+        if let Some(v) = positions.iter().position(|p| !p.is_finite()) {
+            return Err(Error::InvalidMesh(format!("vertex {v} has a non-finite position")));
+        }
+        edge_weights(&self.pattern, positions, self.params.weights, &mut self.weights);
+        let (c0, c1) = self.coefficients;
+        self.pattern.fill(&self.weights, c0, c1, &mut self.values);
+        self.factorize()
+    }
+
+    fn factorize(&mut self) -> Result<(), Error> {
+        let a = SparseColMatRef::new(pattern_ref(&self.pattern), &self.values);
+        let result = self.symbolic.factorize_numeric_llt(
+            &mut self.factor,
+            a,
+            Side::Lower,
+            LltRegularization::default(),
+            factor_par(&self.params),
+            MemStack::new(&mut self.factor_scratch),
+            Default::default(),
+        );
+        match result {
+            Ok(_) => Ok(()),
+            Err(faer::linalg::cholesky::llt::factor::LltError::NonPositivePivot { index }) => {
+                let column = match self.symbolic.perm() {
+                    Some(p) => p.arrays().0.get(index).map_or(index, |&i| i),
+                    None => index,
+                };
+                Err(Error::NotPositiveDefinite { column })
+            }
+        }
+    }
+
+    /// The matrix `A` (full symmetric storage).
+    #[must_use]
+    pub fn matrix(&self) -> SparseColMatRef<'_, usize, f64> {
+        SparseColMatRef::new(pattern_ref(&self.pattern), &self.values)
+    }
+
+    /// `out = A x` for row-major `n × k` data.
+    ///
+    /// # Panics
+    /// When the lengths are not `n · k`.
+    pub fn to_differential(&self, x: &[f64], k: usize, out: &mut [f64]) {
+        let n = self.pattern.n;
+        assert!(x.len() == n * k && out.len() == n * k, "expected {n} × {k} values");
+        let (cp, ri, v) = (&self.pattern.col_ptr, &self.pattern.row_idx, &self.values);
+        // A is symmetric: row j of A x gathers over column j.
+        for j in 0..n {
+            let o = &mut out[j * k..(j + 1) * k];
+            o.fill(0.0);
+            for p in cp[j]..cp[j + 1] {
+                let (i, a) = (ri[p], v[p]);
+                for c in 0..k {
+                    o[c] += a * x[i * k + c];
+                }
+            }
+        }
+    }
+
+    /// `u ← A⁻¹ u` for row-major `n × k` data.
+    ///
+    /// # Panics
+    /// When the length is not `n · k`.
+    pub fn from_differential(&mut self, u: &mut [f64], k: usize) {
+        let n = self.pattern.n;
+        assert_eq!(u.len(), n * k, "expected {n} × {k} values");
+        if k == 0 || n == 0 {
+            return;
+        }
+        if k > self.solve_columns {
+            self.solve_columns = k;
+            self.solve_scratch =
+                MemBuffer::new(self.symbolic.solve_in_place_scratch::<f64>(k, Par::Seq));
+        }
+        let rhs = MatMut::from_row_major_slice_mut(u, n, k);
+        LltRef::new(&self.symbolic, &self.factor).solve_in_place_with_conj(
+            Conj::No,
+            rhs,
+            Par::Seq,
+            MemStack::new(&mut self.solve_scratch),
+        );
+    }
+
+    /// The gradient with respect to `u` of a loss of `x = A⁻¹u`, given the
+    /// gradient with respect to `x`, in place: `g ← A⁻¹ g` (A is symmetric).
+    pub fn pull_back(&mut self, g: &mut [f64], k: usize) {
+        self.from_differential(g, k);
+    }
+
+    /// [`Reparam::to_differential`] for per-vertex vectors.
+    pub fn to_differential_vec3(&self, x: &[DVec3], out: &mut [DVec3]) {
+        self.to_differential(bytemuck::cast_slice(x), 3, bytemuck::cast_slice_mut(out));
+    }
+
+    /// [`Reparam::from_differential`] for per-vertex vectors.
+    pub fn from_differential_vec3(&mut self, u: &mut [DVec3]) {
+        self.from_differential(bytemuck::cast_slice_mut(u), 3);
+    }
+}
+
+fn factor_par(params: &ReparamParams) -> Par {
+    if params.parallel_factorization { Par::rayon(0) } else { Par::Seq }
+}
+
+fn pattern_ref(p: &Pattern) -> SymbolicSparseColMatRef<'_, usize> {
+    SymbolicSparseColMatRef::new_checked(p.n, p.n, &p.col_ptr, None, &p.row_idx)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use umesh_core::zoo;
+
+    #[test]
+    fn every_zoo_mesh_solves_exactly() {
+        for (name, mesh) in zoo::all() {
+            for weights in [Weights::Uniform, Weights::Cotangent] {
+                let params =
+                    ReparamParams { weights, form: Form::Lambda(5.0), ..Default::default() };
+                let mut r = Reparam::new(&mesh, &params).unwrap_or_else(|e| panic!("{name}: {e}"));
+                let n = r.len();
+                let b: Vec<f64> = (0..2 * n).map(|i| (0.3 * i as f64).cos()).collect();
+                let mut x = b.clone();
+                r.from_differential(&mut x, 2);
+                let mut ax = vec![0.0; 2 * n];
+                r.to_differential(&x, 2, &mut ax);
+                let res = ax.iter().zip(&b).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt();
+                let norm = b.iter().map(|v| v * v).sum::<f64>().sqrt();
+                assert!(res <= 1e-10 * norm, "{name} {weights:?}: {res}");
+            }
+        }
+    }
+
+    #[test]
+    fn bad_parameters_and_meshes_are_errors() {
+        let m = zoo::cube();
+        let p = |form| ReparamParams { form, ..Default::default() };
+        assert!(matches!(
+            Reparam::new(&m, &p(Form::Lambda(-1.0))),
+            Err(Error::InvalidParameter(_))
+        ));
+        assert!(matches!(Reparam::new(&m, &p(Form::Alpha(1.0))), Err(Error::InvalidParameter(_))));
+        let mut r = Reparam::new(&m, &p(Form::Lambda(1.0))).unwrap();
+        assert_eq!(r.refactor(&[Vec3::ZERO]), Err(Error::TopologyMismatch { expected: 8, got: 1 }));
+        let mut bad = m.positions.clone();
+        bad[3] = Vec3::NAN;
+        assert!(matches!(r.refactor(&bad), Err(Error::InvalidMesh(_))));
+    }
+
+    #[test]
+    fn an_indefinite_matrix_names_its_column() {
+        // λ < 0 is rejected as a parameter, so drive the factorization with an
+        // indefinite matrix directly: negate one diagonal entry.
+        let mesh = zoo::cube();
+        let mut r = Reparam::new(&mesh, &ReparamParams::default()).unwrap();
+        let d = r.pattern.diag[5];
+        r.values[d] = -1.0;
+        match r.factorize() {
+            Err(Error::NotPositiveDefinite { column }) => assert!(column < 8),
+            other => panic!("expected NotPositiveDefinite, got {other:?}"),
+        }
+    }
+}
