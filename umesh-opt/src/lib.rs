@@ -1,0 +1,33 @@
+//! umesh-opt: the optimizer side of micro-mesh construction (Dou et al.
+//! 2024). So far it holds the first-order optimizers and the learning-rate
+//! schedules; the losses, the construction loop and the metrics come with
+//! their issues.
+//!
+//! # Key design decision
+//!
+//! Optimizers keep their moment estimates in `f64` and update caller-owned
+//! `f64` parameter slices in place: one optimizer value per parameter
+//! tensor, so that UniformAdam's single maximum (Nicolet et al. 2021) spans
+//! exactly that tensor — all base offsets, or all displacements.
+//!
+//! # Example
+//!
+//! ```
+//! use umesh_opt::{Optimizer, UniformAdam};
+//!
+//! // Minimize Σ (x − 3)² from x = 0.
+//! let mut x = vec![0.0; 4];
+//! let mut opt = UniformAdam::new(x.len(), 0.1);
+//! for _ in 0..500 {
+//!     let g: Vec<f64> = x.iter().map(|v| 2.0 * (v - 3.0)).collect();
+//!     opt.step(&mut x, &g);
+//! }
+//! assert!(x.iter().all(|v| (v - 3.0).abs() < 1e-2));
+//! ```
+#![deny(missing_docs)]
+
+mod optim;
+mod schedule;
+
+pub use optim::{Adam, Optimizer, UniformAdam};
+pub use schedule::Schedule;
