@@ -107,6 +107,9 @@ impl Reparam {
             return Err(Error::InvalidMesh(format!("face {f} has an index out of range")));
         }
         let pattern = Pattern::new(mesh);
+        // AMD: geometric nested dissection was tried and gave the same fill
+        // (±2%) and no faster factorization or solve on icospheres of 100k
+        // and 655k vertices (ARCHITECTURE.md).
         let symbolic = factorize_symbolic_cholesky(
             pattern_ref(&pattern),
             Side::Lower,
