@@ -2,6 +2,7 @@
 //! over the umesh libraries. Each subcommand lives in its own module.
 
 mod info;
+mod tessellate;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -18,12 +19,15 @@ struct Cli {
 enum Command {
     /// Report the size, topology and defects of mesh files.
     Info(info::InfoArgs),
+    /// Write the flat micro-mesh tessellation of a mesh as GLB.
+    Tessellate(tessellate::TessellateArgs),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Info(args) => info::run(&args),
+        Command::Tessellate(args) => tessellate::run(&args).map(|()| ExitCode::SUCCESS),
     };
     match result {
         Ok(code) => code,

@@ -73,3 +73,51 @@ fn a_bad_file_fails_with_its_name_and_line_but_others_are_reported() {
     let missing = umesh().args(["info", "/no/such/file.obj"]).output().unwrap();
     assert_eq!(missing.status.code(), Some(1));
 }
+
+#[test]
+fn tessellate_writes_a_watertight_mixed_tessellation() {
+    let input = temp("tess_cube.obj");
+    umesh_io::write_mesh(&input, &umesh_core::zoo::cube(), umesh_io::Overwrite::Yes).unwrap();
+    let levels = temp("tess_levels.txt");
+    std::fs::write(&levels, "3 0 0 0\n0 0 0 0 0 0 0 0\n").unwrap();
+    let out = temp("tess_cube.glb");
+    let _ = std::fs::remove_file(&out);
+    let run = umesh()
+        .arg("tessellate")
+        .arg(&input)
+        .arg("--levels")
+        .arg(&levels)
+        .arg("-o")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let m = umesh_io::read_mesh(&out).unwrap().mesh;
+    let mut welded = m.clone();
+    umesh_core::weld(&mut welded, None);
+    assert!(umesh_core::validate(&welded).is_watertight());
+    // The output exists now: without --force it is kept and the run fails.
+    let again = umesh()
+        .arg("tessellate")
+        .arg(&input)
+        .arg("-l")
+        .arg("1")
+        .arg("-o")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert_eq!(again.status.code(), Some(1));
+    assert_eq!(umesh_io::read_mesh(&out).unwrap().mesh, m);
+    let bad = temp("tess_bad_levels.txt");
+    std::fs::write(&bad, "1 2 x").unwrap();
+    let run = umesh()
+        .arg("tessellate")
+        .arg(&input)
+        .arg("--levels")
+        .arg(&bad)
+        .arg("-o")
+        .arg(temp("x.glb"))
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&run.stderr).contains("tess_bad_levels.txt:1: 'x'"));
+}

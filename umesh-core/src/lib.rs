@@ -41,6 +41,7 @@
 mod cleanup;
 mod dsu;
 mod mesh;
+pub mod micro;
 mod normalize;
 pub mod sample;
 mod topology;
@@ -51,6 +52,7 @@ pub use cleanup::{CleanupParams, CleanupReport, cleanup, weld};
 pub use dsu::DisjointSets;
 pub use glam::{self, DVec3, Vec3};
 pub use mesh::{Aabb, TriMesh};
+pub use micro::{LevelError, MicroTopology, MicroVertex};
 pub use normalize::Normalization;
 pub use topology::{EdgeTopology, NONE, VertexRings, vertex_normals};
 pub use validate::{ValidationReport, validate};

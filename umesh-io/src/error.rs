@@ -34,13 +34,13 @@ impl fmt::Display for Location {
 #[non_exhaustive]
 pub enum Error {
     /// The operating system refused a read or a write.
-    #[error("{}: {source}", path.display())]
+    #[error("{}: {cause}", path.display())]
     Io {
         /// The file.
         path: PathBuf,
-        /// What the OS said.
-        #[source]
-        source: std::io::Error,
+        /// What the OS said (kept out of `source()` so that error chains do
+        /// not print it twice).
+        cause: std::io::Error,
     },
     /// The file's contents are malformed.
     #[error("{}{location}: {message}", path.display())]
@@ -70,7 +70,7 @@ pub enum Error {
 
 impl Error {
     pub(crate) fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        Error::Io { path: path.into(), source }
+        Error::Io { path: path.into(), cause: source }
     }
 
     pub(crate) fn malformed(
