@@ -2,6 +2,7 @@
 //! over the umesh libraries. Each subcommand lives in its own module.
 
 mod info;
+mod render;
 mod tessellate;
 
 use clap::{Parser, Subcommand};
@@ -19,6 +20,8 @@ struct Cli {
 enum Command {
     /// Report the size, topology and defects of mesh files.
     Info(info::InfoArgs),
+    /// Render a mesh from the training views as sRGB PNGs.
+    Render(render::RenderArgs),
     /// Write the flat micro-mesh tessellation of a mesh as GLB.
     Tessellate(tessellate::TessellateArgs),
 }
@@ -27,6 +30,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Info(args) => info::run(&args),
+        Command::Render(args) => render::run(&args).map(|()| ExitCode::SUCCESS),
         Command::Tessellate(args) => tessellate::run(&args).map(|()| ExitCode::SUCCESS),
     };
     match result {

@@ -121,3 +121,30 @@ fn tessellate_writes_a_watertight_mixed_tessellation() {
         .unwrap();
     assert!(String::from_utf8_lossy(&run.stderr).contains("tess_bad_levels.txt:1: 'x'"));
 }
+
+#[test]
+fn render_writes_pngs() {
+    let dir = temp("renders");
+    let _ = std::fs::remove_dir_all(&dir);
+    let mesh = temp("render_cube.ply");
+    umesh_io::write_mesh(&mesh, &umesh_core::zoo::cube(), umesh_io::Overwrite::Yes).unwrap();
+    let run = umesh()
+        .arg("render")
+        .arg(&mesh)
+        .args(["--views", "3", "--res", "32", "-o"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let mut names: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    names.sort();
+    assert_eq!(names, vec!["view_000.png", "view_001.png", "view_002.png"]);
+    let bytes = std::fs::read(dir.join("view_000.png")).unwrap();
+    assert!(bytes.starts_with(b"\x89PNG"));
+    let bad =
+        umesh().arg("render").arg(&mesh).args(["--view", "5", "-o"]).arg(&dir).output().unwrap();
+    assert_eq!(bad.status.code(), Some(1));
+}

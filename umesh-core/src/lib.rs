@@ -38,6 +38,7 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod camera;
 mod cleanup;
 mod dsu;
 mod mesh;
@@ -48,6 +49,7 @@ mod topology;
 mod validate;
 pub mod zoo;
 
+pub use camera::Camera;
 pub use cleanup::{CleanupParams, CleanupReport, cleanup, weld};
 pub use dsu::DisjointSets;
 pub use glam::{self, DVec3, Vec3};

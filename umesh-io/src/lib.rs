@@ -29,10 +29,12 @@
 
 mod error;
 mod gltf_io;
+mod image;
 mod obj;
 mod ply;
 
 pub use error::{Error, Location, Result};
+pub use image::{EnvironmentMap, read_environment, srgb8, write_png};
 
 /// The README's examples, compiled as doc tests so they cannot drift.
 #[cfg(doctest)]

@@ -1,0 +1,38 @@
+//! umesh-raster: the renderer the optimizer sees the micro-mesh through —
+//! a CPU port of the nvdiffrast pipeline (Laine et al. 2020) that Dou et al.
+//! 2024 used: hard rasterization, interpolated vertex normals, diffuse
+//! spherical-harmonics lighting (Ramamoorthi & Hanrahan 2001), analytic
+//! antialiasing, and the backward pass of all of it to vertex positions.
+//!
+//! Architecture invariant: this crate knows nothing of micro-meshes; it
+//! renders triangles.
+//!
+//! Key decision: the forward image is the hard render plus antialiased
+//! silhouette pixels, so training renders and evaluation renders are the
+//! same pictures (no soft blur), and the per-pixel triangle ids double as
+//! the per-face pixel sets of adaptive level of detail.
+//!
+//! # Example
+//!
+//! ```
+//! use umesh_core::{Camera, camera::DEFAULT_FOV, glam::Vec3, sample::icosphere};
+//! use umesh_raster::{Image, RenderParams, RenderSaved, Renderer, Sh9};
+//!
+//! let mesh = icosphere(8);
+//! let renderer = Renderer::new(&mesh);
+//! let camera = Camera::framing(Vec3::Z, 1.0, DEFAULT_FOV);
+//! let params = RenderParams { width: 64, height: 64, ..Default::default() };
+//! let (mut saved, mut image) = (RenderSaved::default(), Image::default());
+//! renderer.forward(&mesh.positions, &camera, &Sh9::default_environment(), &params, &mut saved, &mut image);
+//! assert!(image.data[32 * 64 + 32].x > 0.1); // the sphere fills the centre
+//! assert_eq!(image.data[0], Vec3::ZERO); // the corner is background
+//! ```
+#![deny(missing_docs)]
+
+pub mod raster;
+mod render;
+pub mod sh;
+
+pub use raster::{Cull, EMPTY, Frame, Projected, Rasterizer, project_into, rasterize_reference};
+pub use render::{Image, RenderParams, RenderSaved, Renderer, l1_loss};
+pub use sh::Sh9;

@@ -1,0 +1,423 @@
+//! The hard rasterizer: projection, fixed-point edge functions with a
+//! top-left fill rule, a z-buffer, binning into row bands and rayon over
+//! the bands, into a caller-owned [`Frame`].
+//!
+//! Screen space: x to the right, y down, pixel `(x, y)` centred at
+//! `(x + 0.5, y + 0.5)`. Vertices are snapped to 1/256 pixel; each edge
+//! function is exact in `i64`, and a pixel centre exactly on an edge belongs
+//! to the triangle for which that edge runs "downward" (or leftward when
+//! horizontal) — the two triangles of a shared edge see it in opposite
+//! directions, so exactly one of them owns it: no cracks, no double hits.
+//! Triangles with a vertex at or behind the eye plane (`w ≤ 1e-6`) are
+//! skipped (no near-plane clipping: cameras frame the mesh from outside).
+
+use glam::{Mat4, Vec3};
+use rayon::prelude::*;
+
+/// Marker of an empty pixel in [`Frame::triangle`].
+pub const EMPTY: u32 = u32::MAX;
+
+const SUBPIXEL: f32 = 256.0;
+const BAND: usize = 8;
+const CHUNKS: usize = 8;
+
+/// A vertex after projection: pixel coordinates, NDC depth and clip `w`.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Projected {
+    /// Pixel x.
+    pub x: f32,
+    /// Pixel y (down).
+    pub y: f32,
+    /// NDC depth in [−1, 1].
+    pub z: f32,
+    /// Clip-space w (positive in front of the eye).
+    pub w: f32,
+}
+
+/// Projects `positions` with the world → clip matrix `m` into a
+/// `width × height` image.
+///
+/// # Panics
+/// When the lengths differ.
+pub fn project_into(positions: &[Vec3], m: &Mat4, width: u32, height: u32, out: &mut [Projected]) {
+    assert_eq!(positions.len(), out.len());
+    let (hw, hh) = (width as f32 * 0.5, height as f32 * 0.5);
+    out.par_iter_mut().zip(positions.par_iter()).with_min_len(4096).for_each(|(o, p)| {
+        let c = *m * p.extend(1.0);
+        let inv = 1.0 / c.w;
+        *o = Projected {
+            x: hw * (1.0 + c.x * inv),
+            y: hh * (1.0 - c.y * inv),
+            z: c.z * inv,
+            w: c.w,
+        };
+    });
+}
+
+/// Which faces to skip.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Cull {
+    /// Rasterize both sides (default: open scans show their inside).
+    #[default]
+    None,
+    /// Skip faces that are clockwise on screen (back faces of CCW meshes).
+    Back,
+}
+
+/// Per-pixel rasterizer output, row-major, row 0 at the top.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Frame {
+    /// Image width.
+    pub width: u32,
+    /// Image height.
+    pub height: u32,
+    /// Triangle id of each pixel, or [`EMPTY`].
+    pub triangle: Vec<u32>,
+    /// Perspective-correct barycentrics `(b1, b2)` of corners 1 and 2
+    /// (`b0 = 1 − b1 − b2`).
+    pub bary: Vec<[f32; 2]>,
+    /// NDC depth (1 where empty).
+    pub depth: Vec<f32>,
+}
+
+impl Frame {
+    /// Resizes and clears the buffers (reusing their memory).
+    pub fn reset(&mut self, width: u32, height: u32) {
+        let n = (width * height) as usize;
+        self.width = width;
+        self.height = height;
+        self.triangle.clear();
+        self.triangle.resize(n, EMPTY);
+        self.bary.clear();
+        self.bary.resize(n, [0.0; 2]);
+        self.depth.clear();
+        self.depth.resize(n, 1.0);
+    }
+}
+
+/// Reusable binning storage (row bands × triangle chunks).
+#[derive(Clone, Debug, Default)]
+pub struct Rasterizer {
+    bins: Vec<Vec<Vec<u32>>>,
+}
+
+/// A triangle ready for edge-function evaluation.
+struct Setup {
+    /// Fixed-point corners, reordered so that the signed area is positive.
+    p: [(i64, i64); 3],
+    /// The original corner index of each reordered corner.
+    corner: [usize; 3],
+    /// Inclusive pixel bounds.
+    x0: i64,
+    x1: i64,
+    y0: i64,
+    y1: i64,
+}
+
+fn setup(v: [Projected; 3], width: u32, height: u32, cull: Cull) -> Option<Setup> {
+    // `w > 1e-6` is false for NaN too.
+    if v.iter().any(|p| p.w.is_nan() || p.w <= 1e-6 || !p.x.is_finite() || !p.y.is_finite()) {
+        return None;
+    }
+    let limit = 1e6;
+    if v.iter().any(|p| p.x.abs() > limit || p.y.abs() > limit) {
+        return None;
+    }
+    // Round half away from zero without a libm call (f32::round is not inlined).
+    let snap = |c: f32| {
+        let v = c * SUBPIXEL;
+        (v + 0.5f32.copysign(v)) as i64
+    };
+    let fx = |p: &Projected| (snap(p.x), snap(p.y));
+    let mut p = [fx(&v[0]), fx(&v[1]), fx(&v[2])];
+    let mut corner = [0, 1, 2];
+    let area = edge(p[0], p[1], p[2]);
+    if area == 0 {
+        return None;
+    }
+    if area > 0 {
+        // Screen y points down, so a face that is counter-clockwise as the
+        // viewer sees it (a front face) has negative area here.
+        if cull == Cull::Back {
+            return None;
+        }
+    } else {
+        p.swap(1, 2);
+        corner.swap(1, 2);
+    }
+    let s = SUBPIXEL as i64;
+    let half = s / 2;
+    let (minx, maxx) = (p[0].0.min(p[1].0).min(p[2].0), p[0].0.max(p[1].0).max(p[2].0));
+    let (miny, maxy) = (p[0].1.min(p[1].1).min(p[2].1), p[0].1.max(p[1].1).max(p[2].1));
+    // Pixel x is covered only if its centre x·s + s/2 lies in [min, max].
+    let x0 = div_ceil(minx - half, s).max(0);
+    let x1 = (maxx - half).div_euclid(s).min(i64::from(width) - 1);
+    let y0 = div_ceil(miny - half, s).max(0);
+    let y1 = (maxy - half).div_euclid(s).min(i64::from(height) - 1);
+    if x0 > x1 || y0 > y1 {
+        return None;
+    }
+    Some(Setup { p, corner, x0, x1, y0, y1 })
+}
+
+fn div_ceil(a: i64, b: i64) -> i64 {
+    -((-a).div_euclid(b))
+}
+
+/// `(b − a) × (c − a)` in fixed point.
+fn edge(a: (i64, i64), b: (i64, i64), c: (i64, i64)) -> i64 {
+    (b.0 - a.0) * (c.1 - a.1) - (b.1 - a.1) * (c.0 - a.0)
+}
+
+/// 0 when the edge a → b owns pixel centres exactly on it, else −1.
+fn bias(a: (i64, i64), b: (i64, i64)) -> i64 {
+    let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+    if dy > 0 || (dy == 0 && dx < 0) { 0 } else { -1 }
+}
+
+/// Rasterizes one triangle into the band of rows starting at `row0`.
+fn raster_triangle(
+    id: u32,
+    s: &Setup,
+    v: &[Projected; 3],
+    row0: usize,
+    width: usize,
+    tri: &mut [u32],
+    bary: &mut [[f32; 2]],
+    depth: &mut [f32],
+) {
+    let rows = tri.len() / width;
+    let y0 = s.y0.max(row0 as i64);
+    let y1 = s.y1.min((row0 + rows) as i64 - 1);
+    let [a, b, c] = s.p;
+    let (b0, b1, b2) = (bias(b, c), bias(c, a), bias(a, b));
+    let sub = SUBPIXEL as i64;
+    let vs = [v[s.corner[0]], v[s.corner[1]], v[s.corner[2]]];
+    // Coverage is decided in fixed point; barycentrics come from the
+    // unsnapped positions so that they are smooth in the vertex positions
+    // (the backward pass differentiates exactly this).
+    let fe = |a: &Projected, b: &Projected, px: f32, py: f32| {
+        (b.x - a.x) * (py - a.y) - (b.y - a.y) * (px - a.x)
+    };
+    let farea = fe(&vs[0], &vs[1], vs[2].x, vs[2].y);
+    if farea == 0.0 {
+        return;
+    }
+    let inv_area = 1.0 / farea;
+    let z = [vs[0].z, vs[1].z, vs[2].z];
+    let iw = [1.0 / vs[0].w, 1.0 / vs[1].w, 1.0 / vs[2].w];
+    for y in y0..=y1 {
+        let py = y * sub + sub / 2;
+        let row = (y as usize - row0) * width;
+        for x in s.x0..=s.x1 {
+            let px = (x * sub + sub / 2, py);
+            let w0 = edge(b, c, px);
+            let w1 = edge(c, a, px);
+            let w2 = edge(a, b, px);
+            if w0 + b0 < 0 || w1 + b1 < 0 || w2 + b2 < 0 {
+                continue;
+            }
+            let (fx, fy) = (x as f32 + 0.5, y as f32 + 0.5);
+            let l = [
+                fe(&vs[1], &vs[2], fx, fy) * inv_area,
+                fe(&vs[2], &vs[0], fx, fy) * inv_area,
+                fe(&vs[0], &vs[1], fx, fy) * inv_area,
+            ];
+            let d = l[0] * z[0] + l[1] * z[1] + l[2] * z[2];
+            let i = row + x as usize;
+            if d < depth[i] && d >= -1.0 {
+                depth[i] = d;
+                tri[i] = id;
+                // Perspective-correct weights, mapped back to the original corners.
+                let q = [l[0] * iw[0], l[1] * iw[1], l[2] * iw[2]];
+                let sum = q[0] + q[1] + q[2];
+                let mut orig = [0f32; 3];
+                for k in 0..3 {
+                    orig[s.corner[k]] = q[k] / sum;
+                }
+                bary[i] = [orig[1], orig[2]];
+            }
+        }
+    }
+}
+
+impl Rasterizer {
+    /// Rasterizes `triangles` over projected vertices into `frame` (which
+    /// must have been [`Frame::reset`]). Ties in depth go to the lower
+    /// triangle id, so the result does not depend on the thread count.
+    pub fn rasterize_into(
+        &mut self,
+        vertices: &[Projected],
+        triangles: &[[u32; 3]],
+        cull: Cull,
+        frame: &mut Frame,
+    ) {
+        let (width, height) = (frame.width, frame.height);
+        let bands = (height as usize).div_ceil(BAND);
+        self.bins.resize_with(CHUNKS, Vec::new);
+        let per_chunk = triangles.len().div_ceil(CHUNKS).max(1);
+        self.bins.par_iter_mut().enumerate().for_each(|(c, bins)| {
+            bins.resize_with(bands, Vec::new);
+            for b in bins.iter_mut() {
+                b.clear();
+            }
+            let start = (c * per_chunk).min(triangles.len());
+            let end = ((c + 1) * per_chunk).min(triangles.len());
+            for (k, t) in triangles[start..end].iter().enumerate() {
+                let v = [vertices[t[0] as usize], vertices[t[1] as usize], vertices[t[2] as usize]];
+                if let Some(s) = setup(v, width, height, cull) {
+                    for band in (s.y0 as usize / BAND)..=(s.y1 as usize / BAND) {
+                        bins[band].push((start + k) as u32);
+                    }
+                }
+            }
+        });
+        let w = width as usize;
+        let bins = &self.bins;
+        frame
+            .triangle
+            .par_chunks_mut(BAND * w)
+            .zip(frame.bary.par_chunks_mut(BAND * w))
+            .zip(frame.depth.par_chunks_mut(BAND * w))
+            .enumerate()
+            .for_each(|(band, ((tri, bary), depth))| {
+                for chunk in bins {
+                    for &id in &chunk[band] {
+                        let t = triangles[id as usize];
+                        let v = [
+                            vertices[t[0] as usize],
+                            vertices[t[1] as usize],
+                            vertices[t[2] as usize],
+                        ];
+                        if let Some(s) = setup(v, width, height, cull) {
+                            raster_triangle(id, &s, &v, band * BAND, w, tri, bary, depth);
+                        }
+                    }
+                }
+            });
+    }
+}
+
+/// The scalar reference: every triangle against every pixel of its box,
+/// single-threaded, in triangle order. Same fill rule and depth test.
+pub fn rasterize_reference(
+    vertices: &[Projected],
+    triangles: &[[u32; 3]],
+    cull: Cull,
+    frame: &mut Frame,
+) {
+    let (width, height) = (frame.width, frame.height);
+    for (id, t) in triangles.iter().enumerate() {
+        let v = [vertices[t[0] as usize], vertices[t[1] as usize], vertices[t[2] as usize]];
+        if let Some(s) = setup(v, width, height, cull) {
+            raster_triangle(
+                id as u32,
+                &s,
+                &v,
+                0,
+                width as usize,
+                &mut frame.triangle,
+                &mut frame.bary,
+                &mut frame.depth,
+            );
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use umesh_core::{Camera, TriMesh, camera::DEFAULT_FOV, sample};
+
+    fn render(
+        mesh: &TriMesh,
+        cam: &Camera,
+        size: u32,
+        cull: Cull,
+    ) -> (Frame, Frame, Vec<Projected>) {
+        let m = cam.view_projection(1.0);
+        let mut pv = vec![Projected::default(); mesh.vertex_count()];
+        project_into(&mesh.positions, &m, size, size, &mut pv);
+        let (mut a, mut b) = (Frame::default(), Frame::default());
+        a.reset(size, size);
+        b.reset(size, size);
+        Rasterizer::default().rasterize_into(&pv, &mesh.triangles, cull, &mut a);
+        rasterize_reference(&pv, &mesh.triangles, cull, &mut b);
+        (a, b, pv)
+    }
+
+    /// Coverage count of every pixel by front faces, with the fill rule.
+    fn coverage(pv: &[Projected], tris: &[[u32; 3]], size: u32) -> Vec<u32> {
+        let mut count = vec![0u32; (size * size) as usize];
+        for t in tris {
+            let v = [pv[t[0] as usize], pv[t[1] as usize], pv[t[2] as usize]];
+            let Some(s) = setup(v, size, size, Cull::Back) else { continue };
+            let [a, b, c] = s.p;
+            for y in s.y0..=s.y1 {
+                for x in s.x0..=s.x1 {
+                    let p = (x * 256 + 128, y * 256 + 128);
+                    if edge(b, c, p) + bias(b, c) >= 0
+                        && edge(c, a, p) + bias(c, a) >= 0
+                        && edge(a, b, p) + bias(a, b) >= 0
+                    {
+                        count[(y as u32 * size + x as u32) as usize] += 1;
+                    }
+                }
+            }
+        }
+        count
+    }
+
+    #[test]
+    fn closed_sphere_covers_each_pixel_once_and_matches_reference() {
+        let mesh = sample::icosphere(24);
+        let cam = Camera::framing(Vec3::new(0.3, 0.5, 1.0), 1.2, DEFAULT_FOV);
+        let (fast, reference, pv) = render(&mesh, &cam, 128, Cull::None);
+        assert_eq!(fast, reference);
+        let count = coverage(&pv, &mesh.triangles, 128);
+        let covered = fast.triangle.iter().filter(|&&t| t != EMPTY).count();
+        assert!(count.iter().all(|&c| c <= 1), "a pixel was hit twice");
+        assert_eq!(count.iter().filter(|&&c| c == 1).count(), covered, "front faces leave no gaps");
+    }
+
+    #[test]
+    fn thin_fan_covers_each_pixel_once() {
+        // 10⁴ thin triangles around a hub, facing the camera.
+        let n = 10_000u32;
+        let mut positions = vec![Vec3::ZERO];
+        for i in 0..=n {
+            let a = i as f32 / n as f32 * std::f32::consts::TAU;
+            positions.push(Vec3::new(a.cos() * 0.5, a.sin() * 0.5, 0.0));
+        }
+        let triangles: Vec<[u32; 3]> = (0..n).map(|i| [0, 1 + i, 2 + i]).collect();
+        let mesh = TriMesh::new(positions, triangles);
+        let cam = Camera::look_at(Vec3::new(0.0, 0.0, 2.0), Vec3::ZERO, DEFAULT_FOV);
+        let (fast, reference, pv) = render(&mesh, &cam, 160, Cull::Back);
+        assert_eq!(fast, reference);
+        let count = coverage(&pv, &mesh.triangles, 160);
+        assert!(count.iter().all(|&c| c <= 1));
+        let inside = fast.triangle.iter().filter(|&&t| t != EMPTY).count();
+        assert_eq!(count.iter().filter(|&&c| c == 1).count(), inside);
+        // The disk of radius 0.5 at distance 2 covers about π r² of the frame.
+        assert!(inside > 3000, "{inside}");
+    }
+
+    #[test]
+    fn barycentrics_reproduce_positions() {
+        let mesh = sample::icosphere(4);
+        let cam = Camera::framing(Vec3::Z, 1.0, DEFAULT_FOV);
+        let (frame, _, _) = render(&mesh, &cam, 64, Cull::Back);
+        let m = cam.view_projection(1.0);
+        for (i, (&t, b)) in frame.triangle.iter().zip(&frame.bary).enumerate() {
+            if t == EMPTY {
+                continue;
+            }
+            let [a, bb, c] = mesh.triangles[t as usize].map(|k| mesh.positions[k as usize]);
+            let p = a * (1.0 - b[0] - b[1]) + bb * b[0] + c * b[1];
+            let s = m.project_point3(p);
+            let (px, py) = (32.0 * (1.0 + s.x), 32.0 * (1.0 - s.y));
+            let (x, y) = ((i % 64) as f32 + 0.5, (i / 64) as f32 + 0.5);
+            assert!((px - x).abs() < 0.02 && (py - y).abs() < 0.02, "{px},{py} vs {x},{y}");
+        }
+    }
+}
