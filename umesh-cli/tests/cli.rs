@@ -144,7 +144,12 @@ fn render_writes_pngs() {
     assert_eq!(names, vec!["view_000.png", "view_001.png", "view_002.png"]);
     let bytes = std::fs::read(dir.join("view_000.png")).unwrap();
     assert!(bytes.starts_with(b"\x89PNG"));
-    let bad =
-        umesh().arg("render").arg(&mesh).args(["--view", "5", "-o"]).arg(&dir).output().unwrap();
+    let bad = umesh()
+        .arg("render")
+        .arg(&mesh)
+        .args(["--views", "3", "--view", "5", "-o"])
+        .arg(&dir)
+        .output()
+        .unwrap();
     assert_eq!(bad.status.code(), Some(1));
 }
