@@ -275,6 +275,81 @@ impl Hasher for FxHasher {
 
 pub(crate) type FastMap<K, V> = HashMap<K, V, BuildHasherDefault<FxHasher>>;
 
+/// Makes `mesh` edge- and vertex-manifold: on every edge with more than two
+/// faces, faces beyond the first consistently oriented pair are dropped;
+/// then every vertex whose faces form several fans is split into one copy
+/// per fan. Returns `(faces dropped, vertex copies added)`.
+pub fn make_manifold(mesh: &mut TriMesh) -> (usize, usize) {
+    let topo = EdgeTopology::new(mesh);
+    let mut drop = vec![false; mesh.triangles.len()];
+    for e in 0..topo.edge_count() {
+        let hes = topo.half_edges(e);
+        if hes.len() <= 2 {
+            continue;
+        }
+        let live: Vec<u32> = hes.iter().copied().filter(|&h| !drop[(h / 3) as usize]).collect();
+        if live.len() <= 2 {
+            continue;
+        }
+        // Keep the first face and the first later face running the other way.
+        let first = live[0];
+        let dir = EdgeTopology::is_forward(mesh, first);
+        let partner = live[1..].iter().copied().find(|&h| EdgeTopology::is_forward(mesh, h) != dir);
+        for &h in &live[1..] {
+            if Some(h) != partner {
+                drop[(h / 3) as usize] = true;
+            }
+        }
+    }
+    let dropped = drop.iter().filter(|&&d| d).count();
+    let mut k = 0;
+    mesh.triangles.retain(|_| {
+        k += 1;
+        !drop[k - 1]
+    });
+    (dropped, split_fans(mesh))
+}
+
+/// Splits vertices whose incident faces form several edge-connected fans.
+fn split_fans(mesh: &mut TriMesh) -> usize {
+    let topo = EdgeTopology::new(mesh);
+    let nf = mesh.triangles.len();
+    let mut fans = crate::DisjointSets::new(3 * nf);
+    for e in 0..topo.edge_count() {
+        let [lo, hi] = topo.edges[e];
+        let corner = |he: u32, v: u32| {
+            let f = he / 3;
+            3 * f + mesh.triangles[f as usize].iter().position(|&x| x == v).unwrap_or(0) as u32
+        };
+        for w in topo.half_edges(e).windows(2) {
+            fans.union(corner(w[0], lo), corner(w[1], lo));
+            fans.union(corner(w[0], hi), corner(w[1], hi));
+        }
+    }
+    let nv = mesh.positions.len();
+    let mut first_root = vec![u32::MAX; nv];
+    let mut copies: FastMap<u32, u32> = FastMap::default();
+    let mut added = 0;
+    for f in 0..nf {
+        for k in 0..3 {
+            let v = mesh.triangles[f][k];
+            let root = fans.find(3 * f as u32 + k as u32);
+            let slot = &mut first_root[v as usize];
+            if *slot == u32::MAX {
+                *slot = root;
+            } else if *slot != root {
+                let id = *copies.entry(root).or_insert_with(|| {
+                    mesh.positions.push(mesh.positions[v as usize]);
+                    added += 1;
+                    (mesh.positions.len() - 1) as u32
+                });
+                mesh.triangles[f][k] = id;
+            }
+        }
+    }
+    added
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -334,6 +409,22 @@ mod tests {
         m.triangles.push([0, 1, 4]);
         let r = cleanup(&mut m, &CleanupParams::default());
         assert_eq!((r.out_of_range_faces, r.non_finite_faces, r.unreferenced_vertices), (1, 1, 1));
+    }
+
+    #[test]
+    fn make_manifold_fixes_books_and_hourglasses() {
+        let mut book = zoo::book();
+        assert_eq!(make_manifold(&mut book).0, 1);
+        assert!(validate(&book).is_manifold());
+        let mut hourglass = zoo::hourglass();
+        assert_eq!(make_manifold(&mut hourglass), (0, 1));
+        let r = validate(&hourglass);
+        assert!(r.is_manifold() && r.is_watertight(), "{r:?}");
+        assert_eq!(r.components, 2);
+        for (name, mut m) in zoo::all() {
+            make_manifold(&mut m);
+            assert!(validate(&m).is_manifold(), "{name}");
+        }
     }
 
     #[test]

@@ -126,7 +126,7 @@ fn assemble(mode: Mode, ix: &[u32]) -> Vec<[u32; 3]> {
     }
 }
 
-fn load_buffers(gltf: &gltf::Gltf, path: &Path) -> Result<Vec<Vec<u8>>> {
+pub(crate) fn load_buffers(gltf: &gltf::Gltf, path: &Path) -> Result<Vec<Vec<u8>>> {
     let mut out = Vec::new();
     for buffer in gltf.document.buffers() {
         let here = || Location::Element(format!("buffer {}", buffer.index()));
@@ -162,7 +162,11 @@ fn load_buffers(gltf: &gltf::Gltf, path: &Path) -> Result<Vec<Vec<u8>>> {
 
 /// Rejects accessors that would read past their buffer view or buffer, so
 /// that a truncated file is an error and not a silently shorter mesh.
-fn check_accessors(doc: &gltf::Document, buffers: &[Vec<u8>], path: &Path) -> Result<()> {
+pub(crate) fn check_accessors(
+    doc: &gltf::Document,
+    buffers: &[Vec<u8>],
+    path: &Path,
+) -> Result<()> {
     for view in doc.views() {
         let end = view.offset() as u64 + view.length() as u64;
         if end > buffers[view.buffer().index()].len() as u64 {

@@ -27,14 +27,17 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod bary;
 mod error;
 mod gltf_io;
 mod image;
+mod micromesh;
 mod obj;
 mod ply;
 
 pub use error::{Error, Location, Result};
 pub use image::{EnvironmentMap, read_environment, srgb8, write_png};
+pub use micromesh::{MicromeshOptions, Written, read_micromesh, write_micromesh};
 
 /// The README's examples, compiled as doc tests so they cannot drift.
 #[cfg(doctest)]
