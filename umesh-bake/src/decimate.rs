@@ -38,22 +38,39 @@ pub fn decimate(mesh: &TriMesh, ratio: f32) -> Result<(TriMesh, DecimateReport),
     let bytes: &[u8] = bytemuck::cast_slice(&mesh.positions);
     let adapter = meshopt::VertexDataAdapter::new(bytes, 12, 0)
         .map_err(|e| BakeError::Parameter(format!("vertex data: {e:?}")))?;
-    let mut error = 0.0f32;
-    let out = meshopt::simplify(
-        &indices,
-        &adapter,
-        3 * target_faces,
-        1.0,
-        meshopt::SimplifyOptions::Regularize | meshopt::SimplifyOptions::LockBorder,
-        Some(&mut error),
-    );
-    let mut base = TriMesh::new(
-        mesh.positions.clone(),
-        out.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).collect(),
-    );
-    cleanup(&mut base, &CleanupParams::default());
+    use meshopt::SimplifyOptions as O;
+    // meshopt can leave a few non-manifold edges (crates.md measured 3 at
+    // 1M → 15.7k); a slightly different target count or regularization
+    // usually avoids them, and that is better than cutting holes to repair.
+    let attempts = [
+        (O::Regularize | O::LockBorder, 1.0f32),
+        (O::Regularize | O::LockBorder, 1.03),
+        (O::Regularize | O::LockBorder, 0.97),
+        (O::RegularizeLight | O::LockBorder, 1.0),
+        (O::LockBorder, 1.0),
+    ];
+    let mut best: Option<(TriMesh, f32, usize)> = None;
+    for (options, factor) in attempts {
+        let target = ((target_faces as f32 * factor) as usize).max(4);
+        let mut error = 0.0f32;
+        let out = meshopt::simplify(&indices, &adapter, 3 * target, 1.0, options, Some(&mut error));
+        let mut base = TriMesh::new(
+            mesh.positions.clone(),
+            out.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).collect(),
+        );
+        cleanup(&mut base, &CleanupParams::default());
+        let bad = validate(&base).non_manifold_edges.len();
+        if best.as_ref().is_none_or(|b| bad < b.2) {
+            best = Some((base, error, bad));
+        }
+        if bad == 0 {
+            break;
+        }
+    }
+    let (mut base, error, _) = best.ok_or(BakeError::EmptyBase)?;
     let (dropped, split) = make_manifold(&mut base);
-    cleanup(&mut base, &CleanupParams::default());
+    // No welding now: it would merge the copies of split vertices again.
+    cleanup(&mut base, &CleanupParams { weld: false, ..CleanupParams::default() });
     if base.face_count() == 0 {
         return Err(BakeError::EmptyBase);
     }

@@ -1,6 +1,7 @@
 //! The `umesh` command-line tool: argument parsing, reports and exit codes
 //! over the umesh libraries. Each subcommand lives in its own module.
 
+mod build;
 mod info;
 mod render;
 mod tessellate;
@@ -18,6 +19,8 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Build a micro-mesh (glTF + .bary) from a mesh.
+    Build(build::BuildArgs),
     /// Report the size, topology and defects of mesh files.
     Info(info::InfoArgs),
     /// Render a mesh from the training views as sRGB PNGs.
@@ -29,6 +32,7 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Build(args) => build::run(&args).map(|()| ExitCode::SUCCESS),
         Command::Info(args) => info::run(&args),
         Command::Render(args) => render::run(&args).map(|()| ExitCode::SUCCESS),
         Command::Tessellate(args) => tessellate::run(&args).map(|()| ExitCode::SUCCESS),

@@ -153,3 +153,54 @@ fn render_writes_pngs() {
         .unwrap();
     assert_eq!(bad.status.code(), Some(1));
 }
+
+#[test]
+fn build_writes_every_output_and_refuses_to_overwrite() {
+    let input = temp("build_in.ply");
+    umesh_io::write_mesh(
+        &input,
+        &umesh_core::sample::noisy_sphere(10, 2),
+        umesh_io::Overwrite::Yes,
+    )
+    .unwrap();
+    let dir = temp("build_out");
+    let _ = std::fs::remove_dir_all(&dir);
+    let run = umesh()
+        .arg("build")
+        .arg(&input)
+        .args(["--ratio", "8", "--level", "2", "-o"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    for f in ["build_in.gltf", "build_in.bin", "build_in.bary", "build_in.tess.glb", "report.json"]
+    {
+        assert!(dir.join(f).exists(), "{f} missing");
+    }
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();
+    assert_eq!(
+        report["counts"]["micro_faces"],
+        report["counts"]["base_faces"].as_u64().unwrap() * 16
+    );
+    assert!(report["shell_volume"].as_f64().unwrap() > 0.0);
+    let micro = umesh_io::read_micromesh(dir.join("build_in.gltf")).unwrap();
+    let tess = umesh_io::read_mesh(dir.join("build_in.tess.glb")).unwrap().mesh;
+    for (a, b) in micro.positions().iter().zip(&tess.positions) {
+        assert!(a.distance(*b) < 1e-5);
+    }
+    let again = umesh().arg("build").arg(&input).arg("-o").arg(&dir).output().unwrap();
+    assert_eq!(again.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&again.stderr).contains("already exists"));
+    // Folded bounds and GLB output.
+    let run = umesh()
+        .arg("build")
+        .arg(&input)
+        .args(["--ratio", "8", "--level", "1", "--fold-bounds", "--glb", "--force", "-o"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(run.status.success());
+    let folded = umesh_io::read_micromesh(dir.join("build_in.glb")).unwrap();
+    assert!(folded.is_folded());
+}

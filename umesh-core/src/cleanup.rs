@@ -17,6 +17,8 @@ use std::hash::{BuildHasherDefault, Hasher};
 /// Options of [`cleanup()`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct CleanupParams {
+    /// Weld vertices at equal positions (or within `weld_epsilon`).
+    pub weld: bool,
     /// Weld vertices closer than this (Euclidean, inclusive); `None` welds
     /// only bit-identical positions (with `-0.0 == 0.0`).
     pub weld_epsilon: Option<f32>,
@@ -28,7 +30,7 @@ pub struct CleanupParams {
 
 impl Default for CleanupParams {
     fn default() -> Self {
-        Self { weld_epsilon: None, orient: true, outward: true }
+        Self { weld: true, weld_epsilon: None, orient: true, outward: true }
     }
 }
 
@@ -74,7 +76,9 @@ pub fn cleanup(mesh: &mut TriMesh, params: &CleanupParams) -> CleanupReport {
     mesh.triangles.retain(|t| t.iter().all(|&i| positions[i as usize].is_finite()));
     r.non_finite_faces = before - mesh.triangles.len();
 
-    r.vertices_welded = weld(mesh, params.weld_epsilon);
+    if params.weld {
+        r.vertices_welded = weld(mesh, params.weld_epsilon);
+    }
 
     let before = mesh.triangles.len();
     let positions = &mesh.positions;

@@ -174,11 +174,107 @@ pub fn run(data: &Path, umesh: &Path) -> Result<()> {
             failures.extend(bad.into_iter().map(|b| format!("{}: {b}", row.file)));
         }
     }
+    let builds = check_builds(data, umesh, &rows, &objects, &mut failures)?;
+    let peers = check_peer_outputs(data, &mut failures)?;
     if !failures.is_empty() {
-        bail!("dataset check: {} mismatch(es):\n  {}", failures.len(), failures.join("\n  "));
+        bail!("dataset check: {} failure(s):\n  {}", failures.len(), failures.join("\n  "));
     }
-    println!("dataset check: {} passed, 0 failed", rows.len());
+    println!("dataset check: {} passed, 0 failed", rows.len() + builds + peers);
     Ok(())
+}
+
+/// `umesh build` of every mesh: the files must load back, and the
+/// tessellation must be watertight where the input was.
+fn check_builds(
+    data: &Path,
+    umesh: &Path,
+    rows: &[Expected],
+    info: &[Value],
+    failures: &mut Vec<String>,
+) -> Result<usize> {
+    let out = std::env::temp_dir().join(format!("umesh-dataset-build-{}", std::process::id()));
+    let mut count = 0;
+    for (row, obj) in rows.iter().zip(info) {
+        let input = data.join("meshes").join(&row.file);
+        let run = std::process::Command::new(umesh)
+            .arg("build")
+            .arg(&input)
+            .arg("-o")
+            .arg(&out)
+            .args(["--name", "m", "--force"])
+            .output()
+            .with_context(|| format!("running {} build", umesh.display()))?;
+        count += 1;
+        if !run.status.success() {
+            let err = String::from_utf8_lossy(&run.stderr);
+            // A clear error is acceptable; a crash is not.
+            if err.contains("panicked") || !err.contains("error") {
+                failures.push(format!("{}: umesh build crashed: {err}", row.file));
+            } else {
+                println!("ok    {:<20} build refused: {}", row.file, err.trim());
+            }
+            continue;
+        }
+        let micro = match umesh_io::read_micromesh(out.join("m.gltf")) {
+            Ok(m) => m,
+            Err(e) => {
+                failures.push(format!("{}: the built micro-mesh does not load: {e}", row.file));
+                continue;
+            }
+        };
+        let mut tess = micro.tessellate();
+        umesh_core::weld(&mut tess, None);
+        let r = umesh_core::validate(&tess);
+        let closed_input = obj["boundary_edges"].as_u64() == Some(0)
+            && obj["non_manifold_edges"].as_u64() == Some(0);
+        if closed_input && r.boundary_edges.len() + r.non_manifold_edges.len() > 0 {
+            failures.push(format!(
+                "{}: closed input, but the tessellation has {} boundary and {} non-manifold edges",
+                row.file,
+                r.boundary_edges.len(),
+                r.non_manifold_edges.len()
+            ));
+        } else {
+            println!(
+                "ok    {:<20} build: {} base faces, {} micro-faces",
+                row.file,
+                micro.base.face_count(),
+                tess.face_count()
+            );
+        }
+    }
+    let _ = std::fs::remove_dir_all(&out);
+    Ok(count)
+}
+
+/// The micromesh-tools outputs load and tessellate watertight with the
+/// micro-face counts of their README.
+fn check_peer_outputs(data: &Path, failures: &mut Vec<String>) -> Result<usize> {
+    let dir = data.join("peer-outputs/micromesh-tools");
+    let cases = [
+        ("nefertiti_const_l4_r64/const_l4_r64_nefertiti.gltf", 1560, 399_360),
+        ("nefertiti_adaptive_r64_e4/adaptive_r64_e4_nefertiti.gltf", 1560, 397_994),
+    ];
+    for (file, base, micro_faces) in cases {
+        let path = dir.join(file);
+        match umesh_io::read_micromesh(&path) {
+            Err(e) => failures.push(format!("{file}: {e}")),
+            Ok(m) => {
+                let mut t = m.tessellate();
+                umesh_core::weld(&mut t, None);
+                let r = umesh_core::validate(&t);
+                if m.base.face_count() != base
+                    || t.face_count() != micro_faces
+                    || !r.is_watertight()
+                {
+                    failures.push(format!("{file}: {} base faces, {} micro-faces, watertight {} (expected {base}, {micro_faces}, true)", m.base.face_count(), t.face_count(), r.is_watertight()));
+                } else {
+                    println!("ok    {file}: {micro_faces} micro-faces, watertight");
+                }
+            }
+        }
+    }
+    Ok(cases.len())
 }
 
 #[cfg(test)]

@@ -28,6 +28,13 @@ fn run() -> Result<()> {
             Ok(())
         }
         ["dataset"] => dataset(None),
+        ["sample", freq, out] => {
+            let f: u32 = freq.parse().context("FREQ must be a positive integer")?;
+            let mesh = umesh_core::sample::noisy_sphere(f, 1);
+            umesh_io::write_mesh(out, &mesh, umesh_io::Overwrite::Yes)?;
+            println!("{out}: {} faces", mesh.face_count());
+            Ok(())
+        }
         ["dataset", "--data", dir] => dataset(Some(PathBuf::from(dir))),
         ["ci"] => {
             cargo(&["fmt", "--all", "--check"])?;
@@ -38,7 +45,8 @@ fn run() -> Result<()> {
         _ => bail!(
             "usage: cargo xtask <command>\n\n  tidy                 dependency edges, //! headers, no ignored tests\n  \
              dataset [--data DIR] umesh info over shared/data/meshes against MANIFEST.md\n  \
-             ci                   fmt, clippy, tests, dataset"
+             ci                   fmt, clippy, tests, dataset\n  \
+             sample FREQ OUT      write the noisy sphere with 20·FREQ² faces (benchmark inputs)"
         ),
     }
 }
