@@ -2,6 +2,7 @@
 //! over the umesh libraries. Each subcommand lives in its own module.
 
 mod build;
+mod eval;
 mod info;
 mod render;
 mod tessellate;
@@ -21,6 +22,8 @@ struct Cli {
 enum Command {
     /// Build a micro-mesh (glTF + .bary) from a mesh.
     Build(build::BuildArgs),
+    /// Measure a micro-mesh against its original (PSNR, shell, error, isotropy).
+    Eval(eval::EvalArgs),
     /// Report the size, topology and defects of mesh files.
     Info(info::InfoArgs),
     /// Render a mesh from the training views as sRGB PNGs.
@@ -33,6 +36,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Build(args) => build::run(&args).map(|()| ExitCode::SUCCESS),
+        Command::Eval(args) => eval::run(&args).map(|()| ExitCode::SUCCESS),
         Command::Info(args) => info::run(&args),
         Command::Render(args) => render::run(&args).map(|()| ExitCode::SUCCESS),
         Command::Tessellate(args) => tessellate::run(&args).map(|()| ExitCode::SUCCESS),

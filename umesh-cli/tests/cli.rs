@@ -204,3 +204,62 @@ fn build_writes_every_output_and_refuses_to_overwrite() {
     let folded = umesh_io::read_micromesh(dir.join("build_in.glb")).unwrap();
     assert!(folded.is_folded());
 }
+
+#[test]
+fn eval_reports_the_stable_keys_and_images() {
+    let input = temp("eval_in.ply");
+    umesh_io::write_mesh(
+        &input,
+        &umesh_core::sample::noisy_sphere(10, 4),
+        umesh_io::Overwrite::Yes,
+    )
+    .unwrap();
+    let dir = temp("eval_build");
+    let _ = std::fs::remove_dir_all(&dir);
+    let run = umesh()
+        .arg("build")
+        .arg(&input)
+        .args(["--ratio", "8", "--level", "2", "-o"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let json_path = temp("eval.json");
+    let images = temp("eval_images");
+    let _ = std::fs::remove_file(&json_path);
+    let _ = std::fs::remove_dir_all(&images);
+    let run = umesh()
+        .arg("eval")
+        .arg(&input)
+        .arg(dir.join("eval_in.gltf"))
+        .args(["--views", "2", "--res", "48", "--json"])
+        .arg(&json_path)
+        .arg("--images")
+        .arg(&images)
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json_path).unwrap()).unwrap();
+    for key in [
+        "psnr",
+        "psnr_masked",
+        "shell_volume",
+        "shell_volume_rel",
+        "inverted_prismoids",
+        "error_avg",
+        "error_max",
+        "isotropy_base",
+        "isotropy_micro",
+        "bary_bytes",
+        "base_faces",
+        "micro_faces",
+        "level_histogram",
+        "per_view_psnr",
+    ] {
+        assert!(v.get(key).is_some(), "missing {key}");
+    }
+    assert!(v["psnr"].as_f64().unwrap() > 25.0, "{}", v["psnr"]);
+    assert!(v["error_avg"].as_f64().unwrap() < 0.01);
+    assert_eq!(v["per_view_psnr"].as_array().unwrap().len(), 2);
+    assert!(images.join("view_001.png").exists());
+}

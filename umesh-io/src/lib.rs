@@ -37,7 +37,7 @@ mod ply;
 
 pub use error::{Error, Location, Result};
 pub use image::{EnvironmentMap, read_environment, srgb8, write_png};
-pub use micromesh::{MicromeshOptions, Written, read_micromesh, write_micromesh};
+pub use micromesh::{MicromeshOptions, Written, micromesh_files, read_micromesh, write_micromesh};
 
 /// The README's examples, compiled as doc tests so they cannot drift.
 #[cfg(doctest)]

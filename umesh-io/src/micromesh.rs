@@ -345,3 +345,33 @@ pub fn read_micromesh(path: impl AsRef<Path>) -> Result<MicroMesh> {
     let values = values.into_iter().map(|v| if v.is_nan() { 0.0 } else { v }).collect();
     Ok(MicroMesh { base, directions, bias, scale, topology, values })
 }
+
+/// The files a micro-mesh glTF consists of: the glTF itself, its external
+/// buffers, and the `.bary` its first `NV_micromaps` entry names.
+///
+/// # Errors
+/// When the glTF cannot be read or parsed.
+pub fn micromesh_files(path: impl AsRef<Path>) -> Result<(Vec<PathBuf>, Option<PathBuf>)> {
+    let path = path.as_ref();
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let gltf = gltf::Gltf::from_slice(&bytes)
+        .map_err(|e| Error::malformed(path, Location::File, format!("invalid glTF: {e}")))?;
+    let dir = path.parent().unwrap_or(Path::new("."));
+    let mut base = vec![path.to_path_buf()];
+    for b in gltf.document.buffers() {
+        if let gltf::buffer::Source::Uri(uri) = b.source()
+            && !uri.starts_with("data:")
+        {
+            base.push(dir.join(uri));
+        }
+    }
+    let bary = gltf
+        .document
+        .extension_value("NV_micromaps")
+        .and_then(|v| v.get("micromaps"))
+        .and_then(|m| m.get(0))
+        .and_then(|m| m.get("uri"))
+        .and_then(serde_json::Value::as_str)
+        .map(|u| dir.join(u));
+    Ok((base, bary))
+}

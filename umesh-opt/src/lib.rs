@@ -1,7 +1,7 @@
 //! umesh-opt: the optimizer side of micro-mesh construction (Dou et al.
-//! 2024). So far it holds the first-order optimizers and the learning-rate
-//! schedules; the losses, the construction loop and the metrics come with
-//! their issues.
+//! 2024). So far it holds the first-order optimizers, the learning-rate
+//! schedules and the evaluation metrics ([`metrics`]); the losses and the
+//! construction loop come with their issue.
 //!
 //! # Key design decision
 //!
@@ -26,8 +26,10 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod metrics;
 mod optim;
 mod schedule;
 
+pub use metrics::{EvalParams, Evaluation, evaluate};
 pub use optim::{Adam, Optimizer, UniformAdam};
 pub use schedule::Schedule;

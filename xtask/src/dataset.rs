@@ -248,13 +248,16 @@ fn check_builds(
 }
 
 /// The micromesh-tools outputs load and tessellate watertight with the
-/// micro-face counts of their README.
+/// micro-face counts of their README, and `umesh eval`'s geometry error and
+/// isotropy agree with the tool's own `.stats` (5 % and 1 %).
 fn check_peer_outputs(data: &Path, failures: &mut Vec<String>) -> Result<usize> {
     let dir = data.join("peer-outputs/micromesh-tools");
     let cases = [
         ("nefertiti_const_l4_r64/const_l4_r64_nefertiti.gltf", 1560, 399_360),
         ("nefertiti_adaptive_r64_e4/adaptive_r64_e4_nefertiti.gltf", 1560, 397_994),
     ];
+    let mut original = umesh_io::read_mesh(data.join("meshes/nefertiti.obj"))?.mesh;
+    umesh_core::weld(&mut original, None);
     for (file, base, micro_faces) in cases {
         let path = dir.join(file);
         match umesh_io::read_micromesh(&path) {
@@ -270,6 +273,36 @@ fn check_peer_outputs(data: &Path, failures: &mut Vec<String>) -> Result<usize> 
                     failures.push(format!("{file}: {} base faces, {} micro-faces, watertight {} (expected {base}, {micro_faces}, true)", m.base.face_count(), t.face_count(), r.is_watertight()));
                 } else {
                     println!("ok    {file}: {micro_faces} micro-faces, watertight");
+                }
+                // The tool's own statistics: error within 5 %, isotropy within 1 %.
+                let stats_path = path.parent().context("peer folder")?.join(format!(
+                    "stats_{}.stats",
+                    path.file_stem().and_then(|s| s.to_str()).unwrap_or_default()
+                ));
+                let stats = std::fs::read_to_string(&stats_path)
+                    .with_context(|| format!("reading {}", stats_path.display()))?;
+                let stat = |key: &str| -> Option<f64> {
+                    stats
+                        .lines()
+                        .find_map(|l| l.strip_prefix(key).and_then(|v| v.trim().parse().ok()))
+                };
+                let tess = m.tessellate();
+                let err = umesh_opt::metrics::geometry_error(&original, &tess);
+                let iso = umesh_opt::metrics::isotropy(&tess);
+                for (key, got, tol) in [
+                    ("error_avg ", err.avg, 0.05),
+                    ("error_max ", err.max, 0.05),
+                    ("isotropy_avg ", iso, 0.01),
+                ] {
+                    match stat(key) {
+                        Some(want) if ((got - want) / want).abs() <= tol => {
+                            println!("ok    {file}: {}= {got:.6e} (tool: {want:.6e})", key.trim());
+                        }
+                        want => failures.push(format!(
+                            "{file}: {} = {got:e}, the tool's stats say {want:?} (tolerance {tol})",
+                            key.trim()
+                        )),
+                    }
                 }
             }
         }
