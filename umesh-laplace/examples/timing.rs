@@ -44,6 +44,14 @@ fn main() {
         x.copy_from_slice(&rhs);
         r.from_differential(&mut x, 3);
     });
+    let mut seq =
+        Reparam::new(&mesh, &ReparamParams { parallel_columns: false, ..ReparamParams::default() })
+            .unwrap();
+    let mut xs = rhs.clone();
+    timed("solve3 seq", reps, || {
+        xs.copy_from_slice(&rhs);
+        seq.from_differential(&mut xs, 3);
+    });
     let mut x1 = rhs[..n].to_vec();
     timed("solve1", reps, || {
         x1.copy_from_slice(&rhs[..n]);

@@ -51,10 +51,17 @@ pub struct ReparamParams {
     pub weights: Weights,
     /// Matrix form and its coefficient.
     pub form: Form,
-    /// Factorize with rayon (`Par::rayon(0)`) instead of sequentially.
-    /// Solves are always sequential.
+    /// Factorize with rayon (`Par::rayon(0)`) instead of sequentially
+    /// (measured slower on 2 cores: BENCHMARKS.md).
     pub parallel_factorization: bool,
+    /// Solve multi-column right-hand sides as two concurrent column groups
+    /// (each a sequential faer solve) on meshes of at least
+    /// 20,000 vertices.
+    pub parallel_columns: bool,
 }
+
+/// Below this order a solve is too short to gain from two threads.
+const PARALLEL_COLUMNS_MIN: usize = 20_000;
 
 impl Default for ReparamParams {
     fn default() -> Self {
@@ -62,6 +69,7 @@ impl Default for ReparamParams {
             weights: Weights::Cotangent,
             form: Form::Lambda(10.0),
             parallel_factorization: false,
+            parallel_columns: true,
         }
     }
 }
@@ -76,7 +84,8 @@ pub struct Reparam {
     symbolic: SymbolicCholesky<usize>,
     factor: Vec<f64>,
     factor_scratch: MemBuffer,
-    solve_scratch: MemBuffer,
+    /// One solve workspace per concurrent column group.
+    solve_scratch: [MemBuffer; 2],
     solve_columns: usize,
 }
 
@@ -121,8 +130,9 @@ impl Reparam {
         let factor_scratch =
             MemBuffer::new(symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()));
         let solve_columns = 3;
-        let solve_scratch =
-            MemBuffer::new(symbolic.solve_in_place_scratch::<f64>(solve_columns, Par::Seq));
+        let scratch =
+            || MemBuffer::new(symbolic.solve_in_place_scratch::<f64>(solve_columns, Par::Seq));
+        let solve_scratch = [scratch(), scratch()];
         let mut this = Self {
             weights: vec![0.0; pattern.edges.len()],
             values: vec![0.0; pattern.nnz()],
@@ -238,16 +248,24 @@ impl Reparam {
         }
         if k > self.solve_columns {
             self.solve_columns = k;
-            self.solve_scratch =
-                MemBuffer::new(self.symbolic.solve_in_place_scratch::<f64>(k, Par::Seq));
+            let req = self.symbolic.solve_in_place_scratch::<f64>(k, Par::Seq);
+            self.solve_scratch = [MemBuffer::new(req), MemBuffer::new(req)];
         }
         let rhs = MatMut::from_row_major_slice_mut(u, n, k);
-        LltRef::new(&self.symbolic, &self.factor).solve_in_place_with_conj(
-            Conj::No,
-            rhs,
-            Par::Seq,
-            MemStack::new(&mut self.solve_scratch),
-        );
+        let llt = LltRef::new(&self.symbolic, &self.factor);
+        let [s0, s1] = &mut self.solve_scratch;
+        if self.params.parallel_columns && k >= 2 && n >= PARALLEL_COLUMNS_MIN {
+            // Two column groups solved concurrently, each sequentially: the
+            // triangular solve is latency-bound, so two independent solves
+            // use both cores where faer's own parallel solve does not.
+            let (a, b) = rhs.split_at_col_mut(k.div_ceil(2));
+            rayon::join(
+                || llt.solve_in_place_with_conj(Conj::No, a, Par::Seq, MemStack::new(s0)),
+                || llt.solve_in_place_with_conj(Conj::No, b, Par::Seq, MemStack::new(s1)),
+            );
+        } else {
+            llt.solve_in_place_with_conj(Conj::No, rhs, Par::Seq, MemStack::new(s0));
+        }
     }
 
     /// The gradient with respect to `u` of a loss of `x = A⁻¹u`, given the
