@@ -395,86 +395,109 @@ pub fn encode_bary(
         minmax.push(v.iter().copied().max().unwrap_or(0));
         values.extend(v);
     }
-    let (min_level, max_level) =
-        (levels.iter().copied().min().unwrap_or(0), levels.iter().copied().max().unwrap_or(0));
-    // Property payloads.
-    let mut p_values = Vec::with_capacity(24 + 2 * values.len());
-    for x in [
-        ValueFormat::R11UnormPack16.vk(),
-        match layout {
+    let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+    RawBary {
+        format: ValueFormat::R11UnormPack16,
+        layout,
+        value_bytes: &bytes,
+        value_size: 2,
+        triangles: &triangles,
+        bias: 0.0,
+        scale: 1.0,
+        min_max: Some(&minmax),
+    }
+    .encode()
+}
+
+/// The pieces of a one-group `.bary`, for [`RawBary::encode`].
+pub(crate) struct RawBary<'a> {
+    pub format: ValueFormat,
+    pub layout: Layout,
+    /// Value data (`value_size` bytes per value; 1 for packed formats).
+    pub value_bytes: &'a [u8],
+    pub value_size: u32,
+    /// `(values_offset, level)` per triangle.
+    pub triangles: &'a [(u32, u16)],
+    pub bias: f32,
+    pub scale: f32,
+    /// Per triangle min and max, as `eR11_unorm_pack16`.
+    pub min_max: Option<&'a [u16]>,
+}
+
+impl RawBary<'_> {
+    pub(crate) fn encode(&self) -> Vec<u8> {
+        let levels = self.triangles.iter().map(|t| t.1);
+        let (min_level, max_level) = (levels.clone().min().unwrap_or(0), levels.max().unwrap_or(0));
+        let value_count = self.value_bytes.len() as u32 / self.value_size;
+        let layout: u32 = match self.layout {
             Layout::UMajor => 1,
             Layout::BirdCurve => 2,
-        },
-        1,
-        values.len() as u32,
-        2,
-        4,
-    ] {
-        p_values.extend(x.to_le_bytes());
-    }
-    for v in &values {
-        p_values.extend(v.to_le_bytes());
-    }
-    let mut p_groups = Vec::with_capacity(56);
-    for x in [
-        0u32,
-        levels.len() as u32,
-        0,
-        values.len() as u32,
-        u32::from(min_level),
-        u32::from(max_level),
-    ] {
-        p_groups.extend(x.to_le_bytes());
-    }
-    for x in [0f32, 0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0] {
-        p_groups.extend(x.to_le_bytes());
-    }
-    let mut p_tris = Vec::with_capacity(8 * triangles.len());
-    for (off, l) in &triangles {
-        p_tris.extend(off.to_le_bytes());
-        p_tris.extend(l.to_le_bytes());
-        p_tris.extend(0u16.to_le_bytes());
-    }
-    let mut p_minmax = Vec::with_capacity(16 + 2 * minmax.len());
-    for x in [ValueFormat::R11UnormPack16.vk(), minmax.len() as u32, 2, 4] {
-        p_minmax.extend(x.to_le_bytes());
-    }
-    for v in &minmax {
-        p_minmax.extend(v.to_le_bytes());
-    }
-    let props: [([u32; 4], &[u8]); 4] = [
-        (UUID_VALUES, &p_values),
-        (UUID_GROUPS, &p_groups),
-        (UUID_TRIANGLES, &p_tris),
-        (UUID_MINMAX, &p_minmax),
-    ];
-    let mut out = Vec::new();
-    out.extend(BARY_MAGIC);
-    out.extend(0u64.to_le_bytes()); // total size, patched below
-    out.extend(40u64.to_le_bytes());
-    out.extend((64 * props.len() as u64).to_le_bytes());
-    let mut offset = 40 + 64 * props.len() as u64;
-    for (uuid, data) in &props {
-        offset = offset.div_ceil(4) * 4;
-        for u in uuid {
-            out.extend(u.to_le_bytes());
+        };
+        let mut p_values = Vec::with_capacity(24 + self.value_bytes.len());
+        for x in [self.format.vk(), layout, 1, value_count, self.value_size, 4] {
+            p_values.extend(x.to_le_bytes());
         }
-        out.extend(offset.to_le_bytes());
-        out.extend((data.len() as u64).to_le_bytes());
-        out.extend([0u8; 8]); // supercompression none + padding
-        out.extend((data.len() as u64).to_le_bytes()); // uncompressedByteLength
-        out.extend([0u8; 16]); // supercompressionGlobalData
-        offset += data.len() as u64;
-    }
-    for (_, data) in &props {
-        while out.len() % 4 != 0 {
-            out.push(0);
+        p_values.extend(self.value_bytes);
+        let mut p_groups = Vec::with_capacity(56);
+        for x in [
+            0u32,
+            self.triangles.len() as u32,
+            0,
+            value_count,
+            u32::from(min_level),
+            u32::from(max_level),
+        ] {
+            p_groups.extend(x.to_le_bytes());
         }
-        out.extend(*data);
+        for x in [self.bias, 0.0, 0.0, 0.0, self.scale, 1.0, 1.0, 1.0] {
+            p_groups.extend(x.to_le_bytes());
+        }
+        let mut p_tris = Vec::with_capacity(8 * self.triangles.len());
+        for (off, l) in self.triangles {
+            p_tris.extend(off.to_le_bytes());
+            p_tris.extend(l.to_le_bytes());
+            p_tris.extend(0u16.to_le_bytes());
+        }
+        let mut props: Vec<([u32; 4], Vec<u8>)> =
+            vec![(UUID_VALUES, p_values), (UUID_GROUPS, p_groups), (UUID_TRIANGLES, p_tris)];
+        if let Some(mm) = self.min_max {
+            let mut p = Vec::with_capacity(16 + 2 * mm.len());
+            for x in [ValueFormat::R11UnormPack16.vk(), mm.len() as u32, 2, 4] {
+                p.extend(x.to_le_bytes());
+            }
+            for v in mm {
+                p.extend(v.to_le_bytes());
+            }
+            props.push((UUID_MINMAX, p));
+        }
+        let mut out = Vec::new();
+        out.extend(BARY_MAGIC);
+        out.extend(0u64.to_le_bytes()); // total size, patched below
+        out.extend(40u64.to_le_bytes());
+        out.extend((64 * props.len() as u64).to_le_bytes());
+        let mut offset = 40 + 64 * props.len() as u64;
+        for (uuid, data) in &props {
+            offset = offset.div_ceil(4) * 4;
+            for u in uuid {
+                out.extend(u.to_le_bytes());
+            }
+            out.extend(offset.to_le_bytes());
+            out.extend((data.len() as u64).to_le_bytes());
+            out.extend([0u8; 8]); // no supercompression, padding
+            out.extend((data.len() as u64).to_le_bytes()); // uncompressedByteLength
+            out.extend([0u8; 16]); // supercompressionGlobalData
+            offset += data.len() as u64;
+        }
+        for (_, data) in &props {
+            while !out.len().is_multiple_of(4) {
+                out.push(0);
+            }
+            out.extend(data);
+        }
+        let total = out.len() as u64;
+        out[16..24].copy_from_slice(&total.to_le_bytes());
+        out
     }
-    let total = out.len() as u64;
-    out[16..24].copy_from_slice(&total.to_le_bytes());
-    out
 }
 
 #[cfg(test)]
@@ -495,6 +518,55 @@ mod tests {
         assert_eq!(r.triangles[1], Triangle { values_offset: 6, level: 0, block_format: 0 });
         let v = r.triangle_values(0, 1).unwrap();
         assert!((v[2] - 9.0 / 2047.0).abs() < 1e-7);
+    }
+
+    /// Every value format other tools write, with a group bias and scale.
+    #[test]
+    fn every_value_format_decodes() {
+        // One level-1 triangle: six values 0, 1/5, …, 1 in u-major order.
+        let want: Vec<f32> = (0..6).map(|i| i as f32 / 5.0).collect();
+        let (bias, scale) = (-0.5f32, 2.0f32);
+        let r8: Vec<u8> = want.iter().map(|&v| (v * 255.0).round() as u8).collect();
+        let r16: Vec<u8> =
+            want.iter().flat_map(|&v| ((v * 65535.0).round() as u16).to_le_bytes()).collect();
+        let r32: Vec<u8> = want.iter().flat_map(|&v| v.to_le_bytes()).collect();
+        let codes: Vec<u32> = want.iter().map(|&v| (v * 2047.0).round() as u32).collect();
+        let mut packed = vec![0u8; 12]; // 66 bits, padded to 32-bit words
+        for (i, c) in codes.iter().enumerate() {
+            for k in 0..11 {
+                if c >> k & 1 == 1 {
+                    let bit = 11 * i + k;
+                    packed[bit / 8] |= 1 << (bit % 8);
+                }
+            }
+        }
+        let cases: [(ValueFormat, &[u8], u32, f32); 4] = [
+            (ValueFormat::R8Unorm, &r8, 1, 1.0 / 255.0),
+            (ValueFormat::R16Unorm, &r16, 2, 1.0 / 65535.0),
+            (ValueFormat::R32Sfloat, &r32, 4, 1e-7),
+            (ValueFormat::R11UnormPackedAlign32, &packed, 1, 1.0 / 2047.0),
+        ];
+        for (format, bytes, size, step) in cases {
+            let raw = RawBary {
+                format,
+                layout: Layout::UMajor,
+                value_bytes: bytes,
+                value_size: size,
+                triangles: &[(0, 1)],
+                bias,
+                scale,
+                min_max: None,
+            };
+            let r = read_bary(&raw.encode(), Path::new("f.bary")).unwrap();
+            let got = r.triangle_values(0, 0).unwrap();
+            for (g, w) in got.iter().zip(&want) {
+                assert!(
+                    (g - (w * scale + bias)).abs() <= scale * step,
+                    "{format:?}: {g} vs {}",
+                    w * scale + bias
+                );
+            }
+        }
     }
 
     #[test]

@@ -106,3 +106,27 @@ proptest! {
         }
     }
 }
+
+/// The two-group concurrent solve (used from 20,000 vertices) equals the
+/// single sequential solve.
+#[test]
+fn concurrent_column_solve_matches_sequential() {
+    let mesh = sample::icosphere(45);
+    assert!(mesh.vertex_count() >= 20_000);
+    let par = ReparamParams::default();
+    let seq = ReparamParams { parallel_columns: false, ..par.clone() };
+    let (mut a, mut b) = (Reparam::new(&mesh, &par).unwrap(), Reparam::new(&mesh, &seq).unwrap());
+    for k in [2usize, 3, 5] {
+        let rhs: Vec<f64> =
+            (0..k * mesh.vertex_count()).map(|i| (i as f64 * 0.013).sin()).collect();
+        let (mut x, mut y) = (rhs.clone(), rhs.clone());
+        a.from_differential(&mut x, k);
+        b.from_differential(&mut y, k);
+        let diff = x.iter().zip(&y).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max);
+        assert!(diff < 1e-12, "k = {k}: {diff}");
+        let mut ax = vec![0.0; rhs.len()];
+        a.to_differential(&x, k, &mut ax);
+        let res = ax.iter().zip(&rhs).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max);
+        assert!(res < 1e-9, "k = {k}: residual {res}");
+    }
+}
