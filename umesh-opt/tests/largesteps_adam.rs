@@ -4,50 +4,13 @@
 //! the `f64` (to 1e-9) and `f32` (to 1e-5) blocks of the reference files
 //! kept in `umesh-laplace/tests/reference/`.
 
-use glam::Vec3;
+#[path = "../../umesh-laplace/tests/common/mod.rs"]
+mod common;
+
+use common::{assert_close, load_obj, reference_dir};
 use serde_json::Value;
-use std::path::PathBuf;
-use umesh_core::TriMesh;
 use umesh_laplace::{Form, Reparam, ReparamParams, Weights};
 use umesh_opt::{Optimizer, UniformAdam};
-
-fn reference(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../umesh-laplace/tests/reference").join(name)
-}
-
-fn load_obj(name: &str) -> TriMesh {
-    let text = std::fs::read_to_string(reference(name)).unwrap();
-    let mut m = TriMesh::default();
-    for line in text.lines() {
-        let w: Vec<&str> = line.split_whitespace().collect();
-        match w.first() {
-            Some(&"v") => m.positions.push(Vec3::new(
-                w[1].parse().unwrap(),
-                w[2].parse().unwrap(),
-                w[3].parse().unwrap(),
-            )),
-            Some(&"f") => m.triangles.push([1, 2, 3].map(|k| w[k].parse::<u32>().unwrap() - 1)),
-            _ => {}
-        }
-    }
-    m
-}
-
-fn flat(v: &Value) -> Vec<f64> {
-    match v {
-        Value::Array(a) => a.iter().flat_map(flat).collect(),
-        Value::Number(n) => vec![n.as_f64().unwrap()],
-        _ => panic!("not numeric: {v}"),
-    }
-}
-
-fn assert_close(what: &str, got: &[f64], want: &Value, tol: f64) {
-    let want = flat(want);
-    assert_eq!(got.len(), want.len(), "{what}: length");
-    let scale = want.iter().fold(0f64, |m, v| m.max(v.abs())).max(f64::MIN_POSITIVE);
-    let worst = got.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-    assert!(worst <= tol * scale, "{what}: max error {worst:e} > {tol:e} × {scale:e}");
-}
 
 fn gradient(kind: &str, n: usize, k: usize, t: u32) -> Vec<f64> {
     let t = f64::from(t);
@@ -80,7 +43,8 @@ fn three_uniform_adam_steps_match_large_steps() {
     ];
     for (file, mesh, params) in cases {
         let json: Value =
-            serde_json::from_str(&std::fs::read_to_string(reference(file)).unwrap()).unwrap();
+            serde_json::from_str(&std::fs::read_to_string(reference_dir().join(file)).unwrap())
+                .unwrap();
         let mesh = load_obj(mesh);
         let n = mesh.vertex_count();
         let mut m = Reparam::new(&mesh, &params).unwrap();

@@ -10,6 +10,18 @@
 use anyhow::{Context, Result, bail};
 use std::path::{Path, PathBuf};
 
+/// Every library crate (what the binaries may use).
+const LIBRARIES: &[&str] = &[
+    "umesh-core",
+    "umesh-subdiv",
+    "umesh-laplace",
+    "umesh-raster",
+    "umesh-bake",
+    "umesh-lod",
+    "umesh-opt",
+    "umesh-io",
+];
+
 /// Internal crates each crate may depend on (DESIGN.md §2).
 pub const ALLOWED_EDGES: &[(&str, &[&str])] = &[
     ("umesh-core", &[]),
@@ -23,32 +35,8 @@ pub const ALLOWED_EDGES: &[(&str, &[&str])] = &[
         &["umesh-core", "umesh-subdiv", "umesh-laplace", "umesh-raster", "umesh-bake", "umesh-lod"],
     ),
     ("umesh-io", &["umesh-core", "umesh-subdiv"]),
-    (
-        "umesh-cli",
-        &[
-            "umesh-core",
-            "umesh-subdiv",
-            "umesh-laplace",
-            "umesh-raster",
-            "umesh-bake",
-            "umesh-lod",
-            "umesh-opt",
-            "umesh-io",
-        ],
-    ),
-    (
-        "xtask",
-        &[
-            "umesh-core",
-            "umesh-subdiv",
-            "umesh-laplace",
-            "umesh-raster",
-            "umesh-bake",
-            "umesh-lod",
-            "umesh-opt",
-            "umesh-io",
-        ],
-    ),
+    ("umesh-cli", LIBRARIES),
+    ("xtask", LIBRARIES),
 ];
 
 /// Runs every tidy check over the workspace at `root`; the error lists every
