@@ -112,6 +112,7 @@ pub fn run(args: &BuildArgs) -> Result<()> {
     };
     let input_faces = mesh.face_count();
     let clean = cleanup(&mut mesh, &CleanupParams::default());
+    crate::ensure_faces(&mesh, &clean, args.input.as_deref())?;
     timings.insert("load_clean".into(), json!(t.elapsed().as_secs_f64()));
     let unit = Normalization::fit(&mesh).context("the input has no extent")?;
     unit.apply(&mut mesh);

@@ -32,6 +32,25 @@ enum Command {
     Tessellate(tessellate::TessellateArgs),
 }
 
+/// Fails with what cleanup removed when no face survived it.
+pub(crate) fn ensure_faces(
+    mesh: &umesh_core::TriMesh,
+    report: &umesh_core::CleanupReport,
+    input: Option<&std::path::Path>,
+) -> anyhow::Result<()> {
+    if mesh.face_count() > 0 {
+        return Ok(());
+    }
+    let name = input.map_or("<sample>".to_string(), |p| p.display().to_string());
+    anyhow::bail!(
+        "{name}: no usable face is left after cleanup ({} with bad indices, {} with non-finite corners, {} degenerate, {} duplicate faces dropped)",
+        report.out_of_range_faces,
+        report.non_finite_faces,
+        report.degenerate_faces,
+        report.duplicate_faces
+    )
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {

@@ -58,7 +58,8 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         Some(p) => umesh_io::read_mesh(p)?.mesh,
         None => umesh_core::sample::default_mesh(),
     };
-    cleanup(&mut mesh, &CleanupParams::default());
+    let clean = cleanup(&mut mesh, &CleanupParams::default());
+    crate::ensure_faces(&mesh, &clean, args.mesh.as_deref())?;
     let unit = Normalization::fit(&mesh).context("the mesh has no extent to render")?;
     unit.apply(&mut mesh);
     let sh = environment(args.env.as_ref())?;
