@@ -333,3 +333,29 @@ fn four_million_subpixel_triangles_give_finite_bounded_gradients() {
     let norm: f64 = g.iter().map(|v| f64::from(v.length_squared())).sum::<f64>().sqrt();
     assert!(norm > 0.0 && norm < 1e4, "gradient norm {norm}");
 }
+
+/// 2 × 2 supersampling is the box-filtered render at twice the resolution,
+/// so its gradient for weights W equals the double-resolution gradient for
+/// W/4 repeated over each 2 × 2 block (whose own finite differences the
+/// other tests check).
+#[test]
+fn supersampled_gradient_is_the_box_filtered_double_resolution_gradient() {
+    let mesh = icosphere(4);
+    let cam = Camera::framing(Vec3::new(0.2, 0.1, 1.0), 1.1, DEFAULT_FOV);
+    let mut ss = Setup::new(&mesh, cam, 24);
+    ss.params.supersample = true;
+    let hi = Setup::new(&mesh, cam, 48);
+    let w = weights(24 * 24, 9);
+    let w_hi: Vec<Vec3> =
+        (0..48 * 48).map(|i| w[(i / 48 / 2) * 24 + (i % 48) / 2] * 0.25).collect();
+    let (mut saved, mut img) = (RenderSaved::default(), Image::default());
+    ss.renderer.forward(&mesh.positions, &cam, &ss.sh, &ss.params, &mut saved, &mut img);
+    assert_eq!((img.width, saved.frame.width), (24, 48));
+    let (ga, gb) = (ss.grad(&mesh.positions, &w), hi.grad(&mesh.positions, &w_hi));
+    let scale = gb.iter().map(|g| g.length()).fold(0.0f32, f32::max);
+    assert!(scale > 0.0);
+    for (a, b) in ga.iter().zip(&gb) {
+        assert!(a.distance(*b) <= 1e-4 * scale, "{a} vs {b}");
+    }
+    assert!(ss.phi(&mesh.positions, &w).is_finite());
+}
