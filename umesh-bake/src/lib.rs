@@ -10,7 +10,9 @@
 //! at `p = lerp(V)` with direction `n = lerp(N)` takes the nearest hit of
 //! the line `p + s·n` within `|s|·|n| ≤ bound_factor · ℓ` (ℓ the mean edge
 //! length of its base face); with no hit it takes the projection of the
-//! surface's closest point onto the line.
+//! surface's closest point onto the line, clamped to the same bound. `|d|`
+//! never exceeds `2 · bound_factor · ℓ`, even where interpolated directions
+//! nearly cancel.
 //!
 //! # Example
 //!
@@ -186,12 +188,23 @@ pub fn bake(
                 edge_len[origin.face as usize]
             };
             let dl = dir.length();
-            *slot = match surface.nearest_along(p, dir, bound_factor * len / dl.max(1e-12)) {
+            // The search bound in units of the (unnormalized) direction. Where
+            // interpolated directions nearly cancel (sharp creases of CAD
+            // surfaces) |n| is small and d would grow without bound, which
+            // would blow up the bounds of every neighbouring base vertex:
+            // |d| is limited to twice the bound there.
+            let bound = bound_factor * len / dl.max(0.5);
+            *slot = match surface.nearest_along(p, dir, bound) {
                 Some(s) => s,
                 None => {
                     fallbacks.fetch_add(1, Ordering::Relaxed);
                     match surface.closest_point(p) {
-                        Some((q, _)) if dl > 0.0 => (q - p).dot(dir) / (dl * dl),
+                        // Projected onto the line and kept within the same
+                        // bound: where interpolated directions nearly cancel
+                        // the projection would otherwise explode the shell.
+                        Some((q, _)) if dl > 1e-6 => {
+                            ((q - p).dot(dir) / (dl * dl)).clamp(-bound, bound)
+                        }
                         _ => 0.0,
                     }
                 }

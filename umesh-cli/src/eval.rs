@@ -6,7 +6,7 @@ use anyhow::Result;
 use clap::Args;
 use serde_json::json;
 use std::path::PathBuf;
-use umesh_core::{glam::Vec3, weld};
+use umesh_core::{CleanupParams, cleanup, glam::Vec3};
 use umesh_io::Overwrite;
 use umesh_opt::{EvalParams, evaluate};
 
@@ -56,8 +56,13 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         args.views > 0 && (8..=8192).contains(&args.res),
         "--views must be positive and --res in 8..=8192"
     );
+    // The original is cleaned like `umesh build` cleans its input (welded,
+    // degenerate and duplicate faces dropped, oriented outward), so that an
+    // inside-out file is not compared, normals flipped, with its outward
+    // micro-mesh; positions do not move.
     let mut original = umesh_io::read_mesh(&args.original)?.mesh;
-    weld(&mut original, None);
+    cleanup(&mut original, &CleanupParams::default());
+    crate::ensure_faces(&original, &Default::default(), Some(&args.original))?;
     let micro = umesh_io::read_micromesh(&args.micromesh)?;
     let (base_files, bary) = umesh_io::micromesh_files(&args.micromesh)?;
     let size = |p: &PathBuf| std::fs::metadata(p).map(|m| m.len()).unwrap_or(0);

@@ -1,7 +1,8 @@
 //! xtask library: the project checks that `cargo xtask` runs and that
-//! `cargo test` runs too (tidy), and the dataset check against
-//! `shared/data/MANIFEST.md`.
+//! `cargo test` runs too (tidy), the dataset check against
+//! `shared/data/MANIFEST.md`, and the dataset benchmarks.
 
+pub mod bench;
 pub mod dataset;
 pub mod tidy;
 

@@ -28,6 +28,15 @@ fn run() -> Result<()> {
             Ok(())
         }
         ["dataset"] => dataset(None),
+        ["bench", "staged"] => {
+            let root = xtask::workspace_root();
+            cargo(&["build", "--release", "--quiet", "-p", "umesh-cli"])?;
+            xtask::bench::staged(
+                &root.join("../shared/data"),
+                &root.join("target/release/umesh"),
+                &root.join("target/bench/staged"),
+            )
+        }
         ["sample", freq, out] => {
             let f: u32 = freq.parse().context("FREQ must be a positive integer")?;
             let mesh = umesh_core::sample::noisy_sphere(f, 1);
@@ -46,6 +55,7 @@ fn run() -> Result<()> {
             "usage: cargo xtask <command>\n\n  tidy                 dependency edges, //! headers, no ignored tests\n  \
              dataset [--data DIR] umesh info over shared/data/meshes against MANIFEST.md\n  \
              ci                   fmt, clippy, tests, dataset\n  \
+             bench staged         build + eval every dataset mesh; table in target/bench/staged/\n  \
              sample FREQ OUT      write the noisy sphere with 20·FREQ² faces (benchmark inputs)"
         ),
     }
