@@ -44,7 +44,7 @@ impl Setup {
         }
     }
 
-    fn phi(&self, positions: &[Vec3], w: &[Vec3]) -> f64 {
+    fn render(&self, positions: &[Vec3]) -> (RenderSaved, Image) {
         let (mut saved, mut img) = (RenderSaved::default(), Image::default());
         self.renderer.forward(
             positions,
@@ -54,35 +54,23 @@ impl Setup {
             &mut saved,
             &mut img,
         );
+        (saved, img)
+    }
+
+    fn phi(&self, positions: &[Vec3], w: &[Vec3]) -> f64 {
+        let (_, img) = self.render(positions);
         img.data.iter().zip(w).map(|(a, b)| f64::from(a.dot(*b))).sum()
     }
 
     fn grad(&self, positions: &[Vec3], w: &[Vec3]) -> Vec<Vec3> {
-        let (mut saved, mut img) = (RenderSaved::default(), Image::default());
-        self.renderer.forward(
-            positions,
-            &self.camera,
-            &self.sh,
-            &self.params,
-            &mut saved,
-            &mut img,
-        );
+        let (saved, _) = self.render(positions);
         let mut g = vec![Vec3::ZERO; positions.len()];
         self.renderer.backward(positions, &self.sh, &self.params, &saved, w, &mut g);
         g
     }
 
     fn triangle_ids(&self, positions: &[Vec3]) -> Vec<u32> {
-        let (mut saved, mut img) = (RenderSaved::default(), Image::default());
-        self.renderer.forward(
-            positions,
-            &self.camera,
-            &self.sh,
-            &self.params,
-            &mut saved,
-            &mut img,
-        );
-        saved.frame.triangle
+        self.render(positions).0.frame.triangle
     }
 
     /// (finite difference, analytic) of Φ along `delta`, with a step of
