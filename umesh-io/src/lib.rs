@@ -1,11 +1,14 @@
 //! umesh-io: every file umesh reads or writes, and the only crate that
 //! touches the file system.
 //!
-//! Meshes come in as OBJ (through tobj), PLY (ASCII and binary, faces and
+//! Meshes come in as OBJ (our reader, see `obj.rs`), PLY (ASCII and binary, faces and
 //! triangle strips) and glTF 2.0 (`.gltf`, `.glb`), each optionally
 //! gzip-compressed; they go out as OBJ, binary PLY and GLB. The format is
 //! taken from the content (gzip, PLY and GLB magic numbers, a JSON object)
-//! and otherwise from the file extension.
+//! and otherwise from the file extension. Micro-meshes are glTF with NVIDIA's
+//! micromap extensions plus a `.bary` ([`bary`], [`read_micromesh`],
+//! [`write_micromesh`]); environment maps (EXR, Radiance HDR) come in and
+//! sRGB PNGs go out.
 //!
 //! Key decisions: a malformed file is an [`Error`] naming the file, the line
 //! or byte offset and what is wrong, never a panic and never a silently
