@@ -172,21 +172,33 @@ type ViewResults = (Vec<(f64, f64)>, Vec<(Image, Image)>);
 
 fn psnr_views(orig: &TriMesh, tess: &TriMesh, cams: &[Camera], p: &EvalParams) -> ViewResults {
     let params = RenderParams { width: p.resolution, height: p.resolution, ..Default::default() };
-    let (ra, rb) = (Renderer::new(orig), Renderer::new(tess));
+    // One mesh at a time: the renderer of a 4M-triangle micro-mesh is large,
+    // and two alive at once doubled the peak memory.
+    let render_all = |mesh: &TriMesh| -> Vec<(Image, Vec<bool>)> {
+        let renderer = Renderer::new(mesh);
+        let mut saved = RenderSaved::default();
+        cams.iter()
+            .map(|cam| {
+                let mut img = Image::default();
+                renderer.forward(
+                    &mesh.positions,
+                    cam,
+                    &p.environment,
+                    &params,
+                    &mut saved,
+                    &mut img,
+                );
+                let covered = saved.frame.triangle.iter().map(|&t| t != EMPTY).collect();
+                (img, covered)
+            })
+            .collect()
+    };
+    let a = render_all(orig);
+    let b = render_all(tess);
     let mut out = Vec::with_capacity(cams.len());
     let mut images = Vec::new();
-    let (mut sa, mut sb) = (RenderSaved::default(), RenderSaved::default());
-    for cam in cams {
-        let (mut ia, mut ib) = (Image::default(), Image::default());
-        ra.forward(&orig.positions, cam, &p.environment, &params, &mut sa, &mut ia);
-        rb.forward(&tess.positions, cam, &p.environment, &params, &mut sb, &mut ib);
-        let mask: Vec<bool> = sa
-            .frame
-            .triangle
-            .iter()
-            .zip(&sb.frame.triangle)
-            .map(|(&x, &y)| x != EMPTY || y != EMPTY)
-            .collect();
+    for ((ia, ca), (ib, cb)) in a.into_iter().zip(b) {
+        let mask: Vec<bool> = ca.iter().zip(&cb).map(|(x, y)| *x || *y).collect();
         out.push((psnr(&ia, &ib, None), psnr(&ia, &ib, Some(&mask))));
         if p.keep_images {
             images.push((ia, ib));
