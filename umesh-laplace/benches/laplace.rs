@@ -1,11 +1,15 @@
 //! Laplacian benchmarks on icospheres with 100,002 and 655,362 vertices
-//! (cotangent, λ = 10): assembly, symbolic analysis, numeric
-//! refactorization with moved positions, 3-column and 1-column solves.
+//! (cotangent, λ = 10): assembly, faer's symbolic analysis, the whole
+//! `Reparam::new` (pattern, symbolic analysis, our schedule, first
+//! factorization), numeric refactorization with moved positions, 3-column
+//! and 1-column solves; and, as baselines in the same run, the one-thread
+//! schedule and faer's own numeric factorization and solve.
 //! `UMESH_BENCH_SMALL=1` runs only the 100k mesh.
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
-use faer::Side;
-use faer::sparse::linalg::cholesky::{SymmetricOrdering, factorize_symbolic_cholesky};
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::sparse::linalg::cholesky::{LltRef, SymmetricOrdering, factorize_symbolic_cholesky};
+use faer::{Conj, Par, Side};
 use umesh_core::sample::icosphere;
 use umesh_laplace::{Form, Pattern, Reparam, ReparamParams, Weights, edge_weights};
 
@@ -46,6 +50,9 @@ fn bench(c: &mut Criterion) {
                 .len_val()
             })
         });
+        group.bench_function(BenchmarkId::new("new", n), |b| {
+            b.iter(|| Reparam::new(&mesh, &params).unwrap().nnz())
+        });
         let mut r = Reparam::new(&mesh, &params).unwrap();
         // Positions change before every refactorization, as in the optimizer.
         let mut k = 0u32;
@@ -75,10 +82,52 @@ fn bench(c: &mut Criterion) {
                 r.from_differential(&mut x1, 1);
             })
         });
-        let par = ReparamParams { parallel_factorization: true, ..params.clone() };
-        let mut rp = Reparam::new(&mesh, &par).unwrap();
-        group.bench_function(BenchmarkId::new("refactor_rayon", n), |b| {
-            b.iter(|| rp.refactor(&moved).unwrap())
+        // Baselines in the same run: single-threaded schedule, and faer's
+        // own numeric factorization and solve on the same symbolic analysis.
+        let mut rs =
+            Reparam::new(&mesh, &ReparamParams { parallel: false, ..params.clone() }).unwrap();
+        group.bench_function(BenchmarkId::new("refactor_1thread", n), |b| {
+            b.iter(|| rs.refactor(&moved).unwrap())
+        });
+        group.bench_function(BenchmarkId::new("solve3_1thread", n), |b| {
+            b.iter(|| {
+                x.copy_from_slice(&rhs);
+                rs.from_differential(&mut x, 3);
+            })
+        });
+        let (symbolic, _) = r.factor();
+        let mut l = vec![0.0; symbolic.len_val()];
+        let mut scratch = MemBuffer::new(
+            symbolic
+                .factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default())
+                .or(symbolic.solve_in_place_scratch::<f64>(3, Par::Seq)),
+        );
+        group.bench_function(BenchmarkId::new("refactor_faer", n), |b| {
+            b.iter(|| {
+                let _ = symbolic
+                    .factorize_numeric_llt(
+                        &mut l,
+                        r.matrix(),
+                        Side::Lower,
+                        Default::default(),
+                        Par::Seq,
+                        MemStack::new(&mut scratch),
+                        Default::default(),
+                    )
+                    .unwrap();
+            })
+        });
+        let mut y = faer::Mat::<f64>::zeros(n, 3);
+        group.bench_function(BenchmarkId::new("solve3_faer", n), |b| {
+            b.iter(|| {
+                y.fill(1.0);
+                LltRef::new(symbolic, &l).solve_in_place_with_conj(
+                    Conj::No,
+                    y.as_mut(),
+                    Par::Seq,
+                    MemStack::new(&mut scratch),
+                );
+            })
         });
     }
     group.finish();

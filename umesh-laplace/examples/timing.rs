@@ -33,28 +33,27 @@ fn main() {
     let reps: usize = args.next().and_then(|a| a.parse().ok()).unwrap_or(10);
     let mesh = umesh_core::sample::icosphere(f);
     let n = mesh.vertex_count();
-    let mut r = None;
-    timed("new", 1, || r = Some(Reparam::new(&mesh, &ReparamParams::default()).unwrap()));
-    let mut r = r.unwrap();
-    println!("n = {n}, nnz(A) = {}, factor entries = {}", r.nnz().0, r.nnz().1);
-    timed("refactor", reps, || r.refactor(&mesh.positions).unwrap());
     let rhs: Vec<f64> = (0..3 * n).map(|i| (i as f64 * 0.01).sin()).collect();
-    let mut x = rhs.clone();
-    timed("solve3", reps, || {
-        x.copy_from_slice(&rhs);
-        r.from_differential(&mut x, 3);
-    });
-    let mut seq =
-        Reparam::new(&mesh, &ReparamParams { parallel_columns: false, ..ReparamParams::default() })
-            .unwrap();
-    let mut xs = rhs.clone();
-    timed("solve3 seq", reps, || {
-        xs.copy_from_slice(&rhs);
-        seq.from_differential(&mut xs, 3);
-    });
-    let mut x1 = rhs[..n].to_vec();
-    timed("solve1", reps, || {
-        x1.copy_from_slice(&rhs[..n]);
-        r.from_differential(&mut x1, 1);
-    });
+    // One reparameterization alive at a time, so that the peak memory is
+    // that of one.
+    for (what, parallel) in [("", true), (" 1t", false)] {
+        let mut r = None;
+        let params = ReparamParams { parallel, ..ReparamParams::default() };
+        timed(&format!("new{what}"), 1, || r = Some(Reparam::new(&mesh, &params).unwrap()));
+        let mut r = r.unwrap();
+        if parallel {
+            println!("n = {n}, nnz(A) = {}, factor entries = {}", r.nnz().0, r.nnz().1);
+        }
+        timed(&format!("refactor{what}"), reps, || r.refactor(&mesh.positions).unwrap());
+        let mut x = rhs.clone();
+        timed(&format!("solve3{what}"), reps, || {
+            x.copy_from_slice(&rhs);
+            r.from_differential(&mut x, 3);
+        });
+        let mut x1 = rhs[..n].to_vec();
+        timed(&format!("solve1{what}"), reps, || {
+            x1.copy_from_slice(&rhs[..n]);
+            r.from_differential(&mut x1, 1);
+        });
+    }
 }

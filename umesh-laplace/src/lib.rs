@@ -27,12 +27,14 @@
 //!
 //! # Key design decision
 //!
-//! The sparsity pattern, the symbolic Cholesky analysis (AMD ordering,
-//! elimination tree, supernodes) and every buffer are built once per
-//! topology in [`Reparam::new`]; [`Reparam::refactor`] refills the values in
-//! place from new positions and refactors numerically without allocating.
-//! Solves are sequential (`Par::Seq`): on these 2-core machines faer's
-//! parallel triangular solve is several times slower (BENCHMARKS.md).
+//! The sparsity pattern, the symbolic Cholesky analysis (faer's AMD
+//! ordering, elimination tree, supernodes) and every buffer are built once
+//! per topology in [`Reparam::new`]; [`Reparam::refactor`] refills the
+//! values in place from new positions and refactors numerically. The
+//! numeric factorization and the solves are our own (module `supernodal`):
+//! they run disjoint subtrees of the elimination tree concurrently, where
+//! faer's go supernode by supernode and its parallel variants are slower on
+//! these meshes (BENCHMARKS.md).
 //!
 //! # Example
 //!
@@ -52,6 +54,7 @@
 
 mod laplacian;
 mod reparam;
+mod supernodal;
 
 pub use laplacian::{Pattern, Weights, edge_weights, laplacian};
 pub use reparam::{Form, Reparam, ReparamParams};

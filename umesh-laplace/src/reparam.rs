@@ -11,14 +11,13 @@
 
 use crate::Error;
 use crate::laplacian::{Pattern, Weights, edge_weights};
-use faer::dyn_stack::{MemBuffer, MemStack};
-use faer::linalg::cholesky::llt::factor::LltRegularization;
+use crate::supernodal::Supernodal;
+use faer::Side;
+use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::linalg::cholesky::{
-    CholeskySymbolicParams, LltRef, SymbolicCholesky, SymmetricOrdering,
-    factorize_symbolic_cholesky,
+    CholeskySymbolicParams, SymbolicCholesky, SymmetricOrdering, factorize_symbolic_cholesky,
 };
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
-use faer::{Conj, MatMut, Par, Side};
 use glam::{DVec3, Vec3};
 use umesh_core::TriMesh;
 
@@ -51,26 +50,15 @@ pub struct ReparamParams {
     pub weights: Weights,
     /// Matrix form and its coefficient.
     pub form: Form,
-    /// Factorize with rayon (`Par::rayon(0)`) instead of sequentially
-    /// (measured slower on 2 cores: BENCHMARKS.md).
-    pub parallel_factorization: bool,
-    /// Solve multi-column right-hand sides as two concurrent column groups
-    /// (each a sequential faer solve) on meshes of at least
-    /// 20,000 vertices.
-    pub parallel_columns: bool,
+    /// Factorize and solve on rayon's threads, concurrently over disjoint
+    /// subtrees of the elimination tree (the module docs of `supernodal`);
+    /// `false` runs everything on the calling thread.
+    pub parallel: bool,
 }
-
-/// Below this order a solve is too short to gain from two threads.
-const PARALLEL_COLUMNS_MIN: usize = 20_000;
 
 impl Default for ReparamParams {
     fn default() -> Self {
-        Self {
-            weights: Weights::Cotangent,
-            form: Form::Lambda(10.0),
-            parallel_factorization: false,
-            parallel_columns: true,
-        }
+        Self { weights: Weights::Cotangent, form: Form::Lambda(10.0), parallel: true }
     }
 }
 
@@ -82,11 +70,8 @@ pub struct Reparam {
     weights: Vec<f64>,
     values: Vec<f64>,
     symbolic: SymbolicCholesky<usize>,
+    supernodal: Supernodal,
     factor: Vec<f64>,
-    factor_scratch: MemBuffer,
-    /// One solve workspace per concurrent column group.
-    solve_scratch: [MemBuffer; 2],
-    solve_columns: usize,
 }
 
 impl std::fmt::Debug for Reparam {
@@ -118,32 +103,29 @@ impl Reparam {
         let pattern = Pattern::new(mesh);
         // AMD: geometric nested dissection was tried and gave the same fill
         // (±2%) and no faster factorization or solve on icospheres of 100k
-        // and 655k vertices (ARCHITECTURE.md).
+        // and 655k vertices (ARCHITECTURE.md). Always supernodal: the
+        // numeric factorization and the solves are ours (`supernodal`).
         let symbolic = factorize_symbolic_cholesky(
             pattern_ref(&pattern),
             Side::Lower,
             SymmetricOrdering::Amd,
-            CholeskySymbolicParams::default(),
+            CholeskySymbolicParams {
+                supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
+                ..Default::default()
+            },
         )
         .map_err(|e| Error::Factorization(format!("{e:?}")))?;
-        let par = factor_par(params);
-        let factor_scratch =
-            MemBuffer::new(symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()));
-        let solve_columns = 3;
-        let scratch =
-            || MemBuffer::new(symbolic.solve_in_place_scratch::<f64>(solve_columns, Par::Seq));
-        let solve_scratch = [scratch(), scratch()];
+        let threads = if params.parallel { rayon::current_num_threads() } else { 1 };
+        let supernodal = Supernodal::new(&symbolic, &pattern.col_ptr, &pattern.row_idx, threads)?;
         let mut this = Self {
             weights: vec![0.0; pattern.edges.len()],
             values: vec![0.0; pattern.nnz()],
-            factor: vec![0.0; symbolic.len_val()],
+            factor: vec![0.0; supernodal.len_val()],
             pattern,
             params: params.clone(),
             coefficients,
             symbolic,
-            factor_scratch,
-            solve_scratch,
-            solve_columns,
+            supernodal,
         };
         this.refactor(&mesh.positions)?;
         Ok(this)
@@ -187,26 +169,16 @@ impl Reparam {
     }
 
     fn factorize(&mut self) -> Result<(), Error> {
-        let a = SparseColMatRef::new(pattern_ref(&self.pattern), &self.values);
-        let result = self.symbolic.factorize_numeric_llt(
-            &mut self.factor,
-            a,
-            Side::Lower,
-            LltRegularization::default(),
-            factor_par(&self.params),
-            MemStack::new(&mut self.factor_scratch),
-            Default::default(),
-        );
-        match result {
-            Ok(_) => Ok(()),
-            Err(faer::linalg::cholesky::llt::factor::LltError::NonPositivePivot { index }) => {
-                let column = match self.symbolic.perm() {
-                    Some(p) => p.arrays().0.get(index).map_or(index, |&i| i),
-                    None => index,
-                };
-                Err(Error::NotPositiveDefinite { column })
-            }
-        }
+        self.supernodal
+            .factorize(&self.values, &mut self.factor)
+            .map_err(|column| Error::NotPositiveDefinite { column })
+    }
+
+    /// faer's symbolic analysis (ordering, supernodes) the factor is laid
+    /// out by, and the factor's values.
+    #[must_use]
+    pub fn factor(&self) -> (&SymbolicCholesky<usize>, &[f64]) {
+        (&self.symbolic, &self.factor)
     }
 
     /// The matrix `A` (full symmetric storage).
@@ -240,37 +212,18 @@ impl Reparam {
     ///
     /// # Panics
     /// When the length is not `n · k`.
-    pub fn from_differential(&mut self, u: &mut [f64], k: usize) {
+    pub fn from_differential(&self, u: &mut [f64], k: usize) {
         let n = self.pattern.n;
         assert_eq!(u.len(), n * k, "expected {n} × {k} values");
         if k == 0 || n == 0 {
             return;
         }
-        if k > self.solve_columns {
-            self.solve_columns = k;
-            let req = self.symbolic.solve_in_place_scratch::<f64>(k, Par::Seq);
-            self.solve_scratch = [MemBuffer::new(req), MemBuffer::new(req)];
-        }
-        let rhs = MatMut::from_row_major_slice_mut(u, n, k);
-        let llt = LltRef::new(&self.symbolic, &self.factor);
-        let [s0, s1] = &mut self.solve_scratch;
-        if self.params.parallel_columns && k >= 2 && n >= PARALLEL_COLUMNS_MIN {
-            // Two column groups solved concurrently, each sequentially: the
-            // triangular solve is latency-bound, so two independent solves
-            // use both cores where faer's own parallel solve does not.
-            let (a, b) = rhs.split_at_col_mut(k.div_ceil(2));
-            rayon::join(
-                || llt.solve_in_place_with_conj(Conj::No, a, Par::Seq, MemStack::new(s0)),
-                || llt.solve_in_place_with_conj(Conj::No, b, Par::Seq, MemStack::new(s1)),
-            );
-        } else {
-            llt.solve_in_place_with_conj(Conj::No, rhs, Par::Seq, MemStack::new(s0));
-        }
+        self.supernodal.solve(&self.factor, u, k);
     }
 
     /// The gradient with respect to `u` of a loss of `x = A⁻¹u`, given the
     /// gradient with respect to `x`, in place: `g ← A⁻¹ g` (A is symmetric).
-    pub fn pull_back(&mut self, g: &mut [f64], k: usize) {
+    pub fn pull_back(&self, g: &mut [f64], k: usize) {
         self.from_differential(g, k);
     }
 
@@ -280,13 +233,9 @@ impl Reparam {
     }
 
     /// [`Reparam::from_differential`] for per-vertex vectors.
-    pub fn from_differential_vec3(&mut self, u: &mut [DVec3]) {
+    pub fn from_differential_vec3(&self, u: &mut [DVec3]) {
         self.from_differential(bytemuck::cast_slice_mut(u), 3);
     }
-}
-
-fn factor_par(params: &ReparamParams) -> Par {
-    if params.parallel_factorization { Par::rayon(0) } else { Par::Seq }
 }
 
 fn pattern_ref(p: &Pattern) -> SymbolicSparseColMatRef<'_, usize> {
@@ -304,7 +253,7 @@ mod tests {
             for weights in [Weights::Uniform, Weights::Cotangent] {
                 let params =
                     ReparamParams { weights, form: Form::Lambda(5.0), ..Default::default() };
-                let mut r = Reparam::new(&mesh, &params).unwrap_or_else(|e| panic!("{name}: {e}"));
+                let r = Reparam::new(&mesh, &params).unwrap_or_else(|e| panic!("{name}: {e}"));
                 let n = r.len();
                 let b: Vec<f64> = (0..2 * n).map(|i| (0.3 * i as f64).cos()).collect();
                 let mut x = b.clone();

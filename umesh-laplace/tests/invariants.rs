@@ -66,7 +66,7 @@ proptest! {
         let mut r = Reparam::new(&base, &params).unwrap();
         let moved = perturbed(&base, seed, 0.1);
         r.refactor(&moved.positions).unwrap();
-        let mut fresh = Reparam::new(&moved, &params).unwrap();
+        let fresh = Reparam::new(&moved, &params).unwrap();
         let n = base.vertex_count();
         let b: Vec<f64> = (0..3 * n).map(|i| ((i as f64) * 0.77 + seed as f64 * 1e-3).cos()).collect();
         let (mut x, mut y) = (b.clone(), b.clone());
@@ -107,16 +107,19 @@ proptest! {
     }
 }
 
-/// The two-group concurrent solve (used from 20,000 vertices) equals the
-/// single sequential solve.
+/// The parallel schedule (concurrent subtrees, private top buffers) gives
+/// the factor and solves of the single-threaded one, for every column count
+/// the solver specializes (1–4) and a grouped one (7).
 #[test]
-fn concurrent_column_solve_matches_sequential() {
+fn parallel_schedule_matches_sequential() {
     let mesh = sample::icosphere(45);
-    assert!(mesh.vertex_count() >= 20_000);
     let par = ReparamParams::default();
-    let seq = ReparamParams { parallel_columns: false, ..par.clone() };
-    let (mut a, mut b) = (Reparam::new(&mesh, &par).unwrap(), Reparam::new(&mesh, &seq).unwrap());
-    for k in [2usize, 3, 5] {
+    let seq = ReparamParams { parallel: false, ..par.clone() };
+    let (a, b) = (Reparam::new(&mesh, &par).unwrap(), Reparam::new(&mesh, &seq).unwrap());
+    let diff =
+        a.factor().1.iter().zip(b.factor().1).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max);
+    assert!(diff < 1e-12, "factor: {diff}");
+    for k in [1usize, 2, 3, 4, 7] {
         let rhs: Vec<f64> =
             (0..k * mesh.vertex_count()).map(|i| (i as f64 * 0.013).sin()).collect();
         let (mut x, mut y) = (rhs.clone(), rhs.clone());
@@ -128,5 +131,66 @@ fn concurrent_column_solve_matches_sequential() {
         a.to_differential(&x, k, &mut ax);
         let res = ax.iter().zip(&rhs).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max);
         assert!(res < 1e-9, "k = {k}: residual {res}");
+    }
+}
+
+/// Our supernodal factorization and solve agree with faer's own numeric
+/// factorization and solve on faer's symbolic analysis (lower triangle of
+/// every block; faer may leave the strict upper triangle of a diagonal
+/// block unspecified).
+#[test]
+fn factor_and_solve_match_faer() {
+    use faer::dyn_stack::{MemBuffer, MemStack};
+    use faer::sparse::linalg::cholesky::{LltRef, SymbolicCholeskyRaw};
+    for (name, mesh) in
+        [("icosphere", sample::icosphere(30)), ("noisy", sample::noisy_sphere(12, 7))]
+    {
+        let r = Reparam::new(&mesh, &ReparamParams::default()).unwrap();
+        let (symbolic, ours) = r.factor();
+        let mut theirs = vec![0.0; symbolic.len_val()];
+        let mut scratch = MemBuffer::new(
+            symbolic.factorize_numeric_llt_scratch::<f64>(faer::Par::Seq, Default::default()),
+        );
+        symbolic
+            .factorize_numeric_llt(
+                &mut theirs,
+                r.matrix(),
+                faer::Side::Lower,
+                Default::default(),
+                faer::Par::Seq,
+                MemStack::new(&mut scratch),
+                Default::default(),
+            )
+            .unwrap();
+        let SymbolicCholeskyRaw::Supernodal(sn) = symbolic.raw() else {
+            panic!("{name}: simplicial")
+        };
+        let (mut worst, mut largest, mut p) = (0.0f64, 0.0f64, 0);
+        for s in 0..sn.n_supernodes() {
+            let ns = sn.supernode_end()[s] - sn.supernode_begin()[s];
+            let m = ns + sn.supernode(s).pattern().len();
+            for j in 0..ns {
+                for i in j..m {
+                    worst = worst.max((ours[p + j * m + i] - theirs[p + j * m + i]).abs());
+                    largest = largest.max(theirs[p + j * m + i].abs());
+                }
+            }
+            p += m * ns;
+        }
+        assert!(worst <= 1e-12 * largest, "{name}: factor differs by {worst} (largest {largest})");
+        let n = r.len();
+        let rhs: Vec<f64> = (0..3 * n).map(|i| (i as f64 * 0.37).cos()).collect();
+        let mut x = rhs.clone();
+        r.from_differential(&mut x, 3);
+        let mut y = faer::Mat::from_fn(n, 3, |i, c| rhs[i * 3 + c]);
+        let mut scratch = MemBuffer::new(symbolic.solve_in_place_scratch::<f64>(3, faer::Par::Seq));
+        LltRef::new(symbolic, &theirs).solve_in_place_with_conj(
+            faer::Conj::No,
+            y.as_mut(),
+            faer::Par::Seq,
+            MemStack::new(&mut scratch),
+        );
+        let diff = (0..n * 3).map(|i| (x[i] - y[(i / 3, i % 3)]).abs()).fold(0.0, f64::max);
+        assert!(diff < 1e-10, "{name}: solve differs by {diff}");
     }
 }

@@ -55,7 +55,7 @@ fn matrices_products_and_solves_match_large_steps() {
     for case in cases() {
         let (mesh, json) = load(&case);
         let n = mesh.vertex_count();
-        let mut r = Reparam::new(&mesh, &case.params).unwrap();
+        let r = Reparam::new(&mesh, &case.params).unwrap();
         for (block, tol) in [("f64", 1e-9), ("f32", 1e-5)] {
             let b = &json[block];
             let what = |k: &str| format!("{} {block} {k}", case.file);

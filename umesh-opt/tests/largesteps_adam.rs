@@ -47,7 +47,7 @@ fn three_uniform_adam_steps_match_large_steps() {
                 .unwrap();
         let mesh = load_obj(mesh);
         let n = mesh.vertex_count();
-        let mut m = Reparam::new(&mesh, &params).unwrap();
+        let m = Reparam::new(&mesh, &params).unwrap();
         let v: Vec<f64> = mesh.positions.iter().flat_map(|p| p.to_array().map(f64::from)).collect();
         let lr = json["meta"]["lr"].as_f64().unwrap();
         for (block, tol) in [("f64", 1e-9), ("f32", 1e-5)] {
