@@ -267,6 +267,27 @@ mod tests {
         }
     }
 
+    /// No vertices, and many isolated vertices (identity rows: a forest of
+    /// one-column trees) beside a connected sphere.
+    #[test]
+    fn empty_meshes_and_isolated_vertices_solve() {
+        let r = Reparam::new(&TriMesh::default(), &ReparamParams::default()).unwrap();
+        assert!(r.is_empty());
+        r.from_differential(&mut [], 3);
+        let mut mesh = umesh_core::sample::icosphere(12);
+        let n0 = mesh.positions.len();
+        mesh.positions.extend((0..2000).map(|i| Vec3::splat(i as f32)));
+        let r = Reparam::new(&mesh, &ReparamParams::default()).unwrap();
+        let b: Vec<f64> = (0..3 * r.len()).map(|i| (0.1 * i as f64).sin()).collect();
+        let mut x = b.clone();
+        r.from_differential(&mut x, 3);
+        assert_eq!(x[3 * n0..], b[3 * n0..], "identity rows");
+        let mut ax = vec![0.0; x.len()];
+        r.to_differential(&x, 3, &mut ax);
+        let res = ax.iter().zip(&b).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        assert!(res < 1e-10, "residual {res}");
+    }
+
     #[test]
     fn bad_parameters_and_meshes_are_errors() {
         let m = zoo::cube();

@@ -120,6 +120,8 @@ pub(crate) struct Supernodal {
     /// Largest update product buffer (at most `DENSE_BLOCK` columns).
     max_product: usize,
     pool: Mutex<Vec<FactorWs>>,
+    /// The permuted right-hand side and the tasks' private top rows.
+    solve_buffers: Mutex<(Vec<f64>, Vec<f64>)>,
 }
 
 /// A slice shared between tasks that write disjoint parts of it.
@@ -174,18 +176,23 @@ impl Supernodal {
         row_idx: &[usize],
         threads: usize,
     ) -> Result<Self, Error> {
-        let SymbolicCholeskyRaw::Supernodal(sn) = symbolic.raw() else {
-            return Err(Error::Factorization("expected a supernodal analysis".into()));
+        let sn = match symbolic.raw() {
+            SymbolicCholeskyRaw::Supernodal(sn) => Some(sn),
+            // faer analyses an empty matrix as simplicial, whatever asked.
+            SymbolicCholeskyRaw::Simplicial(_) if symbolic.nrows() == 0 => None,
+            SymbolicCholeskyRaw::Simplicial(_) => {
+                return Err(Error::Factorization("expected a supernodal analysis".into()));
+            }
         };
-        let n = sn.nrows();
-        let nsn = sn.n_supernodes();
+        let n = symbolic.nrows();
+        let nsn = sn.map_or(0, |sn| sn.n_supernodes());
         to_u32(n, "matrix order")?;
         to_u32(row_idx.len(), "stored entries")?;
         let (perm, perm_inv): (Vec<usize>, Vec<usize>) = match symbolic.perm() {
             Some(p) => (p.arrays().0.to_vec(), p.arrays().1.to_vec()),
             None => ((0..n).collect(), (0..n).collect()),
         };
-        let mut begin = sn.supernode_begin().to_vec();
+        let mut begin = sn.map_or(Vec::new(), |sn| sn.supernode_begin().to_vec());
         begin.push(n);
         let mut pat_ptr = Vec::with_capacity(nsn + 1);
         let mut rows = Vec::new();
@@ -195,13 +202,13 @@ impl Supernodal {
         let mut sn_of_col = vec![0u32; n];
         for s in 0..nsn {
             sn_of_col[begin[s]..begin[s + 1]].fill(s as u32);
-            let pattern = sn.supernode(s).pattern();
+            let pattern = sn.map_or(&[][..], |sn| sn.supernode(s).pattern());
             rows.extend(pattern.iter().map(|&r| r as u32));
             pat_ptr.push(rows.len());
             let ns = begin[s + 1] - begin[s];
             val_ptr.push(val_ptr[s] + ns * (ns + pattern.len()));
         }
-        debug_assert_eq!(val_ptr[nsn], sn.len_val());
+        debug_assert_eq!(val_ptr[nsn], sn.map_or(0, |sn| sn.len_val()));
 
         // Updates: runs of each descendant's pattern that fall into one
         // supernode, grouped by that supernode (counting sort, stable in d).
@@ -410,6 +417,7 @@ impl Supernodal {
             max_cols,
             max_product,
             pool: Mutex::new(Vec::new()),
+            solve_buffers: Mutex::new((Vec::new(), Vec::new())),
         })
     }
 
@@ -503,16 +511,26 @@ impl Supernodal {
     }
 
     fn solve_k<const K: usize>(&self, l: &[f64], x: &mut [f64]) {
+        // The permuted copy and the private buffers are kept between solves
+        // (a fresh 2 MB vector costs its page faults every time); a solve
+        // that finds them in use by another thread allocates its own.
+        let mut cached = self.solve_buffers.try_lock();
+        let mut own = (Vec::new(), Vec::new());
+        let (xp, private) = match cached.as_deref_mut() {
+            Ok(buffers) => buffers,
+            Err(_) => &mut own,
+        };
         let n = self.n;
-        let mut xp = vec![0.0; n * K];
+        xp.resize(n * K, 0.0);
         for (new, dst) in xp.chunks_exact_mut(K).enumerate() {
             let old = self.perm[new] as usize;
             dst.copy_from_slice(&x[old * K..old * K + K]);
         }
         let slots = self.top_cols.len() * K;
         let stride = slots.max(1);
-        let mut private = vec![0.0; stride * self.tasks.len()];
-        let xs = Shared::new(&mut xp);
+        private.clear();
+        private.resize(stride * self.tasks.len(), 0.0);
+        let xs = Shared::new(xp);
         let tasks = self.tasks.len();
         let solve_run = |sns: &[u32], private: &mut [f64], forward: bool| {
             pulp::Arch::new().dispatch(SolveRun::<K> {
@@ -534,7 +552,7 @@ impl Supernodal {
                 .for_each(|(t, p)| solve_run(t, p, true));
         } else {
             for t in &self.tasks {
-                solve_run(t, &mut private, true);
+                solve_run(t, private, true);
             }
         }
         if slots > 0 {
@@ -546,7 +564,7 @@ impl Supernodal {
                 }
             }
         }
-        let xs = Shared::new(&mut xp);
+        let xs = Shared::new(xp);
         let solve_run = |sns: &[u32], forward: bool, par: Par| {
             pulp::Arch::new().dispatch(SolveRun::<K> {
                 this: self,
