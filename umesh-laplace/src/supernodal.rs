@@ -55,6 +55,8 @@ const DENSE_PANEL: usize = 32;
 /// Update products with more multiply-adds than this go through faer's
 /// matrix product into a buffer; smaller ones through the 4-column loop.
 const DENSE_UPDATE: usize = 1 << 15;
+/// Rows per parallel chunk of the solve's permutations.
+const PERMUTE_CHUNK: usize = 16_384;
 /// Columns per product buffer of a large update.
 const DENSE_BLOCK: usize = 128;
 /// Tasks per thread: enough slack for work stealing to even out the
@@ -88,8 +90,12 @@ struct FactorWs {
 /// matrix pattern.
 pub(crate) struct Supernodal {
     n: usize,
-    /// `perm[new] = old`.
+    /// Scheduled for more than one thread (else everything runs on the
+    /// calling thread).
+    parallel: bool,
+    /// `perm[new] = old`, `perm_inv[old] = new`.
     perm: Vec<u32>,
+    perm_inv: Vec<u32>,
     /// First column of each supernode, and `n` (length supernodes + 1).
     begin: Vec<usize>,
     /// Row pattern (below the diagonal block) of supernode `s`:
@@ -400,7 +406,9 @@ impl Supernodal {
         let max_cols = (0..nsn).map(ncols).max().unwrap_or(0);
         Ok(Self {
             n,
+            parallel: threads > 1,
             perm: perm.iter().map(|&p| p as u32).collect(),
+            perm_inv: perm_inv.iter().map(|&p| p as u32).collect(),
             begin,
             pat_ptr,
             rows,
@@ -419,6 +427,11 @@ impl Supernodal {
             pool: Mutex::new(Vec::new()),
             solve_buffers: Mutex::new((Vec::new(), Vec::new())),
         })
+    }
+
+    /// Dense kernels of the top: parallel unless scheduled for one thread.
+    fn top_par(&self) -> Par {
+        if self.parallel { Par::rayon(0) } else { Par::Seq }
     }
 
     /// Length of the factor's value array.
@@ -474,13 +487,12 @@ impl Supernodal {
             self.give_ws(ws);
             result
         };
-        let top_par = if self.tasks.len() > 1 { Par::rayon(0) } else { Par::Seq };
-        self.tasks
-            .par_iter()
-            .with_max_len(1)
-            .try_for_each(|t| run(t, Par::Seq))
-            .and_then(|()| run(&self.top, top_par))
-            .map_err(|c| self.perm[c] as usize)
+        let tasks = if self.parallel {
+            self.tasks.par_iter().with_max_len(1).try_for_each(|t| run(t, Par::Seq))
+        } else {
+            self.tasks.iter().try_for_each(|t| run(t, Par::Seq))
+        };
+        tasks.and_then(|()| run(&self.top, self.top_par())).map_err(|c| self.perm[c] as usize)
     }
 
     /// `x ← (PᵀLLᵀP)⁻¹ x` for row-major `n × k` data, with the factor `l`.
@@ -522,16 +534,22 @@ impl Supernodal {
         };
         let n = self.n;
         xp.resize(n * K, 0.0);
-        for (new, dst) in xp.chunks_exact_mut(K).enumerate() {
-            let old = self.perm[new] as usize;
-            dst.copy_from_slice(&x[old * K..old * K + K]);
+        let gather = |(c, chunk): (usize, &mut [f64])| {
+            for (i, dst) in chunk.chunks_exact_mut(K).enumerate() {
+                let old = self.perm[c * PERMUTE_CHUNK + i] as usize;
+                dst.copy_from_slice(&x[old * K..old * K + K]);
+            }
+        };
+        if self.parallel {
+            xp.par_chunks_mut(PERMUTE_CHUNK * K).enumerate().for_each(gather);
+        } else {
+            xp.chunks_mut(PERMUTE_CHUNK * K).enumerate().for_each(gather);
         }
         let slots = self.top_cols.len() * K;
         let stride = slots.max(1);
         private.clear();
         private.resize(stride * self.tasks.len(), 0.0);
         let xs = Shared::new(xp);
-        let tasks = self.tasks.len();
         let solve_run = |sns: &[u32], private: &mut [f64], forward: bool| {
             pulp::Arch::new().dispatch(SolveRun::<K> {
                 this: self,
@@ -544,7 +562,7 @@ impl Supernodal {
             });
         };
         // Forward: tasks (own rows direct, top rows private), then the top.
-        if tasks > 1 {
+        if self.parallel {
             self.tasks
                 .par_iter()
                 .zip(private.par_chunks_mut(stride))
@@ -576,20 +594,28 @@ impl Supernodal {
                 par,
             });
         };
-        let top_par = if tasks > 1 { Par::rayon(0) } else { Par::Seq };
+        let top_par = self.top_par();
         solve_run(&self.top, true, top_par);
         // Backward: the top, then the tasks.
         solve_run(&self.top, false, top_par);
-        if tasks > 1 {
+        if self.parallel {
             self.tasks.par_iter().with_max_len(1).for_each(|t| solve_run(t, false, Par::Seq));
         } else {
             for t in &self.tasks {
                 solve_run(t, false, Par::Seq);
             }
         }
-        for (new, src) in xp.chunks_exact(K).enumerate() {
-            let old = self.perm[new] as usize;
-            x[old * K..old * K + K].copy_from_slice(src);
+        let xp = &*xp;
+        let scatter = |(c, chunk): (usize, &mut [f64])| {
+            for (i, dst) in chunk.chunks_exact_mut(K).enumerate() {
+                let new = self.perm_inv[c * PERMUTE_CHUNK + i] as usize;
+                dst.copy_from_slice(&xp[new * K..new * K + K]);
+            }
+        };
+        if self.parallel {
+            x.par_chunks_mut(PERMUTE_CHUNK * K).enumerate().for_each(scatter);
+        } else {
+            x.chunks_mut(PERMUTE_CHUNK * K).enumerate().for_each(scatter);
         }
     }
 
@@ -967,14 +993,18 @@ fn forward<const K: usize>(
     // SAFETY: rows c0 .. c0 + ns belong to s, which only this task touches.
     let xs = unsafe { x.slice_mut(c0 * K, ns * K) };
     let n = sym.n;
-    let mut sub = |d: u32, k: usize, v: f64| {
+    // `x_d -= v` for the destination `d` of one pattern row.
+    let mut sub = |d: u32, v: [f64; K]| {
         let d = d as usize;
-        if d < n {
+        let row = if d < n {
             // SAFETY: row d is an ancestor of s in the same task (or s is
             // in the top, which runs alone): only this task touches it.
-            unsafe { x.slice_mut(d * K + k, 1)[0] -= v };
+            unsafe { x.slice_mut(d * K, K) }
         } else {
-            private[(d - n) * K + k] -= v;
+            &mut private[(d - n) * K..(d - n + 1) * K]
+        };
+        for k in 0..K {
+            row[k] -= v[k];
         }
     };
     let block = MatRef::from_column_major_slice(ls, m, ns);
@@ -1014,10 +1044,9 @@ fn forward<const K: usize>(
         return;
     }
     if ns == 1 {
+        let v: [f64; K] = std::array::from_fn(|k| xs[k]);
         for (&c, &d) in ls[1..m].iter().zip(dest) {
-            for k in 0..K {
-                sub(d, k, c * xs[k]);
-            }
+            sub(d, std::array::from_fn(|k| c * v[k]));
         }
     } else if nr * ns >= DENSE_SOLVE_PRODUCT {
         let t = &mut tmp[..nr * K];
@@ -1030,9 +1059,7 @@ fn forward<const K: usize>(
             par,
         );
         for (t, &d) in t.chunks_exact(K).zip(dest) {
-            for k in 0..K {
-                sub(d, k, t[k]);
-            }
+            sub(d, std::array::from_fn(|k| t[k]));
         }
     } else {
         // One plane of `nr` per column: the axpys vectorize along rows.
@@ -1048,9 +1075,7 @@ fn forward<const K: usize>(
             }
         }
         for (r, &d) in dest.iter().enumerate() {
-            for k in 0..K {
-                sub(d, k, planes[k * nr + r]);
-            }
+            sub(d, std::array::from_fn(|k| planes[k * nr + r]));
         }
     }
 }
