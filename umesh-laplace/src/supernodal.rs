@@ -33,6 +33,7 @@
 
 use std::collections::BinaryHeap;
 use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::{
@@ -113,6 +114,10 @@ pub(crate) struct Supernodal {
     asm: Vec<[u32; 2]>,
     /// Supernodes of each task, ascending (descendants first).
     tasks: Vec<Vec<u32>>,
+    /// Tasks by decreasing estimated factorization work, and by decreasing
+    /// factor entries (the solve's work).
+    factor_order: Vec<u32>,
+    solve_order: Vec<u32>,
     /// Supernodes above every task, ascending.
     top: Vec<u32>,
     /// Columns of the top supernodes, in slot order.
@@ -377,6 +382,15 @@ impl Supernodal {
             t.sort_unstable();
         }
         tasks.retain(|t| !t.is_empty());
+        let by = |work: &dyn Fn(usize) -> f64| {
+            let mut order: Vec<u32> = (0..tasks.len() as u32).collect();
+            let w: Vec<f64> =
+                tasks.iter().map(|t| t.iter().map(|&s| work(s as usize)).sum()).collect();
+            order.sort_by(|&a, &b| w[b as usize].total_cmp(&w[a as usize]));
+            order
+        };
+        let factor_order = by(&|s| own[s]);
+        let solve_order = by(&|s| (val_ptr[s + 1] - val_ptr[s]) as f64);
         let mut top_slot = vec![NONE; n];
         let mut top_cols = Vec::new();
         for &s in &top {
@@ -418,6 +432,8 @@ impl Supernodal {
             asm_ptr,
             asm,
             tasks,
+            factor_order,
+            solve_order,
             top,
             top_cols,
             fwd_dest,
@@ -426,6 +442,32 @@ impl Supernodal {
             max_product,
             pool: Mutex::new(Vec::new()),
             solve_buffers: Mutex::new((Vec::new(), Vec::new())),
+        })
+    }
+
+    /// Runs `f` on every task: in `order` on the calling thread, or, when
+    /// parallel, on rayon's threads, each free thread taking the next task
+    /// of `order` (heaviest first: greedy list scheduling). Stops at, and
+    /// returns, an error.
+    fn run_tasks(
+        &self,
+        order: &[u32],
+        f: impl Fn(usize) -> Result<(), usize> + Sync,
+    ) -> Result<(), usize> {
+        if !self.parallel || order.len() <= 1 {
+            return order.iter().try_for_each(|&t| f(t as usize));
+        }
+        let next = AtomicUsize::new(0);
+        let workers = rayon::current_num_threads().min(order.len());
+        (0..workers).into_par_iter().with_max_len(1).try_for_each(|_| {
+            loop {
+                let i = next.fetch_add(1, Ordering::Relaxed);
+                let Some(&t) = order.get(i) else { return Ok(()) };
+                if let Err(e) = f(t as usize) {
+                    next.store(order.len(), Ordering::Relaxed);
+                    return Err(e);
+                }
+            }
         })
     }
 
@@ -487,12 +529,9 @@ impl Supernodal {
             self.give_ws(ws);
             result
         };
-        let tasks = if self.parallel {
-            self.tasks.par_iter().with_max_len(1).try_for_each(|t| run(t, Par::Seq))
-        } else {
-            self.tasks.iter().try_for_each(|t| run(t, Par::Seq))
-        };
-        tasks.and_then(|()| run(&self.top, self.top_par())).map_err(|c| self.perm[c] as usize)
+        self.run_tasks(&self.factor_order, |t| run(&self.tasks[t], Par::Seq))
+            .and_then(|()| run(&self.top, self.top_par()))
+            .map_err(|c| self.perm[c] as usize)
     }
 
     /// `x ← (PᵀLLᵀP)⁻¹ x` for row-major `n × k` data, with the factor `l`.
@@ -562,17 +601,13 @@ impl Supernodal {
             });
         };
         // Forward: tasks (own rows direct, top rows private), then the top.
-        if self.parallel {
-            self.tasks
-                .par_iter()
-                .zip(private.par_chunks_mut(stride))
-                .with_max_len(1)
-                .for_each(|(t, p)| solve_run(t, p, true));
-        } else {
-            for t in &self.tasks {
-                solve_run(t, private, true);
-            }
-        }
+        let buffers: Vec<Mutex<&mut [f64]>> = private.chunks_mut(stride).map(Mutex::new).collect();
+        let _ = self.run_tasks(&self.solve_order, |t| {
+            let mut p = buffers[t].lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+            solve_run(&self.tasks[t], &mut p, true);
+            Ok(())
+        });
+        drop(buffers);
         if slots > 0 {
             for p in private.chunks_exact(stride) {
                 for (slot, &c) in self.top_cols.iter().enumerate() {
@@ -598,13 +633,10 @@ impl Supernodal {
         solve_run(&self.top, true, top_par);
         // Backward: the top, then the tasks.
         solve_run(&self.top, false, top_par);
-        if self.parallel {
-            self.tasks.par_iter().with_max_len(1).for_each(|t| solve_run(t, false, Par::Seq));
-        } else {
-            for t in &self.tasks {
-                solve_run(t, false, Par::Seq);
-            }
-        }
+        let _ = self.run_tasks(&self.solve_order, |t| {
+            solve_run(&self.tasks[t], false, Par::Seq);
+            Ok(())
+        });
         let xp = &*xp;
         let scatter = |(c, chunk): (usize, &mut [f64])| {
             for (i, dst) in chunk.chunks_exact_mut(K).enumerate() {
