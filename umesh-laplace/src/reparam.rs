@@ -267,6 +267,13 @@ mod tests {
         }
     }
 
+    /// The optimizer may hold one per parameter tensor across threads.
+    #[test]
+    fn reparam_is_send_and_sync() {
+        fn send_sync<T: Send + Sync>() {}
+        send_sync::<Reparam>();
+    }
+
     /// No vertices, and many isolated vertices (identity rows: a forest of
     /// one-column trees) beside a connected sphere.
     #[test]
