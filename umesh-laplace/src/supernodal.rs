@@ -573,17 +573,7 @@ impl Supernodal {
         };
         let n = self.n;
         xp.resize(n * K, 0.0);
-        let gather = |(c, chunk): (usize, &mut [f64])| {
-            for (i, dst) in chunk.chunks_exact_mut(K).enumerate() {
-                let old = self.perm[c * PERMUTE_CHUNK + i] as usize;
-                dst.copy_from_slice(&x[old * K..old * K + K]);
-            }
-        };
-        if self.parallel {
-            xp.par_chunks_mut(PERMUTE_CHUNK * K).enumerate().for_each(gather);
-        } else {
-            xp.chunks_mut(PERMUTE_CHUNK * K).enumerate().for_each(gather);
-        }
+        self.permute::<K>(xp, x, &self.perm);
         let slots = self.top_cols.len() * K;
         let stride = slots.max(1);
         private.clear();
@@ -637,21 +627,33 @@ impl Supernodal {
             solve_run(&self.tasks[t], false, Par::Seq);
             Ok(())
         });
-        let xp = &*xp;
-        let scatter = |(c, chunk): (usize, &mut [f64])| {
-            for (i, dst) in chunk.chunks_exact_mut(K).enumerate() {
-                let new = self.perm_inv[c * PERMUTE_CHUNK + i] as usize;
-                dst.copy_from_slice(&xp[new * K..new * K + K]);
+        self.permute::<K>(x, xp, &self.perm_inv);
+    }
+
+    /// `dst[i] = src[map[i]]` for rows of `K` values, on rayon's threads
+    /// when the schedule is parallel.
+    fn permute<const K: usize>(&self, dst: &mut [f64], src: &[f64], map: &[u32]) {
+        let rows = |(c, chunk): (usize, &mut [f64])| {
+            for (i, d) in chunk.chunks_exact_mut(K).enumerate() {
+                let r = map[c * PERMUTE_CHUNK + i] as usize;
+                d.copy_from_slice(&src[r * K..r * K + K]);
             }
         };
         if self.parallel {
-            x.par_chunks_mut(PERMUTE_CHUNK * K).enumerate().for_each(scatter);
+            dst.par_chunks_mut(PERMUTE_CHUNK * K).enumerate().for_each(rows);
         } else {
-            x.chunks_mut(PERMUTE_CHUNK * K).enumerate().for_each(scatter);
+            dst.chunks_mut(PERMUTE_CHUNK * K).enumerate().for_each(rows);
         }
     }
 
-    /// Columns, pattern and block of supernode `s`.
+    /// Columns, pattern and values of supernode `s` in the factor `l`.
+    #[inline(always)]
+    fn block<'l>(&self, s: usize, l: &'l [f64]) -> (usize, usize, &[u32], &'l [f64]) {
+        let (c0, ns, pat, start) = self.supernode(s);
+        (c0, ns, pat, &l[start..start + (ns + pat.len()) * ns])
+    }
+
+    /// Columns, pattern and block start of supernode `s`.
     #[inline(always)]
     fn supernode(&self, s: usize) -> (usize, usize, &[u32], usize) {
         let (c0, c1) = (self.begin[s], self.begin[s + 1]);
@@ -1006,6 +1008,26 @@ const DENSE_SOLVE_PRODUCT: usize = 64 * 64;
 /// compiler does not reassociate floating-point sums by itself).
 const LANES: usize = 8;
 
+/// Applies `f` to the row-major `ns × K` block `xs` as a column-major
+/// matrix (faer's triangular solves are fastest on column-major right-hand
+/// sides), transposing through `tmp`.
+#[inline(always)]
+fn column_major<const K: usize>(xs: &mut [f64], tmp: &mut [f64], f: impl FnOnce(MatMut<'_, f64>)) {
+    let ns = xs.len() / K;
+    let t = &mut tmp[..ns * K];
+    for (j, v) in xs.chunks_exact(K).enumerate() {
+        for k in 0..K {
+            t[k * ns + j] = v[k];
+        }
+    }
+    f(MatMut::from_column_major_slice_mut(t, ns, K));
+    for (j, v) in xs.chunks_exact_mut(K).enumerate() {
+        for k in 0..K {
+            v[k] = t[k * ns + j];
+        }
+    }
+}
+
 /// `x_s ← L_ss⁻¹ x_s`, then `x_r -= L_rs x_s` for the rows `r` below.
 #[inline(always)]
 fn forward<const K: usize>(
@@ -1017,10 +1039,8 @@ fn forward<const K: usize>(
     tmp: &mut [f64],
     par: Par,
 ) {
-    let (c0, ns, pat, start) = sym.supernode(s);
-    let m = ns + pat.len();
-    let nr = pat.len();
-    let ls = &l[start..start + m * ns];
+    let (c0, ns, pat, ls) = sym.block(s, l);
+    let (nr, m) = (pat.len(), ns + pat.len());
     let dest = &sym.fwd_dest[sym.pat_ptr[s]..sym.pat_ptr[s + 1]];
     // SAFETY: rows c0 .. c0 + ns belong to s, which only this task touches.
     let xs = unsafe { x.slice_mut(c0 * K, ns * K) };
@@ -1041,24 +1061,9 @@ fn forward<const K: usize>(
     };
     let block = MatRef::from_column_major_slice(ls, m, ns);
     if ns >= DENSE_SOLVE {
-        // faer's triangular solve is fastest on column-major right-hand
-        // sides: transpose through the buffer.
-        let t = &mut tmp[..ns * K];
-        for (j, v) in xs.chunks_exact(K).enumerate() {
-            for k in 0..K {
-                t[k * ns + j] = v[k];
-            }
-        }
-        solve_lower_triangular_in_place(
-            block.subrows(0, ns),
-            MatMut::from_column_major_slice_mut(t, ns, K),
-            par,
-        );
-        for (j, v) in xs.chunks_exact_mut(K).enumerate() {
-            for k in 0..K {
-                v[k] = t[k * ns + j];
-            }
-        }
+        column_major::<K>(xs, tmp, |t| {
+            solve_lower_triangular_in_place(block.subrows(0, ns), t, par);
+        });
     } else {
         for j in 0..ns {
             let col = &ls[j * m..j * m + ns];
@@ -1122,10 +1127,8 @@ fn backward<const K: usize>(
     tmp: &mut [f64],
     par: Par,
 ) {
-    let (c0, ns, pat, start) = sym.supernode(s);
-    let m = ns + pat.len();
-    let nr = pat.len();
-    let ls = &l[start..start + m * ns];
+    let (c0, ns, pat, ls) = sym.block(s, l);
+    let (nr, m) = (pat.len(), ns + pat.len());
     let block = MatRef::from_column_major_slice(ls, m, ns);
     // SAFETY: rows below s are its ancestors, final before s is reached.
     let row = |r: u32| unsafe { x.slice(r as usize * K, K) };
@@ -1174,22 +1177,9 @@ fn backward<const K: usize>(
         }
     }
     if ns >= DENSE_SOLVE {
-        let t = &mut tmp[..ns * K];
-        for (j, v) in xs.chunks_exact(K).enumerate() {
-            for k in 0..K {
-                t[k * ns + j] = v[k];
-            }
-        }
-        solve_upper_triangular_in_place(
-            block.subrows(0, ns).transpose(),
-            MatMut::from_column_major_slice_mut(t, ns, K),
-            par,
-        );
-        for (j, v) in xs.chunks_exact_mut(K).enumerate() {
-            for k in 0..K {
-                v[k] = t[k * ns + j];
-            }
-        }
+        column_major::<K>(xs, tmp, |t| {
+            solve_upper_triangular_in_place(block.subrows(0, ns).transpose(), t, par);
+        });
     } else {
         for j in (0..ns).rev() {
             let col = &ls[j * m..j * m + ns];
