@@ -13,11 +13,14 @@
 //!
 //! - the tree is cut into *tasks* (unions of whole subtrees, balanced by
 //!   their flop estimate) and a *top* (every supernode above a cut, closed
-//!   under ancestors);
+//!   under ancestors), once per pattern, for the thread count at hand;
 //! - factorization: tasks run concurrently (left-looking: a supernode gathers
 //!   the updates of its descendants, which lie in its own task, and writes
-//!   only its own block), then the top runs in order with faer's parallel
-//!   dense kernels for its large blocks;
+//!   only its own block), then the top runs in order: a wide top supernode
+//!   splits its descendants' updates by target column between threads, and
+//!   its diagonal block goes through faer's parallel dense Cholesky;
+//! - tasks go to threads by greedy list scheduling, heaviest first (by flop
+//!   estimate for the factorization, by factor entries for the solves);
 //! - forward solve: tasks run concurrently, each writing the rows of the top
 //!   into a private buffer that is summed afterwards; then the top;
 //! - backward solve: the top, then the tasks concurrently (a supernode reads
