@@ -4,9 +4,31 @@
 //! base meshes) and `LockBorder` (the input's boundaries are kept), then
 //! checked and, where meshopt left them, non-manifold edges and vertices
 //! repaired.
+//!
+//! Every connected component of the input keeps faces: meshopt decimates
+//! globally and may collapse a small component to nothing (ten tiny
+//! spheres beside a large one, or a huge ratio); such a component is
+//! decimated again on its own to its share of the budget, or kept whole
+//! when it is too small for that, unless the caller allows dropping it.
 
 use crate::BakeError;
-use umesh_core::{CleanupParams, TriMesh, cleanup, make_manifold, validate};
+use umesh_core::{CleanupParams, DisjointSets, TriMesh, cleanup, make_manifold, validate};
+
+/// Options of [`decimate`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct DecimateParams {
+    /// Input faces per base face (≥ 1).
+    pub ratio: f32,
+    /// Let components that decimation collapses disappear instead of
+    /// restoring them.
+    pub allow_dropped_components: bool,
+}
+
+impl Default for DecimateParams {
+    fn default() -> Self {
+        Self { ratio: 64.0, allow_dropped_components: false }
+    }
+}
 
 /// What decimation achieved.
 #[derive(Clone, Debug, PartialEq)]
@@ -23,21 +45,41 @@ pub struct DecimateReport {
     pub non_manifold_faces_dropped: usize,
     /// Vertex copies added to repair non-manifold vertices.
     pub vertices_split: usize,
+    /// Connected components of the input.
+    pub components: usize,
+    /// Components that global decimation collapsed and that were decimated
+    /// again on their own (or kept whole).
+    pub components_restored: usize,
+    /// Components that have no face in the base mesh (only when dropping is
+    /// allowed).
+    pub components_dropped: usize,
 }
+
+/// Smallest face count a component keeps (a tetrahedron), or all its faces
+/// when it has fewer.
+const MIN_COMPONENT_FACES: usize = 4;
 
 /// Decimates `mesh` (welded and cleaned) to about `faces / ratio` faces.
 ///
 /// # Errors
-/// When `ratio < 1` or the result has no faces.
-pub fn decimate(mesh: &TriMesh, ratio: f32) -> Result<(TriMesh, DecimateReport), BakeError> {
-    if ratio.is_nan() || ratio < 1.0 {
-        return Err(BakeError::Parameter(format!("--ratio must be ≥ 1, got {ratio}")));
+/// When `ratio` is not ≥ 1, the mesh has no face, or no manifold base mesh
+/// results.
+pub fn decimate(
+    mesh: &TriMesh,
+    params: &DecimateParams,
+) -> Result<(TriMesh, DecimateReport), BakeError> {
+    let ratio = params.ratio;
+    if !(ratio >= 1.0 && ratio.is_finite()) {
+        return Err(BakeError::Ratio { ratio });
     }
-    let target_faces = ((mesh.face_count() as f32 / ratio).round() as usize).max(4);
+    if mesh.face_count() == 0 {
+        return Err(BakeError::EmptyBase);
+    }
+    let faces = mesh.face_count();
+    let target_faces =
+        ((faces as f64 / f64::from(ratio)).round() as usize).max(MIN_COMPONENT_FACES).min(faces);
     let indices: Vec<u32> = mesh.triangles.iter().flatten().copied().collect();
-    let bytes: &[u8] = bytemuck::cast_slice(&mesh.positions);
-    let adapter = meshopt::VertexDataAdapter::new(bytes, 12, 0)
-        .map_err(|e| BakeError::Parameter(format!("vertex data: {e:?}")))?;
+    let components = Components::new(mesh);
     use meshopt::SimplifyOptions as O;
     // meshopt can leave a few non-manifold edges (crates.md measured 3 at
     // 1M → 15.7k); a slightly different target count or regularization
@@ -49,11 +91,12 @@ pub fn decimate(mesh: &TriMesh, ratio: f32) -> Result<(TriMesh, DecimateReport),
         (O::RegularizeLight | O::LockBorder, 1.0),
         (O::LockBorder, 1.0),
     ];
-    let mut best: Option<(TriMesh, f32, usize)> = None;
+    let mut best: Option<(TriMesh, f32, usize, usize, usize)> = None;
     for (options, factor) in attempts {
-        let target = ((target_faces as f32 * factor) as usize).max(4);
-        let mut error = 0.0f32;
-        let out = meshopt::simplify(&indices, &adapter, 3 * target, 1.0, options, Some(&mut error));
+        let target = ((target_faces as f32 * factor) as usize).clamp(1, faces);
+        let (mut out, error) = simplify(mesh, &indices, target, options)?;
+        let (restored, dropped) =
+            components.restore(mesh, &mut out, ratio, options, params.allow_dropped_components)?;
         let mut base = TriMesh::new(
             mesh.positions.clone(),
             out.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).collect(),
@@ -61,14 +104,14 @@ pub fn decimate(mesh: &TriMesh, ratio: f32) -> Result<(TriMesh, DecimateReport),
         cleanup(&mut base, &CleanupParams::default());
         let bad = validate(&base).non_manifold_edges.len();
         if best.as_ref().is_none_or(|b| bad < b.2) {
-            best = Some((base, error, bad));
+            best = Some((base, error, bad, restored, dropped));
         }
         if bad == 0 {
             break;
         }
     }
-    let (mut base, error, _) = best.ok_or(BakeError::EmptyBase)?;
-    let (dropped, split) = make_manifold(&mut base);
+    let (mut base, error, _, restored, dropped) = best.ok_or(BakeError::EmptyBase)?;
+    let (non_manifold_faces_dropped, vertices_split) = make_manifold(&mut base);
     // No welding now: it would merge the copies of split vertices again.
     cleanup(&mut base, &CleanupParams { weld: false, ..CleanupParams::default() });
     if base.face_count() == 0 {
@@ -76,30 +119,183 @@ pub fn decimate(mesh: &TriMesh, ratio: f32) -> Result<(TriMesh, DecimateReport),
     }
     let report = validate(&base);
     if !report.is_manifold() {
-        return Err(BakeError::Parameter(
-            "decimation left a non-manifold base mesh after repair".into(),
-        ));
+        return Err(BakeError::NonManifoldBase {
+            edges: report.non_manifold_edges.len(),
+            vertices: report.non_manifold_vertices.len(),
+        });
     }
     let r = DecimateReport {
         target_faces,
         faces: base.face_count(),
         vertices: base.vertex_count(),
         relative_error: error,
-        non_manifold_faces_dropped: dropped,
-        vertices_split: split,
+        non_manifold_faces_dropped,
+        vertices_split,
+        components: components.count,
+        components_restored: restored,
+        components_dropped: dropped,
     };
     Ok((base, r))
+}
+
+/// meshopt's simplification of the triangles `indices` (over `mesh`'s
+/// positions) to at most `target` faces; the indices unchanged when they
+/// already have no more.
+fn simplify(
+    mesh: &TriMesh,
+    indices: &[u32],
+    target: usize,
+    options: meshopt::SimplifyOptions,
+) -> Result<(Vec<u32>, f32), BakeError> {
+    // meshopt asserts `target_index_count <= index_count` (an abort, not a
+    // panic): never ask it for more than there is.
+    if 3 * target >= indices.len() {
+        return Ok((indices.to_vec(), 0.0));
+    }
+    let bytes: &[u8] = bytemuck::cast_slice(&mesh.positions);
+    let adapter = meshopt::VertexDataAdapter::new(bytes, 12, 0)
+        .map_err(|e| BakeError::VertexData { reason: format!("{e:?}") })?;
+    let mut error = 0.0f32;
+    let out = meshopt::simplify(indices, &adapter, 3 * target, 1.0, options, Some(&mut error));
+    Ok((out, error))
+}
+
+/// The connected components of the input (through shared vertices).
+struct Components {
+    /// Component of every vertex (`u32::MAX` for unreferenced ones).
+    of_vertex: Vec<u32>,
+    /// Face indices of every component, flattened.
+    indices: Vec<Vec<u32>>,
+    count: usize,
+}
+
+impl Components {
+    fn new(mesh: &TriMesh) -> Self {
+        let n = mesh.vertex_count();
+        let mut sets = DisjointSets::new(n);
+        for t in &mesh.triangles {
+            sets.union(t[0], t[1]);
+            sets.union(t[1], t[2]);
+        }
+        let mut id_of_root = vec![u32::MAX; n];
+        let mut of_vertex = vec![u32::MAX; n];
+        let mut indices: Vec<Vec<u32>> = Vec::new();
+        for t in &mesh.triangles {
+            let root = sets.find(t[0]) as usize;
+            if id_of_root[root] == u32::MAX {
+                id_of_root[root] = indices.len() as u32;
+                indices.push(Vec::new());
+            }
+            let c = id_of_root[root];
+            for &v in t {
+                of_vertex[v as usize] = c;
+            }
+            indices[c as usize].extend_from_slice(t);
+        }
+        let count = indices.len();
+        Self { of_vertex, indices, count }
+    }
+
+    /// Gives every component that has fewer than its minimum of faces in
+    /// `out` (raw decimated indices) its own decimation, appended to `out`;
+    /// returns (restored, dropped) counts. With `allow_drop`, nothing is
+    /// restored and the collapsed components are counted as dropped.
+    fn restore(
+        &self,
+        mesh: &TriMesh,
+        out: &mut Vec<u32>,
+        ratio: f32,
+        options: meshopt::SimplifyOptions,
+        allow_drop: bool,
+    ) -> Result<(usize, usize), BakeError> {
+        // Count what cleanup will keep: distinct, non-degenerate faces.
+        let mut kept = vec![0usize; self.count];
+        let mut seen = std::collections::HashSet::new();
+        for t in out.chunks_exact(3) {
+            let c = self.of_vertex[t[0] as usize];
+            if c != u32::MAX && proper(mesh, t) && seen.insert(sorted(t)) {
+                kept[c as usize] += 1;
+            }
+        }
+        let (mut restored, mut dropped) = (0, 0);
+        for (c, &k) in kept.iter().enumerate() {
+            let faces = self.indices[c].len() / 3;
+            let floor = faces.min(MIN_COMPONENT_FACES);
+            if k >= floor {
+                continue;
+            }
+            if allow_drop {
+                dropped += usize::from(k == 0);
+                continue;
+            }
+            // Drop what is left of it, then decimate it alone.
+            out.retain_chunks(|t| self.of_vertex[t[0] as usize] != c as u32);
+            let target = ((faces as f64 / f64::from(ratio)).round() as usize).max(floor);
+            let (mine, _) = simplify(mesh, &self.indices[c], target, options)?;
+            let mut mine_seen = std::collections::HashSet::new();
+            let distinct = mine
+                .chunks_exact(3)
+                .filter(|t| proper(mesh, t) && mine_seen.insert(sorted(t)))
+                .count();
+            if distinct >= floor {
+                out.extend_from_slice(&mine);
+            } else {
+                out.extend_from_slice(&self.indices[c]);
+            }
+            restored += 1;
+        }
+        Ok((restored, dropped))
+    }
+}
+
+/// Whether triangle `t` has three distinct corners and a non-zero area.
+fn proper(mesh: &TriMesh, t: &[u32]) -> bool {
+    if t[0] == t[1] || t[1] == t[2] || t[0] == t[2] {
+        return false;
+    }
+    let [a, b, c] = [t[0], t[1], t[2]].map(|i| mesh.positions[i as usize].as_dvec3());
+    (b - a).cross(c - a) != umesh_core::DVec3::ZERO
+}
+
+/// The corners of a triangle in ascending order (duplicates of any
+/// orientation compare equal).
+fn sorted(t: &[u32]) -> [u32; 3] {
+    let mut k = [t[0], t[1], t[2]];
+    k.sort_unstable();
+    k
+}
+
+/// `retain` over the triangles of a flat index list.
+trait RetainChunks {
+    fn retain_chunks(&mut self, keep: impl FnMut(&[u32]) -> bool);
+}
+
+impl RetainChunks for Vec<u32> {
+    fn retain_chunks(&mut self, mut keep: impl FnMut(&[u32]) -> bool) {
+        let mut w = 0;
+        for r in (0..self.len() / 3).map(|t| 3 * t) {
+            if keep(&self[r..r + 3]) {
+                self.copy_within(r..r + 3, w);
+                w += 3;
+            }
+        }
+        self.truncate(w);
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use umesh_core::sample;
+    use umesh_core::{Vec3, sample, zoo};
+
+    fn ratio(r: f32) -> DecimateParams {
+        DecimateParams { ratio: r, ..Default::default() }
+    }
 
     #[test]
     fn decimates_closed_meshes_to_closed_manifolds() {
         let mesh = sample::noisy_sphere(24, 3);
-        let (base, r) = decimate(&mesh, 32.0).unwrap();
+        let (base, r) = decimate(&mesh, &ratio(32.0)).unwrap();
         assert!(
             base.face_count() <= 2 * r.target_faces && base.face_count() >= r.target_faces / 2,
             "{r:?}"
@@ -114,10 +310,64 @@ mod tests {
         let mut mesh = sample::icosphere(20);
         mesh.triangles.retain(|t| t.iter().any(|&i| mesh.positions[i as usize].y < 0.8));
         let before = validate(&mesh);
-        let (base, _) = decimate(&mesh, 16.0).unwrap();
+        let (base, _) = decimate(&mesh, &ratio(16.0)).unwrap();
         let after = validate(&base);
         assert_eq!(after.boundary_loops, before.boundary_loops);
         assert!(after.is_manifold());
-        assert!(decimate(&mesh, 0.5).is_err());
+        assert!(matches!(decimate(&mesh, &ratio(0.5)), Err(BakeError::Ratio { .. })));
+        assert!(matches!(decimate(&mesh, &ratio(f32::NAN)), Err(BakeError::Ratio { .. })));
+    }
+
+    #[test]
+    fn meshes_of_one_to_three_faces_are_kept_as_they_are() {
+        let tri = TriMesh::new(vec![Vec3::ZERO, Vec3::X, Vec3::Y], vec![[0, 1, 2]]);
+        let (base, r) = decimate(&tri, &ratio(64.0)).unwrap();
+        assert_eq!((base.face_count(), r.target_faces), (1, 1));
+        let quad = TriMesh::new(
+            vec![Vec3::ZERO, Vec3::X, Vec3::new(1.0, 1.0, 0.0), Vec3::Y],
+            vec![[0, 1, 2], [0, 2, 3]],
+        );
+        assert_eq!(decimate(&quad, &ratio(64.0)).unwrap().0.face_count(), 2);
+        let mut open_tet = zoo::tetrahedron();
+        open_tet.triangles.pop();
+        assert_eq!(decimate(&open_tet, &ratio(1e6)).unwrap().0.face_count(), 3);
+    }
+
+    /// A big sphere and ten tiny ones far apart.
+    fn spheres() -> TriMesh {
+        let mut mesh = sample::icosphere(24);
+        for k in 0..10 {
+            let small = sample::icosphere(2);
+            let off = mesh.vertex_count() as u32;
+            let shift = Vec3::new(3.0 + k as f32, 0.0, 0.0);
+            mesh.positions.extend(small.positions.iter().map(|p| *p * 0.05 + shift));
+            mesh.triangles.extend(small.triangles.iter().map(|t| t.map(|i| i + off)));
+        }
+        mesh
+    }
+
+    #[test]
+    fn every_component_keeps_faces_unless_dropping_is_allowed() {
+        let mesh = spheres();
+        for r in [64.0, 1e6] {
+            let (base, rep) = decimate(&mesh, &ratio(r)).unwrap();
+            let v = validate(&base);
+            assert_eq!(v.components, 11, "ratio {r}: {rep:?}");
+            assert!(v.is_watertight(), "ratio {r}");
+            assert_eq!(rep.components, 11);
+            assert_eq!(rep.components_dropped, 0);
+        }
+        let (base, rep) =
+            decimate(&mesh, &DecimateParams { ratio: 1e6, allow_dropped_components: true })
+                .unwrap();
+        assert!(validate(&base).components < 11);
+        assert!(rep.components_dropped > 0 && rep.components_restored == 0, "{rep:?}");
+    }
+
+    #[test]
+    fn a_cube_at_a_huge_ratio_stays_a_closed_solid() {
+        let (base, _) = decimate(&zoo::cube(), &ratio(1e6)).unwrap();
+        let v = validate(&base);
+        assert!(base.face_count() >= 4 && v.is_watertight(), "{} faces", base.face_count());
     }
 }

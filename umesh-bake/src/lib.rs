@@ -21,7 +21,8 @@
 //! use umesh_core::sample::noisy_sphere;
 //!
 //! let input = noisy_sphere(16, 1);
-//! let out = build_staged(&input, &StagedParams { ratio: 16.0, level: 2, ..Default::default() }, &|_, _, _| {}).unwrap();
+//! let params = StagedParams { ratio: 16.0, level: 2, ..Default::default() };
+//! let out = build_staged(&input, &params, &|_, _, _| {}).unwrap();
 //! assert_eq!(out.micro.topology.levels().len(), out.decimation.faces);
 //! let (volume, inverted) = out.micro.shell_volume();
 //! assert!(volume > 0.0 && inverted == 0);
@@ -29,27 +30,66 @@
 #![deny(missing_docs)]
 
 mod decimate;
-mod surface;
 
-pub use decimate::{DecimateReport, decimate};
-pub use surface::{Surface, closest_on_triangle};
+pub use decimate::{DecimateParams, DecimateReport, decimate};
 
 use glam::Vec3;
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
-use umesh_core::{LevelError, MicroMesh, MicroTopology, TriMesh, vertex_normals};
+use umesh_core::micro::MAX_LEVEL;
+use umesh_core::{LevelError, MicroMesh, MicroTopology, Progress, TriMesh, vertex_normals};
+use umesh_query::{Scratch, Surface};
 
 /// What can go wrong in staged construction.
-#[derive(Debug, thiserror::Error)]
+#[derive(Debug, thiserror::Error, PartialEq)]
 #[non_exhaustive]
 pub enum BakeError {
-    /// A parameter is out of range.
-    #[error("{0}")]
-    Parameter(String),
+    /// The decimation ratio is not a number ≥ 1.
+    #[error("the decimation ratio must be a finite number ≥ 1, got {ratio}")]
+    Ratio {
+        /// The ratio given.
+        ratio: f32,
+    },
+    /// The subdivision level is above [`MAX_LEVEL`].
+    #[error("subdivision level {level} is above the maximum {MAX_LEVEL}")]
+    Level {
+        /// The level given.
+        level: u8,
+    },
+    /// The search bound is not a positive finite number.
+    #[error("the search bound must be a positive finite number of base edge lengths, got {bound}")]
+    Bound {
+        /// The bound given.
+        bound: f32,
+    },
+    /// meshopt refused the vertex data.
+    #[error("meshopt refused the vertex data: {reason}")]
+    VertexData {
+        /// meshopt's reason.
+        reason: String,
+    },
     /// Decimation produced no faces.
-    #[error("decimation produced an empty base mesh (the input is too small for this ratio)")]
+    #[error("decimation produced an empty base mesh")]
     EmptyBase,
+    /// Repair left non-manifold elements in the base mesh.
+    #[error(
+        "decimation left a non-manifold base mesh after repair ({edges} edges, {vertices} vertices)"
+    )]
+    NonManifoldBase {
+        /// Non-manifold edges.
+        edges: usize,
+        /// Non-manifold vertices.
+        vertices: usize,
+    },
+    /// Per-face levels of the wrong length.
+    #[error("{given} per-face levels given for a base mesh of {faces} faces")]
+    LevelCount {
+        /// Levels given.
+        given: usize,
+        /// Base faces.
+        faces: usize,
+    },
     /// The level assignment is not legal.
     #[error("levels: {0}")]
     Levels(#[from] LevelError),
@@ -66,11 +106,41 @@ pub struct StagedParams {
     pub levels: Option<Vec<u8>>,
     /// Search distance along a direction, in mean base edge lengths.
     pub bound_factor: f32,
+    /// Let decimation drop components it collapses.
+    pub allow_dropped_components: bool,
 }
 
 impl Default for StagedParams {
     fn default() -> Self {
-        Self { ratio: 64.0, level: 4, levels: None, bound_factor: 0.5 }
+        Self {
+            ratio: 64.0,
+            level: 4,
+            levels: None,
+            bound_factor: 0.5,
+            allow_dropped_components: false,
+        }
+    }
+}
+
+impl StagedParams {
+    /// Checks every option that can be checked without the mesh.
+    ///
+    /// # Errors
+    /// The first option out of range.
+    pub fn validate(&self) -> Result<(), BakeError> {
+        if !(self.ratio >= 1.0 && self.ratio.is_finite()) {
+            return Err(BakeError::Ratio { ratio: self.ratio });
+        }
+        if self.level > MAX_LEVEL {
+            return Err(BakeError::Level { level: self.level });
+        }
+        if let Some(&level) = self.levels.iter().flatten().find(|&&l| l > MAX_LEVEL) {
+            return Err(BakeError::Level { level });
+        }
+        if !(self.bound_factor > 0.0 && self.bound_factor.is_finite()) {
+            return Err(BakeError::Bound { bound: self.bound_factor });
+        }
+        Ok(())
     }
 }
 
@@ -87,37 +157,38 @@ pub struct Staged {
     pub timings: Vec<(&'static str, Duration)>,
 }
 
-/// Progress callback: `(stage, done, total)`.
-pub type Progress<'a> = &'a (dyn Fn(&str, u64, u64) + Sync);
-
 /// Staged construction of a micro-mesh from `input` (normalized, welded
 /// and cleaned).
 ///
+/// Progress stages: `"decimate"`, `"bvh"`, `"bake"` (micro-vertices).
+///
 /// # Errors
-/// Bad parameters, an empty base mesh, or illegal per-face levels.
+/// Bad parameters (checked before any work), an empty base mesh, or
+/// illegal per-face levels.
 pub fn build_staged(
     input: &TriMesh,
     params: &StagedParams,
     progress: Progress<'_>,
 ) -> Result<Staged, BakeError> {
+    params.validate()?;
     let mut timings = Vec::new();
     let t = Instant::now();
     progress("decimate", 0, 1);
-    let (base, decimation) = decimate(input, params.ratio)?;
+    let decimate_params = DecimateParams {
+        ratio: params.ratio,
+        allow_dropped_components: params.allow_dropped_components,
+    };
+    let (base, decimation) = decimate(input, &decimate_params)?;
+    progress("decimate", 1, 1);
     timings.push(("decimate", t.elapsed()));
 
     let t = Instant::now();
     let levels = match &params.levels {
-        Some(l) => l.clone(),
-        None => {
-            if params.level > umesh_core::micro::MAX_LEVEL {
-                return Err(BakeError::Parameter(format!(
-                    "level {} is above the maximum 5",
-                    params.level
-                )));
-            }
-            vec![params.level; base.face_count()]
+        Some(l) if l.len() != base.face_count() => {
+            return Err(BakeError::LevelCount { given: l.len(), faces: base.face_count() });
         }
+        Some(l) => l.clone(),
+        None => vec![params.level; base.face_count()],
     };
     let topology = MicroTopology::new(&base, levels)?;
     let directions = vertex_normals(&base);
@@ -126,6 +197,7 @@ pub fn build_staged(
     let t = Instant::now();
     progress("bvh", 0, 1);
     let surface = Surface::new(input);
+    progress("bvh", 1, 1);
     timings.push(("bvh", t.elapsed()));
 
     let t = Instant::now();
@@ -172,14 +244,12 @@ pub fn bake(
     let fallbacks = AtomicU64::new(0);
     let chunk = 16_384;
     let mut d = vec![0f32; n];
-    d.par_chunks_mut(chunk).enumerate().for_each(|(c, out)| {
+    progress("bake", 0, n as u64);
+    d.par_chunks_mut(chunk).enumerate().for_each_init(Scratch::default, |scratch, (c, out)| {
         for (j, slot) in out.iter_mut().enumerate() {
             let id = (c * chunk + j) as u32;
-            let (corners, w) = topology.weights(id);
-            let p =
-                corners.iter().zip(&w).map(|(&i, &w)| base.positions[i as usize] * w).sum::<Vec3>();
-            let dir =
-                corners.iter().zip(&w).map(|(&i, &w)| directions[i as usize] * w).sum::<Vec3>();
+            let p = topology.interpolate(id, &base.positions);
+            let dir = topology.interpolate(id, directions);
             let origin = topology.origin(id);
             let len = if (id as usize) < base.vertex_count() {
                 let (s, k) = vertex_len[id as usize];
@@ -195,15 +265,16 @@ pub fn bake(
             // |d| is limited to twice the bound there.
             let bound = bound_factor * len / dl.max(0.5);
             *slot = match surface.nearest_along(p, dir, bound) {
-                Some(s) => s,
+                Some(hit) => hit.s,
                 None => {
                     fallbacks.fetch_add(1, Ordering::Relaxed);
-                    match surface.closest_point(p) {
+                    match surface.closest_point(p, scratch) {
                         // Projected onto the line and kept within the same
                         // bound: where interpolated directions nearly cancel
                         // the projection would otherwise explode the shell.
-                        Some((q, _)) if dl > 1e-6 => {
-                            ((q - p).dot(dir) / (dl * dl)).clamp(-bound, bound)
+                        // (`max`/`min`, not `clamp`: no panic on a NaN bound.)
+                        Some(q) if dl > 1e-6 && bound > 0.0 => {
+                            ((q.point - p).dot(dir) / (dl * dl)).max(-bound).min(bound)
                         }
                         _ => 0.0,
                     }
@@ -233,13 +304,48 @@ mod tests {
         let tess = out.micro.tessellate();
         assert!(validate(&tess).is_watertight());
         let surface = Surface::new(&input);
+        let mut scratch = Scratch::default();
         let worst = tess
             .positions
             .iter()
-            .map(|p| surface.closest_point(*p).unwrap().1.sqrt())
+            .map(|p| surface.closest_point(*p, &mut scratch).unwrap().distance_squared.sqrt())
             .fold(0.0, f32::max);
         let diag = input.bounding_box().unwrap().diagonal() as f32;
         assert!(worst < 0.01 * diag, "worst distance {worst}");
         assert!(out.fallbacks < tess.vertex_count() / 20, "{} fallbacks", out.fallbacks);
+    }
+
+    #[test]
+    fn bad_parameters_are_refused_before_any_work() {
+        let input = sample::noisy_sphere(8, 1);
+        let run = |p: StagedParams| build_staged(&input, &p, &|_, _, _| {}).err();
+        let d = StagedParams::default;
+        assert_eq!(
+            run(StagedParams { bound_factor: -1.0, ..d() }),
+            Some(BakeError::Bound { bound: -1.0 })
+        );
+        assert!(matches!(
+            run(StagedParams { bound_factor: f32::NAN, ..d() }),
+            Some(BakeError::Bound { .. })
+        ));
+        assert_eq!(run(StagedParams { level: 9, ..d() }), Some(BakeError::Level { level: 9 }));
+        assert!(matches!(
+            run(StagedParams { ratio: f32::INFINITY, ..d() }),
+            Some(BakeError::Ratio { .. })
+        ));
+        assert!(matches!(
+            run(StagedParams { levels: Some(vec![1; 3]), ratio: 16.0, ..d() }),
+            Some(BakeError::LevelCount { given: 3, .. })
+        ));
+    }
+
+    #[test]
+    fn a_single_triangle_bakes_to_itself() {
+        let tri = TriMesh::new(vec![Vec3::ZERO, Vec3::X, Vec3::Y], vec![[0, 1, 2]]);
+        let out = build_staged(&tri, &StagedParams::default(), &|_, _, _| {}).unwrap();
+        assert_eq!(out.decimation.faces, 1);
+        for p in out.micro.positions() {
+            assert!(p.z.abs() < 1e-4, "{p}");
+        }
     }
 }

@@ -1,34 +1,47 @@
 //! `umesh build`: any mesh to a micro-mesh that NVIDIA's tools read —
 //! glTF (`NAME.gltf` + `.bin`, or `.glb`) with `NV_displacement_micromap`,
 //! `NAME.bary`, the dequantized tessellation `NAME.tess.glb`, and
-//! `report.json` (parameters, timings, counts, sizes, shell volume).
+//! `report.json` (docs/reports.md). Read → `umesh_opt::construct` → write.
+//!
+//! The outputs appear together or not at all: they are written into a
+//! staging folder inside the output folder and renamed into place at the
+//! end; a failure or an interrupt removes the staging folder.
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
-use indicatif::{ProgressBar, ProgressStyle};
-use serde_json::json;
+use serde::Serialize;
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
-use std::time::Instant;
-use umesh_bake::{StagedParams, build_staged};
-use umesh_core::{CleanupParams, Normalization, cleanup};
 use umesh_io::bary::Layout;
 use umesh_io::{MicromeshOptions, Overwrite};
+use umesh_opt::{BuildParams, BuildReport, Method, construct};
 
 /// Construction methods.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum Method {
+pub enum MethodArg {
     /// Decimate, bake along directions, fit bounds, quantize.
     Staged,
 }
 
 /// `.bary` value layouts.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Serialize)]
+#[serde(rename_all = "lowercase")]
 pub enum LayoutArg {
     /// u-major (read by every tool).
     Umajor,
     /// NVIDIA's bird curve.
     Bird,
+}
+
+/// A finite number ≥ 1.
+fn parse_ratio(s: &str) -> Result<f32, String> {
+    let r: f32 = s.parse().map_err(|_| format!("'{s}' is not a number"))?;
+    if r.is_finite() && r >= 1.0 { Ok(r) } else { Err(format!("{s} is not a finite number ≥ 1")) }
+}
+
+/// A finite number > 0.
+fn parse_positive(s: &str) -> Result<f32, String> {
+    let r: f32 = s.parse().map_err(|_| format!("'{s}' is not a number"))?;
+    if r.is_finite() && r > 0.0 { Ok(r) } else { Err(format!("{s} is not a finite number > 0")) }
 }
 
 /// Arguments of `umesh build`.
@@ -41,13 +54,13 @@ pub struct BuildArgs {
     #[arg(long, short)]
     output: PathBuf,
     /// Construction method.
-    #[arg(long, value_enum, default_value_t = Method::Staged)]
-    method: Method,
-    /// Input faces per base face.
-    #[arg(long, default_value_t = 64.0)]
+    #[arg(long, value_enum, default_value_t = MethodArg::Staged)]
+    method: MethodArg,
+    /// Input faces per base face (a number ≥ 1).
+    #[arg(long, default_value_t = 64.0, value_parser = parse_ratio)]
     ratio: f32,
     /// Subdivision level of every base face (0–5).
-    #[arg(long, default_value_t = 4)]
+    #[arg(long, short, default_value_t = 4, value_parser = clap::value_parser!(u8).range(0..=5))]
     level: u8,
     /// Fold the direction bounds into positions and directions (what
     /// micromesh-tools expects).
@@ -59,9 +72,13 @@ pub struct BuildArgs {
     /// Value layout of the .bary.
     #[arg(long, value_enum, default_value_t = LayoutArg::Umajor)]
     layout: LayoutArg,
-    /// Search distance along a direction, in mean base edge lengths.
-    #[arg(long, default_value_t = 0.5)]
+    /// Search distance along a direction, in mean base edge lengths (> 0).
+    #[arg(long, default_value_t = 0.5, value_parser = parse_positive)]
     bound: f32,
+    /// Let decimation drop connected components it collapses (by default
+    /// every component keeps faces, even past the face budget).
+    #[arg(long)]
+    allow_dropped_components: bool,
     /// Output base name (default: the input's file stem).
     #[arg(long)]
     name: Option<String>,
@@ -77,14 +94,77 @@ fn stem(path: &Path) -> String {
     Path::new(&name).file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or(name)
 }
 
+/// `path` relative to the folder `base` where both resolve (otherwise as
+/// given), so that a report does not record the machine's absolute paths.
+pub(crate) fn relative_to(base: &Path, path: &Path) -> String {
+    let (Ok(b), Ok(p)) = (base.canonicalize(), path.canonicalize()) else {
+        return path.display().to_string();
+    };
+    let common = b.components().zip(p.components()).take_while(|(x, y)| x == y).count();
+    let mut out = PathBuf::new();
+    for _ in b.components().skip(common) {
+        out.push("..");
+    }
+    for c in p.components().skip(common) {
+        out.push(c);
+    }
+    out.display().to_string()
+}
+
+/// File sizes of the written set.
+#[derive(Serialize)]
+struct Sizes {
+    bary: u64,
+    base: u64,
+}
+
+/// Output options recorded in the report.
+#[derive(Serialize)]
+struct OutputOptions {
+    name: String,
+    layout: LayoutArg,
+    glb: bool,
+}
+
+/// `report.json`: the library's typed report plus what the CLI wrote.
+#[derive(Serialize)]
+struct ReportFile<'a> {
+    /// The input, relative to the output folder (or `<sample>`).
+    input: String,
+    #[serde(flatten)]
+    build: &'a BuildReport,
+    output: OutputOptions,
+    sizes_bytes: Sizes,
+    /// Files written, relative to the output folder.
+    files: Vec<String>,
+}
+
+/// The staging folder of one build; removed on drop.
+struct Staging(PathBuf);
+
+impl Drop for Staging {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
 pub fn run(args: &BuildArgs) -> Result<()> {
-    let start = Instant::now();
-    let mut timings = serde_json::Map::new();
     let name =
         args.name.clone().unwrap_or_else(|| args.input.as_deref().map_or("sample".into(), stem));
-    if name.is_empty() || name.contains(['/', '\\']) {
-        bail!("--name must be a plain file name, got {name:?}");
+    if name.is_empty() || name.contains(['/', '\\']) || name.starts_with('.') {
+        bail!("--name must be a plain file name not starting with '.', got {name:?}");
     }
+    let params = BuildParams {
+        method: match args.method {
+            MethodArg::Staged => Method::Staged,
+        },
+        ratio: args.ratio,
+        level: args.level,
+        bound: args.bound,
+        fold_bounds: args.fold_bounds,
+        allow_dropped_components: args.allow_dropped_components,
+    };
+    params.validate()?;
     let layout = match args.layout {
         LayoutArg::Umajor => Layout::UMajor,
         LayoutArg::Bird => Layout::BirdCurve,
@@ -94,130 +174,91 @@ pub fn run(args: &BuildArgs) -> Result<()> {
     } else {
         vec![format!("{name}.gltf"), format!("{name}.bin")]
     };
-    let outputs: Vec<PathBuf> = base_files
-        .iter()
-        .chain([&format!("{name}.bary"), &format!("{name}.tess.glb"), &"report.json".to_string()])
-        .map(|f| args.output.join(f))
-        .collect();
+    let mut finals: Vec<String> = base_files.clone();
+    finals.extend([format!("{name}.bary"), format!("{name}.tess.glb"), "report.json".into()]);
     if !args.force
-        && let Some(p) = outputs.iter().find(|p| p.exists())
+        && let Some(p) = finals.iter().map(|f| args.output.join(f)).find(|p| p.exists())
     {
-        bail!("{}: already exists (pass --force to overwrite)", p.display());
+        return Err(umesh_io::Error::Exists { path: p }.into());
+    }
+    if args
+        .input
+        .as_ref()
+        .is_some_and(|i| finals.iter().any(|f| same_file(i, &args.output.join(f))))
+    {
+        bail!("the input would be overwritten by an output of the same name");
     }
 
-    let t = Instant::now();
-    let mut mesh = match &args.input {
-        Some(p) => umesh_io::read_mesh(p)?.mesh,
-        None => umesh_core::sample::default_mesh(),
-    };
-    let input_faces = mesh.face_count();
-    let clean = cleanup(&mut mesh, &CleanupParams::default());
-    crate::ensure_faces(&mesh, &clean, args.input.as_deref())?;
-    timings.insert("load_clean".into(), json!(t.elapsed().as_secs_f64()));
-    let unit = Normalization::fit(&mesh).context("the input has no extent")?;
-    unit.apply(&mut mesh);
-
-    let bar = ProgressBar::new(1);
-    bar.set_style(
-        ProgressStyle::with_template("{msg:>10} [{bar:40}] {pos}/{len} {elapsed}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
-    let last = Mutex::new(String::new());
-    let progress = |stage: &str, done: u64, total: u64| {
-        if let Ok(mut l) = last.lock()
-            && *l != stage
-        {
-            *l = stage.to_string();
-            bar.set_message(stage.to_string());
-            bar.set_length(total.max(1));
-        }
-        bar.set_position(done);
-    };
-    let params = StagedParams {
-        ratio: args.ratio,
-        level: args.level,
-        levels: None,
-        bound_factor: args.bound,
-    };
-    let staged = build_staged(&mesh, &params, &progress)?;
-    bar.finish_and_clear();
-    for (stage, d) in &staged.timings {
-        timings.insert((*stage).into(), json!(d.as_secs_f64()));
-    }
-    let mut micro = staged.micro;
-    let (volume, inverted) = micro.shell_volume();
-    // Back to the input's units.
-    let k = (1.0 / unit.scale) as f32;
-    micro.transform(k, unit.center.as_vec3());
-    if args.fold_bounds {
-        micro.fold_bounds();
+    let mesh = crate::read_input(args.input.as_deref())?;
+    let bar = crate::progress::Bar::new();
+    let built = construct(mesh, &params, &|s, d, t| bar.update(s, d, t))
+        .with_context(|| crate::input_name(args.input.as_deref()))?;
+    bar.finish();
+    for w in &built.report.warnings {
+        eprintln!("umesh: warning: {w}");
     }
 
-    let t = Instant::now();
+    let spinner = crate::progress::Spinner::new(format!("writing {}", args.output.display()));
     std::fs::create_dir_all(&args.output)
         .with_context(|| format!("creating {}", args.output.display()))?;
-    let overwrite = if args.force { Overwrite::Yes } else { Overwrite::No };
+    crate::watch_temporaries(&args.output);
+    let staging = Staging(args.output.join(format!(".umesh-build.{}.tmp", std::process::id())));
+    std::fs::create_dir_all(&staging.0)
+        .with_context(|| format!("creating {}", staging.0.display()))?;
     let written = umesh_io::write_micromesh(
-        &args.output,
+        &staging.0,
         &name,
-        &micro,
+        &built.micro,
         MicromeshOptions { glb: args.glb, layout },
-        overwrite,
+        Overwrite::Yes,
     )?;
-    let tess = micro.tessellate();
-    let tess_path = args.output.join(format!("{name}.tess.glb"));
-    umesh_io::write_mesh(&tess_path, &tess, overwrite)?;
-    timings.insert("write".into(), json!(t.elapsed().as_secs_f64()));
-    timings.insert("total".into(), json!(start.elapsed().as_secs_f64()));
-
-    let levels = micro.topology.levels();
-    let mut histogram = [0usize; 6];
-    for &l in levels {
-        histogram[l as usize] += 1;
-    }
-    let d = &staged.decimation;
-    let report = json!({
-        "input": args.input.as_ref().map_or("<sample>".to_string(), |p| p.display().to_string()),
-        "parameters": {
-            "method": "staged", "ratio": args.ratio, "level": args.level, "bound": args.bound,
-            "fold_bounds": args.fold_bounds, "layout": format!("{:?}", args.layout).to_lowercase(), "glb": args.glb,
-        },
-        "timings_s": timings,
-        "counts": {
-            "input_faces": input_faces,
-            "cleaned_faces": mesh.face_count(),
-            "base_faces": d.faces,
-            "base_vertices": d.vertices,
-            "target_base_faces": d.target_faces,
-            "micro_faces": tess.face_count(),
-            "micro_vertices": tess.vertex_count(),
-            "level_histogram": histogram,
-            "bake_fallbacks": staged.fallbacks,
-            "non_manifold_faces_dropped": d.non_manifold_faces_dropped,
-            "vertices_split": d.vertices_split,
-        },
-        "cleanup": {
-            "vertices_welded": clean.vertices_welded, "degenerate_faces": clean.degenerate_faces,
-            "duplicate_faces": clean.duplicate_faces, "faces_flipped": clean.faces_flipped,
-        },
-        "decimation_relative_error": d.relative_error,
-        "sizes_bytes": { "bary": written.bary_bytes, "base": written.base_bytes },
-        "shell_volume": volume,
-        "shell_volume_rel": volume,
-        "shell_volume_input_units": volume * f64::from(k).powi(3),
-        "inverted_prismoids": inverted,
-        "files": written.files.iter().chain([&tess_path]).map(|p| p.display().to_string()).collect::<Vec<_>>(),
-    });
-    let report_path = args.output.join("report.json");
+    let tess_name = format!("{name}.tess.glb");
+    umesh_io::write_mesh(staging.0.join(&tess_name), &built.tessellation, Overwrite::Yes)?;
+    let report = ReportFile {
+        input: args
+            .input
+            .as_ref()
+            .map_or(umesh_core::sample::SAMPLE_NAME.to_string(), |p| relative_to(&args.output, p)),
+        build: &built.report,
+        output: OutputOptions { name: name.clone(), layout: args.layout, glb: args.glb },
+        sizes_bytes: Sizes { bary: written.bary_bytes, base: written.base_bytes },
+        files: finals.iter().filter(|f| *f != "report.json").cloned().collect(),
+    };
     let text = serde_json::to_vec_pretty(&report)?;
-    umesh_io::write_atomic(&report_path, overwrite, |w| w.write_all(&text))?;
+    umesh_io::write_atomic(&staging.0.join("report.json"), Overwrite::Yes, |w| w.write_all(&text))?;
+    // Everything is written: move it into place, report last.
+    if !args.force
+        && let Some(p) = finals.iter().map(|f| args.output.join(f)).find(|p| p.exists())
+    {
+        return Err(umesh_io::Error::Exists { path: p }.into());
+    }
+    let mut moved: Vec<PathBuf> = Vec::new();
+    for f in &finals {
+        let (from, to) = (staging.0.join(f), args.output.join(f));
+        if let Err(e) = std::fs::rename(&from, &to) {
+            // All or nothing: take back what was already moved.
+            for p in &moved {
+                let _ = std::fs::remove_file(p);
+            }
+            bail!("{}: cannot move the output into place: {e}", to.display());
+        }
+        moved.push(to);
+    }
+    drop(staging);
+    spinner.finish();
+    let r = &built.report;
     println!(
         "{}: {} base faces, {} micro-faces, shell volume {:.4e} (normalized), {:.2} s",
         args.output.join(&base_files[0]).display(),
-        d.faces,
-        tess.face_count(),
-        volume,
-        start.elapsed().as_secs_f64()
+        r.counts.base_faces,
+        r.counts.micro_faces,
+        r.shell_volume,
+        r.timings.last().map_or(0.0, |t| t.seconds)
     );
     Ok(())
+}
+
+/// Whether two paths name the same existing file.
+fn same_file(a: &Path, b: &Path) -> bool {
+    matches!((a.canonicalize(), b.canonicalize()), (Ok(x), Ok(y)) if x == y)
 }

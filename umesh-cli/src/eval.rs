@@ -1,14 +1,15 @@
 //! `umesh eval`: measures a micro-mesh — ours or another tool's — against
-//! its original with the metrics of `umesh_opt::metrics`: PSNR on held-out
-//! views, shell volume, geometry error, isotropy and size.
+//! its original with the metrics of `umesh_eval`: PSNR on held-out views,
+//! shell volume, geometry error, isotropy and size. Every output path is
+//! checked before the evaluation starts.
 
-use anyhow::Result;
+use anyhow::{Result, bail};
 use clap::Args;
-use serde_json::json;
-use std::path::PathBuf;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
 use umesh_core::{CleanupParams, cleanup, glam::Vec3};
+use umesh_eval::{EvalParams, Evaluation, evaluate};
 use umesh_io::Overwrite;
-use umesh_opt::{EvalParams, evaluate};
 
 /// Arguments of `umesh eval`.
 #[derive(Args, Debug)]
@@ -17,11 +18,11 @@ pub struct EvalArgs {
     original: PathBuf,
     /// The micro-mesh (.gltf or .glb with NV_displacement_micromap and its .bary).
     micromesh: PathBuf,
-    /// Evaluation views.
-    #[arg(long, default_value_t = 16)]
-    views: usize,
-    /// Image size.
-    #[arg(long, default_value_t = 512)]
+    /// Evaluation views (1–4096).
+    #[arg(long, default_value_t = 16, value_parser = clap::value_parser!(u16).range(1..=4096))]
+    views: u16,
+    /// Image width and height in pixels (8–8192).
+    #[arg(long, default_value_t = 512, value_parser = clap::value_parser!(u32).range(8..=8192))]
     res: u32,
     /// Environment map (.exr or .hdr); the built-in sky otherwise.
     #[arg(long, value_name = "FILE")]
@@ -32,16 +33,13 @@ pub struct EvalArgs {
     /// Write the metrics as JSON to this file.
     #[arg(long, value_name = "OUT")]
     json: Option<PathBuf>,
-    /// Write side-by-side images (original | micro-mesh | error) per view.
+    /// Write side-by-side images (original | micro-mesh | error) per view
+    /// into this folder (created if missing).
     #[arg(long, value_name = "DIR")]
     images: Option<PathBuf>,
     /// Replace existing outputs.
     #[arg(long)]
     force: bool,
-}
-
-fn number(x: f64) -> serde_json::Value {
-    if x.is_finite() { json!(x) } else { json!("inf") }
 }
 
 /// Heat map of the mean absolute difference: black → red → yellow → white
@@ -51,79 +49,125 @@ fn heat(a: Vec3, b: Vec3) -> Vec3 {
     Vec3::new(e.min(1.0), (e - 1.0).clamp(0.0, 1.0), (e - 2.0).clamp(0.0, 1.0))
 }
 
+/// File names of per-view images: `view_000.png` …, with as many digits as
+/// the last index needs (at least three), so that they sort in view order.
+pub(crate) fn view_file(index: usize, count: usize) -> String {
+    let width = count.saturating_sub(1).max(1).ilog10() as usize + 1;
+    format!("view_{index:0w$}.png", w = width.max(3))
+}
+
+/// The JSON report: the evaluation's keys plus what was compared.
+#[derive(Serialize)]
+struct EvalFile<'a> {
+    original: String,
+    micromesh: String,
+    views: u16,
+    resolution: u32,
+    seed: u64,
+    #[serde(flatten)]
+    evaluation: &'a Evaluation,
+    bary_bytes: u64,
+    base_bytes: u64,
+}
+
+/// Refuses, before any work, outputs that could not be written.
+fn check_outputs(args: &EvalArgs) -> Result<()> {
+    if let Some(out) = &args.json {
+        if out.is_dir() {
+            bail!("{}: --json names a folder, not a file", out.display());
+        }
+        if !args.force && out.exists() {
+            return Err(umesh_io::Error::Exists { path: out.clone() }.into());
+        }
+    }
+    if let Some(dir) = &args.images {
+        if dir.exists() && !dir.is_dir() {
+            bail!("{}: --images names a file, not a folder", dir.display());
+        }
+        if !args.force {
+            let count = usize::from(args.views);
+            if let Some(p) = (0..count).map(|v| dir.join(view_file(v, count))).find(|p| p.exists())
+            {
+                return Err(umesh_io::Error::Exists { path: p }.into());
+            }
+        }
+        std::fs::create_dir_all(dir)
+            .map_err(|e| anyhow::anyhow!("{}: cannot create the folder: {e}", dir.display()))?;
+    }
+    Ok(())
+}
+
+fn write_images(dir: &Path, e: &Evaluation, res: u32, overwrite: Overwrite) -> Result<()> {
+    crate::watch_temporaries(dir);
+    let r = res as usize;
+    for (v, (a, b)) in e.images.iter().enumerate() {
+        let mut px = vec![Vec3::ZERO; 3 * r * r];
+        for y in 0..r {
+            for x in 0..r {
+                let (pa, pb) = (a.data[y * r + x], b.data[y * r + x]);
+                px[y * 3 * r + x] = pa;
+                px[y * 3 * r + r + x] = pb;
+                px[y * 3 * r + 2 * r + x] = heat(pa, pb);
+            }
+        }
+        let path = dir.join(view_file(v, e.images.len()));
+        umesh_io::write_png(path, 3 * res, res, &px, overwrite)?;
+    }
+    Ok(())
+}
+
 pub fn run(args: &EvalArgs) -> Result<()> {
-    anyhow::ensure!(
-        args.views > 0 && (8..=8192).contains(&args.res),
-        "--views must be positive and --res in 8..=8192"
-    );
-    // The original is cleaned like `umesh build` cleans its input (welded,
-    // degenerate and duplicate faces dropped, oriented outward), so that an
-    // inside-out file is not compared, normals flipped, with its outward
-    // micro-mesh; positions do not move.
-    let mut original = umesh_io::read_mesh(&args.original)?.mesh;
-    cleanup(&mut original, &CleanupParams::default());
-    crate::ensure_faces(&original, &Default::default(), Some(&args.original))?;
-    let micro = umesh_io::read_micromesh(&args.micromesh)?;
-    let (base_files, bary) = umesh_io::micromesh_files(&args.micromesh)?;
-    let size = |p: &PathBuf| std::fs::metadata(p).map(|m| m.len()).unwrap_or(0);
-    let base_bytes: u64 = base_files.iter().map(size).sum();
-    let bary_bytes = bary.as_ref().map_or(0, size);
     let params = EvalParams {
-        views: args.views,
+        views: usize::from(args.views),
         resolution: args.res,
         seed: args.seed,
         environment: crate::render::environment(args.env.as_ref())?,
         keep_images: args.images.is_some(),
         ..Default::default()
     };
-    let e = evaluate(&original, &micro, &params);
+    params.validate()?;
+    check_outputs(args)?;
+    // The original is cleaned like `umesh build` cleans its input (welded,
+    // degenerate and duplicate faces dropped, oriented outward), so that an
+    // inside-out file is not compared, normals flipped, with its outward
+    // micro-mesh; positions do not move.
+    let mut original = crate::read_input(Some(&args.original))?;
+    let clean = cleanup(&mut original, &CleanupParams::default());
+    crate::ensure_faces(&original, &clean, Some(&args.original))?;
+    let spinner = crate::progress::Spinner::new(format!("reading {}", args.micromesh.display()));
+    let micro = umesh_io::read_micromesh_with(&args.micromesh, &crate::read_options())?;
+    spinner.finish();
+    let (base_files, bary) = umesh_io::micromesh_files(&args.micromesh)?;
+    let size = |p: &PathBuf| std::fs::metadata(p).map(|m| m.len()).unwrap_or(0);
+    let base_bytes: u64 = base_files.iter().map(size).sum();
+    let bary_bytes = bary.as_ref().map_or(0, size);
+    let bar = crate::progress::Bar::new();
+    let e = evaluate(&original, &micro, &params, &|s, d, t| bar.update(s, d, t))
+        .map_err(|e| anyhow::anyhow!("{}: {e}", args.original.display()))?;
+    bar.finish();
     let overwrite = if args.force { Overwrite::Yes } else { Overwrite::No };
     if let Some(dir) = &args.images {
-        std::fs::create_dir_all(dir)?;
-        let r = args.res as usize;
-        for (v, (a, b)) in e.images.iter().enumerate() {
-            let mut px = vec![Vec3::ZERO; 3 * r * r];
-            for y in 0..r {
-                for x in 0..r {
-                    let (pa, pb) = (a.data[y * r + x], b.data[y * r + x]);
-                    px[y * 3 * r + x] = pa;
-                    px[y * 3 * r + r + x] = pb;
-                    px[y * 3 * r + 2 * r + x] = heat(pa, pb);
-                }
-            }
-            umesh_io::write_png(
-                dir.join(format!("view_{v:03}.png")),
-                3 * args.res,
-                args.res,
-                &px,
-                overwrite,
-            )?;
-        }
+        write_images(dir, &e, args.res, overwrite)?;
     }
-    let report = json!({
-        "original": args.original.display().to_string(),
-        "micromesh": args.micromesh.display().to_string(),
-        "views": args.views, "resolution": args.res, "seed": args.seed,
-        "psnr": number(e.psnr),
-        "psnr_masked": number(e.psnr_masked),
-        "per_view_psnr": e.per_view.iter().map(|v| number(v.0)).collect::<Vec<_>>(),
-        "per_view_psnr_masked": e.per_view.iter().map(|v| number(v.1)).collect::<Vec<_>>(),
-        "shell_volume": e.shell_volume,
-        "shell_volume_rel": e.shell_volume_rel,
-        "inverted_prismoids": e.inverted_prismoids,
-        "error_avg": e.error.avg,
-        "error_max": e.error.max,
-        "error_percentiles": e.error.percentiles.iter().map(|(p, v)| (format!("p{p}"), json!(v))).collect::<serde_json::Map<_, _>>(),
-        "isotropy_base": e.isotropy_base,
-        "isotropy_micro": e.isotropy_micro,
-        "bary_bytes": bary_bytes,
-        "base_bytes": base_bytes,
-        "base_faces": e.base_faces,
-        "micro_faces": e.micro_faces,
-        "level_histogram": e.level_histogram,
-    });
     if let Some(out) = &args.json {
+        let report = EvalFile {
+            original: args.original.display().to_string(),
+            micromesh: args.micromesh.display().to_string(),
+            views: args.views,
+            resolution: args.res,
+            seed: args.seed,
+            evaluation: &e,
+            bary_bytes,
+            base_bytes,
+        };
         let text = serde_json::to_vec_pretty(&report)?;
+        if let Some(parent) = out.parent() {
+            crate::watch_temporaries(if parent.as_os_str().is_empty() {
+                Path::new(".")
+            } else {
+                parent
+            });
+        }
         umesh_io::write_atomic(out, overwrite, |w| w.write_all(&text))?;
     }
     let fmt = |x: f64| if x.is_finite() { format!("{x:.2} dB") } else { "inf".into() };

@@ -52,7 +52,7 @@ pub fn run(args: &InfoArgs) -> Result<ExitCode> {
     for (i, input) in inputs.iter().enumerate() {
         let result = match input {
             None => Ok(sample_loaded()),
-            Some(path) => umesh_io::read_mesh(path),
+            Some(path) => umesh_io::read_mesh_with(path, &crate::read_options()),
         };
         let name = input.map_or(sample::SAMPLE_NAME.to_string(), |p| p.display().to_string());
         match result {
@@ -158,6 +158,17 @@ fn grouped(n: usize) -> String {
     out
 }
 
+/// A coordinate for people: four decimals in the everyday range, five
+/// significant digits in scientific notation outside it.
+pub(crate) fn number(x: f64) -> String {
+    if x == 0.0 || (1e-3..1e6).contains(&x.abs()) { format!("{x:.4}") } else { format!("{x:.4e}") }
+}
+
+/// `count` and the noun, plural unless the count is one.
+fn counted(count: usize, one: &str, many: &str) -> String {
+    format!("{} {}", grouped(count), if count == 1 { one } else { many })
+}
+
 fn print_table(info: &Info) {
     let r = &info.report;
     let yes = |b: bool| if b { "yes" } else { "no" };
@@ -170,14 +181,14 @@ fn print_table(info: &Info) {
     );
     println!("  edges               {}", grouped(r.edges));
     println!(
-        "  boundary            {} edges in {} loops",
-        grouped(r.boundary_edges.len()),
-        r.boundary_loops
+        "  boundary            {} in {}",
+        counted(r.boundary_edges.len(), "edge", "edges"),
+        counted(r.boundary_loops, "loop", "loops")
     );
     println!(
-        "  non-manifold        {} edges, {} vertices",
-        grouped(r.non_manifold_edges.len()),
-        grouped(r.non_manifold_vertices.len())
+        "  non-manifold        {}, {}",
+        counted(r.non_manifold_edges.len(), "edge", "edges"),
+        counted(r.non_manifold_vertices.len(), "vertex", "vertices")
     );
     println!("  inconsistent edges  {}", grouped(r.inconsistent_edges.len()));
     println!(
@@ -202,15 +213,16 @@ fn print_table(info: &Info) {
         ),
     }
     if let Some(b) = info.loaded.mesh.bounding_box() {
+        let n = |x: f32| number(f64::from(x));
         println!(
-            "  bounding box        ({:.4}, {:.4}, {:.4}) → ({:.4}, {:.4}, {:.4}), diagonal {:.4}",
-            b.min.x,
-            b.min.y,
-            b.min.z,
-            b.max.x,
-            b.max.y,
-            b.max.z,
-            b.diagonal()
+            "  bounding box        ({}, {}, {}) → ({}, {}, {}), diagonal {}",
+            n(b.min.x),
+            n(b.min.y),
+            n(b.min.z),
+            n(b.max.x),
+            n(b.max.y),
+            n(b.max.z),
+            number(b.diagonal())
         );
     }
     let c = &info.cleanup;

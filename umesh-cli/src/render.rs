@@ -13,14 +13,14 @@ use umesh_raster::{Image, RenderParams, RenderSaved, Renderer, Sh9};
 pub struct RenderArgs {
     /// Input mesh; the built-in sample when omitted.
     mesh: Option<PathBuf>,
-    /// Number of views on the Fibonacci sphere.
-    #[arg(long, default_value_t = 8)]
-    views: usize,
+    /// Number of views on the Fibonacci sphere (1–4096).
+    #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u16).range(1..=4096))]
+    views: u16,
     /// Render only view I of the set (0-based).
     #[arg(long, value_name = "I")]
     view: Option<usize>,
-    /// Image width and height in pixels.
-    #[arg(long, default_value_t = 512)]
+    /// Image width and height in pixels (8–8192).
+    #[arg(long, default_value_t = 512, value_parser = clap::value_parser!(u32).range(8..=8192))]
     res: u32,
     /// Equirectangular environment map (.exr or .hdr); a built-in sky otherwise.
     #[arg(long, value_name = "FILE")]
@@ -48,16 +48,23 @@ pub fn environment(env: Option<&PathBuf>) -> Result<Sh9> {
 }
 
 pub fn run(args: &RenderArgs) -> Result<()> {
-    if args.views == 0 || args.res == 0 || args.res > 8192 {
-        bail!("--views must be positive and --res in 1..=8192");
+    let views = usize::from(args.views);
+    if let Some(i) = args.view.filter(|&i| i >= views) {
+        bail!("--view {i} is outside the {views} views");
     }
-    if let Some(i) = args.view.filter(|&i| i >= args.views) {
-        bail!("--view {i} is outside the {} views", args.views);
+    if args.output.exists() && !args.output.is_dir() {
+        bail!("{}: the output names a file, not a folder", args.output.display());
     }
-    let mut mesh = match &args.mesh {
-        Some(p) => umesh_io::read_mesh(p)?.mesh,
-        None => umesh_core::sample::default_mesh(),
-    };
+    let selected: Vec<usize> = (0..views).filter(|&i| args.view.is_none_or(|v| v == i)).collect();
+    if !args.force
+        && let Some(p) = selected
+            .iter()
+            .map(|&i| args.output.join(crate::eval::view_file(i, views)))
+            .find(|p| p.exists())
+    {
+        return Err(umesh_io::Error::Exists { path: p }.into());
+    }
+    let mut mesh = crate::read_input(args.mesh.as_deref())?;
     let clean = cleanup(&mut mesh, &CleanupParams::default());
     crate::ensure_faces(&mesh, &clean, args.mesh.as_deref())?;
     let unit = Normalization::fit(&mesh).context("the mesh has no extent to render")?;
@@ -65,7 +72,8 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     let sh = environment(args.env.as_ref())?;
     std::fs::create_dir_all(&args.output)
         .with_context(|| format!("creating {}", args.output.display()))?;
-    let cameras: Vec<Camera> = camera::training_views(args.views, camera::DEFAULT_FOV);
+    crate::watch_temporaries(&args.output);
+    let cameras: Vec<Camera> = camera::training_views(views, camera::DEFAULT_FOV);
     let renderer = Renderer::new(&mesh);
     let params = RenderParams {
         width: args.res,
@@ -75,14 +83,15 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     };
     let overwrite = if args.force { Overwrite::Yes } else { Overwrite::No };
     let (mut saved, mut image) = (RenderSaved::default(), Image::default());
-    for (i, cam) in cameras.iter().enumerate() {
-        if args.view.is_some_and(|v| v != i) {
-            continue;
-        }
-        renderer.forward(&mesh.positions, cam, &sh, &params, &mut saved, &mut image);
-        let path = args.output.join(format!("view_{i:03}.png"));
+    let bar = crate::progress::Bar::new();
+    for (k, &i) in selected.iter().enumerate() {
+        bar.update("render", k as u64, selected.len() as u64);
+        renderer.forward(&mesh.positions, &cameras[i], &sh, &params, &mut saved, &mut image);
+        let path = args.output.join(crate::eval::view_file(i, views));
         umesh_io::write_png(&path, image.width, image.height, &image.data, overwrite)?;
+        bar.update("render", k as u64 + 1, selected.len() as u64);
         println!("{}", path.display());
     }
+    bar.finish();
     Ok(())
 }

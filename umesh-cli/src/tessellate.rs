@@ -14,14 +14,14 @@ pub struct TessellateArgs {
     /// Input mesh (.obj, .ply, .gltf, .glb, optionally .gz).
     mesh: PathBuf,
     /// Uniform subdivision level (0–5).
-    #[arg(long, short, default_value_t = 3)]
+    #[arg(long, short, default_value_t = 3, value_parser = clap::value_parser!(u8).range(0..=5))]
     level: u8,
     /// Per-face levels: a text file of whitespace-separated integers, one
     /// per input face in file order (overrides --level). Faces are only
     /// welded then, never dropped, so that the order holds.
     #[arg(long, value_name = "FILE")]
     levels: Option<PathBuf>,
-    /// Output GLB.
+    /// Output GLB (its folder is created if missing).
     #[arg(long, short)]
     output: PathBuf,
     /// Replace an existing output.
@@ -30,17 +30,21 @@ pub struct TessellateArgs {
 }
 
 pub fn run(args: &TessellateArgs) -> Result<()> {
-    let mut mesh: TriMesh = umesh_io::read_mesh(&args.mesh)?.mesh;
+    if !args.force && args.output.exists() {
+        return Err(umesh_io::Error::Exists { path: args.output.clone() }.into());
+    }
+    let mut mesh: TriMesh = crate::read_input(Some(&args.mesh))?;
     let mut levels = match &args.levels {
         None => {
-            if args.level > MAX_LEVEL {
-                bail!("--level {} is above the maximum {MAX_LEVEL}", args.level);
-            }
-            cleanup(&mut mesh, &CleanupParams::default());
+            let clean = cleanup(&mut mesh, &CleanupParams::default());
+            crate::ensure_faces(&mesh, &clean, Some(&args.mesh))?;
             vec![args.level; mesh.face_count()]
         }
         Some(file) => {
             weld(&mut mesh, None);
+            if mesh.face_count() == 0 {
+                bail!("{}: the mesh has no face", args.mesh.display());
+            }
             read_levels(file, mesh.face_count())?
         }
     };
@@ -56,6 +60,10 @@ pub fn run(args: &TessellateArgs) -> Result<()> {
     tess.subdivision().apply(&mesh.positions, &mut positions);
     let micro = TriMesh::new(positions, tess.triangles().to_vec());
     let overwrite = if args.force { Overwrite::Yes } else { Overwrite::No };
+    if let Some(dir) = args.output.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        crate::watch_temporaries(dir);
+    }
     umesh_io::write_mesh(&args.output, &micro, overwrite)?;
     println!(
         "{}: {} base faces → {} micro-triangles, {} micro-vertices (max level {})",
@@ -71,6 +79,7 @@ pub fn run(args: &TessellateArgs) -> Result<()> {
 fn read_levels(file: &PathBuf, faces: usize) -> Result<Vec<u8>> {
     let text =
         std::fs::read_to_string(file).with_context(|| format!("reading {}", file.display()))?;
+    let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
     let mut levels = Vec::with_capacity(faces);
     for (n, line) in text.lines().enumerate() {
         for word in line.split_whitespace() {

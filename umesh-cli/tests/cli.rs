@@ -244,7 +244,6 @@ fn eval_reports_the_stable_keys_and_images() {
         "psnr",
         "psnr_masked",
         "shell_volume",
-        "shell_volume_rel",
         "inverted_prismoids",
         "error_avg",
         "error_max",

@@ -118,9 +118,8 @@ pub fn training_views(count: usize, fov_y: f32) -> Vec<Camera> {
 /// Evaluation views: `count` directions uniform on the sphere from `seed`,
 /// each at least `min_angle` (radians) from every camera of `training`.
 ///
-/// # Panics
-/// When no such direction can be found in a million draws (an impossible
-/// `min_angle` for the training set).
+/// `None` when a million draws in a row find no such direction (an
+/// impossible `min_angle` for the training set).
 #[must_use]
 pub fn evaluation_views(
     count: usize,
@@ -128,22 +127,17 @@ pub fn evaluation_views(
     training: &[Camera],
     min_angle: f32,
     fov_y: f32,
-) -> Vec<Camera> {
-    let mut rng = seed ^ 0x5851_f42d_4c95_7f2d;
-    let mut next = || {
-        rng = rng.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = rng;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
-    };
+) -> Option<Vec<Camera>> {
+    let mut rng = crate::SplitMix64::new(seed ^ 0x5851_f42d_4c95_7f2d);
+    let mut next = || rng.unit();
     let cos_min = min_angle.cos();
     let dirs: Vec<Vec3> = training.iter().map(Camera::direction).collect();
     let mut out = Vec::with_capacity(count);
-    let mut draws = 0;
+    let mut misses = 0u32;
     while out.len() < count {
-        draws += 1;
-        assert!(draws < 1_000_000, "no direction is {min_angle} rad away from every training view");
+        if misses == 1_000_000 {
+            return None;
+        }
         // Uniform on the sphere: z uniform in [−1, 1], azimuth uniform.
         let y = 2.0 * next() - 1.0;
         let a = std::f64::consts::TAU * next();
@@ -151,9 +145,12 @@ pub fn evaluation_views(
         let d = Vec3::new((r * a.cos()) as f32, y as f32, (r * a.sin()) as f32);
         if dirs.iter().all(|t| t.dot(d) < cos_min) {
             out.push(Camera::framing(d, NORMALIZED_RADIUS, fov_y));
+            misses = 0;
+        } else {
+            misses += 1;
         }
     }
-    out
+    Some(out)
 }
 
 #[cfg(test)]
@@ -183,14 +180,29 @@ mod tests {
     #[test]
     fn evaluation_views_avoid_training_views() {
         let train = training_views(48, DEFAULT_FOV);
-        let eval = evaluation_views(16, 7, &train, 5f32.to_radians(), DEFAULT_FOV);
+        let eval = evaluation_views(16, 7, &train, 5f32.to_radians(), DEFAULT_FOV).unwrap();
         assert_eq!(eval.len(), 16);
         for e in &eval {
             for t in &train {
                 assert!(e.direction().angle_between(t.direction()) >= 5f32.to_radians() - 1e-5);
             }
         }
-        assert_eq!(eval, evaluation_views(16, 7, &train, 5f32.to_radians(), DEFAULT_FOV));
-        assert_ne!(eval, evaluation_views(16, 8, &train, 5f32.to_radians(), DEFAULT_FOV));
+        assert_eq!(
+            Some(&eval),
+            evaluation_views(16, 7, &train, 5f32.to_radians(), DEFAULT_FOV).as_ref()
+        );
+        assert_ne!(
+            Some(&eval),
+            evaluation_views(16, 8, &train, 5f32.to_radians(), DEFAULT_FOV).as_ref()
+        );
+    }
+
+    #[test]
+    fn many_views_are_found_and_impossible_angles_are_refused() {
+        let train = training_views(48, DEFAULT_FOV);
+        // More views than the old bound on total draws allowed.
+        let many = evaluation_views(200_000, 0, &train, 5f32.to_radians(), DEFAULT_FOV).unwrap();
+        assert_eq!(many.len(), 200_000);
+        assert!(evaluation_views(1, 0, &train, 90f32.to_radians(), DEFAULT_FOV).is_none());
     }
 }

@@ -44,6 +44,7 @@ mod dsu;
 mod mesh;
 pub mod micro;
 mod normalize;
+pub mod rng;
 pub mod sample;
 pub mod shell;
 mod topology;
@@ -57,6 +58,13 @@ pub use glam::{self, DVec3, Vec3};
 pub use mesh::{Aabb, TriMesh};
 pub use micro::{LevelError, MicroTopology, MicroVertex};
 pub use normalize::Normalization;
+pub use rng::SplitMix64;
 pub use shell::MicroMesh;
 pub use topology::{EdgeTopology, NONE, VertexRings, vertex_normals};
 pub use validate::{ValidationReport, validate};
+
+/// Progress callback of long library calls: `(stage, done, total)`, called
+/// from any thread; `done` never exceeds `total` and rises within a stage.
+/// The CLI draws it as a bar on a terminal; library users may pass
+/// `&|_, _, _| {}`.
+pub type Progress<'a> = &'a (dyn Fn(&str, u64, u64) + Sync);

@@ -431,6 +431,17 @@ impl MicroTopology {
         &self.levels
     }
 
+    /// Base faces per level `0..=MAX_LEVEL` (the histogram every report
+    /// prints).
+    #[must_use]
+    pub fn level_histogram(&self) -> [usize; MAX_LEVEL as usize + 1] {
+        let mut h = [0usize; MAX_LEVEL as usize + 1];
+        for &l in &self.levels {
+            h[usize::from(l)] += 1;
+        }
+        h
+    }
+
     /// The highest level of any face.
     #[must_use]
     pub fn max_level(&self) -> u8 {
@@ -510,6 +521,20 @@ impl MicroTopology {
         let n = (1u32 << o.level) as f32;
         let w = (1u32 << o.level) - o.u - o.v;
         (self.triangles[o.face as usize], [w as f32 / n, o.u as f32 / n, o.v as f32 / n])
+    }
+
+    /// Interpolates per-base-vertex `data` at micro-vertex `id` with its
+    /// barycentric [`weights`](Self::weights) — the one definition of
+    /// "the value of a base-vertex quantity at a micro-vertex" that baking,
+    /// the shell and the optimizer's start share (`umesh-subdiv`'s `S`
+    /// operator holds the same weights as a sparse matrix, tested equal).
+    #[must_use]
+    pub fn interpolate<T>(&self, id: u32, data: &[T]) -> T
+    where
+        T: Copy + std::ops::Mul<f32, Output = T> + std::ops::Add<Output = T>,
+    {
+        let (c, w) = self.weights(id);
+        data[c[0] as usize] * w[0] + data[c[1] as usize] * w[1] + data[c[2] as usize] * w[2]
     }
 
     /// Appends the micro-triangles (counter-clockwise like their base face,

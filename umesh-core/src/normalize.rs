@@ -3,7 +3,7 @@
 //! point then lies within distance 1/2 of the origin). The transform is kept
 //! so that outputs can be written back in the input's units.
 
-use crate::TriMesh;
+use crate::{MicroMesh, TriMesh};
 use glam::{DVec3, Vec3};
 
 /// `normalized = (original − center) · scale`, and its inverse.
@@ -59,12 +59,50 @@ impl Normalization {
             *p = self.to_original(*p);
         }
     }
+
+    /// Normalizes a micro-mesh given in the original's units: base
+    /// positions as points, directions as vectors (the model
+    /// `p + n·(bias + scale·value)` is linear in `(p, n)`, so bounds and
+    /// values are unchanged). Computed in `f64`.
+    pub fn apply_micro(&self, micro: &mut MicroMesh) {
+        self.apply(&mut micro.base);
+        for n in &mut micro.directions {
+            *n = (n.as_dvec3() * self.scale).as_vec3();
+        }
+    }
+
+    /// Undoes [`Normalization::apply_micro`]: back to the original's units.
+    pub fn invert_micro(&self, micro: &mut MicroMesh) {
+        self.invert(&mut micro.base);
+        for n in &mut micro.directions {
+            *n = (n.as_dvec3() / self.scale).as_vec3();
+        }
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::zoo;
+
+    #[test]
+    fn micro_meshes_round_trip_through_the_normalization() {
+        let base = crate::sample::icosphere(2);
+        let dirs = crate::vertex_normals(&base);
+        let topo = crate::MicroTopology::uniform(&base, 1).unwrap();
+        let d: Vec<f32> = (0..topo.vertex_count()).map(|i| 0.01 * (i % 5) as f32).collect();
+        let mut m = MicroMesh::fit(base, dirs, topo, &d);
+        let unit = Normalization { center: DVec3::new(3.0, -1.0, 2.0), scale: 0.25 };
+        let before = m.positions();
+        unit.invert_micro(&mut m);
+        for (a, b) in before.iter().zip(m.positions()) {
+            assert!(unit.to_normalized(b).distance(*a) < 1e-5);
+        }
+        unit.apply_micro(&mut m);
+        for (a, b) in before.iter().zip(m.positions()) {
+            assert!(a.distance(b) < 1e-5);
+        }
+    }
 
     #[test]
     fn normalized_zoo_has_unit_diagonal_and_round_trips() {

@@ -154,7 +154,7 @@ fn icosahedron() -> (Vec<DVec3>, Vec<[u32; 3]>) {
 #[must_use]
 pub fn noisy_sphere(frequency: u32, seed: u64) -> TriMesh {
     let mut mesh = icosphere(frequency);
-    let mut rng = SplitMix64(seed);
+    let mut rng = crate::SplitMix64::new(seed);
     let waves: Vec<(DVec3, f64, f64, f64)> = (0..32)
         .map(|k| {
             let dir = loop {
@@ -179,23 +179,6 @@ pub fn noisy_sphere(frequency: u32, seed: u64) -> TriMesh {
         *p = (d * (1.0 + 0.25 * h / norm)).as_vec3();
     }
     mesh
-}
-
-/// A tiny seeded generator (Steele et al.'s SplitMix64), enough for noise.
-struct SplitMix64(u64);
-
-impl SplitMix64 {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-
-    fn unit(&mut self) -> f64 {
-        (self.next() >> 11) as f64 / (1u64 << 53) as f64
-    }
 }
 
 #[cfg(test)]

@@ -40,16 +40,6 @@ pub struct MicroMesh {
     pub values: Vec<f32>,
 }
 
-/// Interpolates per-base-vertex data at micro-vertex `id`.
-fn lerp<T: Copy + std::ops::Mul<f32, Output = T> + std::ops::Add<Output = T>>(
-    topo: &MicroTopology,
-    id: u32,
-    data: &[T],
-) -> T {
-    let (c, w) = topo.weights(id);
-    data[c[0] as usize] * w[0] + data[c[1] as usize] * w[1] + data[c[2] as usize] * w[2]
-}
-
 impl MicroMesh {
     /// Fits bounds to scalar displacements `d` (one per micro-vertex, in the
     /// model `P = lerp(p) + lerp(n)·d`) and quantizes.
@@ -83,8 +73,8 @@ impl MicroMesh {
         let mut mesh = Self { base, directions, bias, scale, topology, values: Vec::new() };
         let exact: Vec<Vec3> = (0..mesh.topology.vertex_count() as u32)
             .map(|id| {
-                lerp(&mesh.topology, id, &mesh.base.positions)
-                    + lerp(&mesh.topology, id, &mesh.directions) * d[id as usize]
+                mesh.topology.interpolate(id, &mesh.base.positions)
+                    + mesh.topology.interpolate(id, &mesh.directions) * d[id as usize]
             })
             .collect();
         mesh.values = mesh.quantize(&exact);
@@ -117,8 +107,8 @@ impl MicroMesh {
         let (bottom, thick) = self.shell_vectors();
         (0..exact.len() as u32)
             .map(|id| {
-                let o = lerp(&self.topology, id, &bottom);
-                let s = lerp(&self.topology, id, &thick);
+                let o = self.topology.interpolate(id, &bottom);
+                let s = self.topology.interpolate(id, &thick);
                 let ss = s.length_squared();
                 let t = if ss > 0.0 { (exact[id as usize] - o).dot(s) / ss } else { 0.0 };
                 (t.clamp(0.0, 1.0) * f32::from(UNORM11_MAX)).round() / f32::from(UNORM11_MAX)
@@ -133,7 +123,7 @@ impl MicroMesh {
         (0..self.topology.vertex_count() as u32)
             .map(|id| {
                 let t = self.values[id as usize];
-                lerp(&self.topology, id, &bottom) + lerp(&self.topology, id, &thick) * t
+                self.topology.interpolate(id, &bottom) + self.topology.interpolate(id, &thick) * t
             })
             .collect()
     }
@@ -224,15 +214,17 @@ mod tests {
         // Displace to the unit sphere exactly: d = 1/|lerp n| · (1 − |lerp p|·…) by ray.
         let d: Vec<f32> = (0..topo.vertex_count() as u32)
             .map(|id| {
-                let p = lerp(&topo, id, &base.positions);
-                let n = lerp(&topo, id, &dirs);
+                let p = topo.interpolate(id, &base.positions);
+                let n = topo.interpolate(id, &dirs);
                 // Solve |p + n d| = 1 for d (the positive root).
                 let (a, b, c) = (n.dot(n), 2.0 * p.dot(n), p.dot(p) - 1.0);
                 (-b + (b * b - 4.0 * a * c).sqrt()) / (2.0 * a)
             })
             .collect();
         let exact: Vec<Vec3> = (0..topo.vertex_count() as u32)
-            .map(|id| lerp(&topo, id, &base.positions) + lerp(&topo, id, &dirs) * d[id as usize])
+            .map(|id| {
+                topo.interpolate(id, &base.positions) + topo.interpolate(id, &dirs) * d[id as usize]
+            })
             .collect();
         (MicroMesh::fit(base, dirs, topo, &d), exact)
     }
@@ -242,7 +234,7 @@ mod tests {
         let (m, exact) = sphere_micro(3);
         let (_, thick) = m.shell_vectors();
         for (id, (q, e)) in m.positions().iter().zip(&exact).enumerate() {
-            let s = lerp(&m.topology, id as u32, &thick).length();
+            let s = m.topology.interpolate(id as u32, &thick).length();
             // Half a quantization step along the line, plus the projection
             // residual of the non-parallel line (small for smooth bounds).
             assert!(q.distance(*e) <= 0.5 * s / 2047.0 + 2e-3, "{id}: {}", q.distance(*e));

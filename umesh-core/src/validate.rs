@@ -69,6 +69,7 @@ impl ValidationReport {
             && self.inconsistent_edges.is_empty()
             && self.out_of_range.is_empty()
             && self.faces > 0
+            && self.edges > 0
     }
 
     /// Every edge has one or two faces and every vertex a single fan.

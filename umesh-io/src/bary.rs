@@ -245,7 +245,7 @@ pub fn read_bary(bytes: &[u8], path: &Path) -> Result<Bary> {
         ));
     }
     let (info_off, info_len) = (le64(bytes, 24), le64(bytes, 32));
-    if info_off != 40 || info_len % 64 != 0 || 40 + info_len > total {
+    if info_off != 40 || info_len % 64 != 0 || info_len.checked_add(40).is_none_or(|e| e > total) {
         return Err(bad(
             24,
             "property info range must start at 40 and hold whole 64-byte entries".into(),
@@ -263,7 +263,7 @@ pub fn read_bary(bytes: &[u8], path: &Path) -> Result<Bary> {
         if le32(bytes, at + 32) != 0 {
             return Err(bad(at + 32, "supercompressed properties are not supported".into()));
         }
-        if off != expected.div_ceil(4) * 4 || off + len > total {
+        if off != expected.div_ceil(4) * 4 || off.checked_add(len).is_none_or(|e| e > total) {
             return Err(bad(
                 at + 16,
                 format!("property {i} range {off}+{len} is not contiguous and 4-byte aligned"),

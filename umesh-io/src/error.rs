@@ -61,10 +61,19 @@ pub enum Error {
         message: String,
     },
     /// An output file exists and overwriting was not allowed.
-    #[error("{}: already exists (pass --force to overwrite)", path.display())]
+    #[error("{}: already exists", path.display())]
     Exists {
         /// The file.
         path: PathBuf,
+    },
+    /// Data to be written cannot be represented in the file (a file umesh
+    /// could not read back is never written).
+    #[error("{}: refusing to write {what}", path.display())]
+    Unwritable {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong with the data.
+        what: String,
     },
 }
 

@@ -18,10 +18,13 @@ use std::path::Path;
 use umesh_core::TriMesh;
 
 /// Reads a glTF or GLB from memory; `path` locates external buffers.
-pub(crate) fn read(bytes: &[u8], path: &Path) -> Result<(TriMesh, usize)> {
-    let gltf = gltf::Gltf::from_slice(bytes)
-        .map_err(|e| Error::malformed(path, Location::File, format!("invalid glTF: {e}")))?;
-    let buffers = load_buffers(&gltf, path)?;
+pub(crate) fn read(
+    bytes: &[u8],
+    path: &Path,
+    options: &crate::ReadOptions,
+) -> Result<(TriMesh, usize)> {
+    let gltf = parse(bytes, path)?;
+    let buffers = load_buffers(&gltf, path, options)?;
     check_accessors(&gltf.document, &buffers, path)?;
 
     let mut mesh = TriMesh::default();
@@ -126,7 +129,59 @@ fn assemble(mode: Mode, ix: &[u32]) -> Vec<[u32; 3]> {
     }
 }
 
-pub(crate) fn load_buffers(gltf: &gltf::Gltf, path: &Path) -> Result<Vec<Vec<u8>>> {
+/// Parses a glTF or GLB; errors say "invalid glTF" once.
+pub(crate) fn parse(bytes: &[u8], path: &Path) -> Result<gltf::Gltf> {
+    gltf::Gltf::from_slice(bytes).map_err(|e| {
+        let text = e.to_string();
+        let text = text.strip_prefix("invalid glTF: ").unwrap_or(&text);
+        Error::malformed(path, Location::File, format!("invalid glTF: {text}"))
+    })
+}
+
+/// The file an external URI of the glTF at `path` names. Unless `options`
+/// allow it, a URI must stay inside the glTF's folder: no scheme, no
+/// absolute path, no `..` above the folder.
+pub(crate) fn resolve_uri(
+    path: &Path,
+    uri: &str,
+    here: &Location,
+    options: &crate::ReadOptions,
+) -> Result<std::path::PathBuf> {
+    let decoded = percent_decode(uri);
+    let rel = Path::new(&decoded);
+    if !options.allow_outside_uris {
+        use std::path::Component;
+        let mut depth = 0i64;
+        let mut outside = uri.contains("://");
+        for c in rel.components() {
+            match c {
+                Component::Normal(_) => depth += 1,
+                Component::CurDir => {}
+                Component::ParentDir => {
+                    depth -= 1;
+                    outside |= depth < 0;
+                }
+                Component::RootDir | Component::Prefix(_) => outside = true,
+            }
+        }
+        if outside {
+            return Err(Error::malformed(
+                path,
+                here.clone(),
+                format!(
+                    "URI {uri:?} points outside the glTF's folder (refused; allow it explicitly to read it)"
+                ),
+            ));
+        }
+    }
+    Ok(path.parent().unwrap_or(Path::new(".")).join(rel))
+}
+
+pub(crate) fn load_buffers(
+    gltf: &gltf::Gltf,
+    path: &Path,
+    options: &crate::ReadOptions,
+) -> Result<Vec<Vec<u8>>> {
     let mut out = Vec::new();
     for buffer in gltf.document.buffers() {
         let here = || Location::Element(format!("buffer {}", buffer.index()));
@@ -143,7 +198,7 @@ pub(crate) fn load_buffers(gltf: &gltf::Gltf, path: &Path) -> Result<Vec<Vec<u8>
                         Error::malformed(path, here(), format!("bad base64 data URI: {e}"))
                     })?
                 } else {
-                    let file = path.parent().unwrap_or(Path::new(".")).join(percent_decode(uri));
+                    let file = resolve_uri(path, uri, &here(), options)?;
                     std::fs::read(&file).map_err(|e| Error::io(file, e))?
                 }
             }

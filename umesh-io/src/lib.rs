@@ -40,7 +40,10 @@ mod ply;
 
 pub use error::{Error, Location, Result};
 pub use image::{EnvironmentMap, read_environment, srgb8, write_png};
-pub use micromesh::{MicromeshOptions, Written, micromesh_files, read_micromesh, write_micromesh};
+pub use micromesh::{
+    MicromeshOptions, Written, micromesh_files, read_micromesh, read_micromesh_with,
+    write_micromesh,
+};
 
 /// The README's examples, compiled as doc tests so they cannot drift.
 #[cfg(doctest)]
@@ -121,10 +124,30 @@ const GZIP_MAGIC: [u8; 2] = [0x1f, 0x8b];
 /// # Errors
 /// When the file cannot be read or is malformed.
 pub fn read_mesh(path: impl AsRef<Path>) -> Result<LoadedMesh> {
+    read_mesh_with(path, &ReadOptions::default())
+}
+
+/// Options of the readers.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ReadOptions {
+    /// Follow glTF buffer and micromap URIs that leave the glTF's folder
+    /// (absolute paths, or `..` above it). Off by default: a file from
+    /// elsewhere must not make umesh read `/etc/passwd` as vertex data.
+    pub allow_outside_uris: bool,
+}
+
+/// [`read_mesh`] with options.
+///
+/// # Errors
+/// As [`read_mesh`].
+pub fn read_mesh_with(path: impl AsRef<Path>, options: &ReadOptions) -> Result<LoadedMesh> {
     let path = path.as_ref();
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    read_mesh_bytes(&bytes, path)
+    read_mesh_bytes_with(&bytes, path, options)
 }
+
+/// The UTF-8 byte-order mark some editors put before text.
+const BOM: &[u8] = b"\xEF\xBB\xBF";
 
 /// Reads a mesh from bytes in memory; `path` names it in errors, gives the
 /// extension fallback and locates external glTF buffers.
@@ -132,6 +155,18 @@ pub fn read_mesh(path: impl AsRef<Path>) -> Result<LoadedMesh> {
 /// # Errors
 /// When the bytes are malformed.
 pub fn read_mesh_bytes(bytes: &[u8], path: &Path) -> Result<LoadedMesh> {
+    read_mesh_bytes_with(bytes, path, &ReadOptions::default())
+}
+
+/// [`read_mesh_bytes`] with options.
+///
+/// # Errors
+/// As [`read_mesh_bytes`].
+pub fn read_mesh_bytes_with(
+    bytes: &[u8],
+    path: &Path,
+    options: &ReadOptions,
+) -> Result<LoadedMesh> {
     let (data, gzipped): (std::borrow::Cow<[u8]>, bool) = if bytes.starts_with(&GZIP_MAGIC) {
         let mut out = Vec::new();
         flate2::read::MultiGzDecoder::new(bytes).read_to_end(&mut out).map_err(|e| {
@@ -145,16 +180,18 @@ pub fn read_mesh_bytes(bytes: &[u8], path: &Path) -> Result<LoadedMesh> {
     } else {
         (bytes.into(), false)
     };
+    // A leading byte-order mark is not part of any text format's syntax.
+    let data: &[u8] = data.strip_prefix(BOM).unwrap_or(&data);
     let format =
-        sniff(&data).or_else(|| Format::from_path(path)).ok_or_else(|| Error::Unsupported {
+        sniff(data).or_else(|| Format::from_path(path)).ok_or_else(|| Error::Unsupported {
             path: path.to_path_buf(),
             message: "unknown mesh format (expected .obj, .ply, .gltf or .glb, optionally .gz)"
                 .into(),
         })?;
     let (mesh, file_vertices) = match format {
-        Format::Obj => obj::read(&data, path)?,
-        Format::Ply => ply::read(&data, path)?,
-        Format::Gltf | Format::Glb => gltf_io::read(&data, path)?,
+        Format::Obj => obj::read(data, path)?,
+        Format::Ply => ply::read(data, path)?,
+        Format::Gltf | Format::Glb => gltf_io::read(data, path, options)?,
     };
     Ok(LoadedMesh { mesh, format, gzipped, file_vertices })
 }

@@ -58,6 +58,26 @@ pub fn write_micromesh(
     overwrite: Overwrite,
 ) -> Result<Written> {
     let bary_name = format!("{name}.bary");
+    let target = dir.join(format!("{name}.{}", if options.glb { "glb" } else { "gltf" }));
+    let finite = |what: &str, ok: bool| {
+        if ok {
+            Ok(())
+        } else {
+            Err(Error::Unwritable { path: target.clone(), what: format!("non-finite {what}") })
+        }
+    };
+    finite("base positions", micro.base.positions.iter().all(|p| p.is_finite()))?;
+    finite("directions", micro.directions.iter().all(|p| p.is_finite()))?;
+    finite(
+        "direction bounds",
+        micro.bias.iter().chain(&micro.scale).all(|b| b.is_finite())
+            && micro
+                .directions
+                .iter()
+                .zip(&micro.bias)
+                .zip(&micro.scale)
+                .all(|((n, b), s)| (*n * b.abs().max(s.abs()) * 2.0).is_finite()),
+    )?;
     let codes = micro.unorm11();
     let bary = encode_bary(micro.topology.levels(), options.layout, |f| {
         face_codes(micro, &codes, options.layout, f)
@@ -173,11 +193,22 @@ pub fn write_micromesh(
 /// When the files are missing or malformed, or use features umesh does not
 /// read (map indices, compressed blocks).
 pub fn read_micromesh(path: impl AsRef<Path>) -> Result<MicroMesh> {
+    read_micromesh_with(path, &crate::ReadOptions::default())
+}
+
+/// [`read_micromesh`] with options.
+///
+/// # Errors
+/// As [`read_micromesh`]; also when a dequantized micro-vertex is not
+/// finite.
+pub fn read_micromesh_with(
+    path: impl AsRef<Path>,
+    options: &crate::ReadOptions,
+) -> Result<MicroMesh> {
     let path = path.as_ref();
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let gltf = gltf::Gltf::from_slice(&bytes)
-        .map_err(|e| Error::malformed(path, Location::File, format!("invalid glTF: {e}")))?;
-    let buffers = crate::gltf_io::load_buffers(&gltf, path)?;
+    let gltf = crate::gltf_io::parse(&bytes, path)?;
+    let buffers = crate::gltf_io::load_buffers(&gltf, path, options)?;
     crate::gltf_io::check_accessors(&gltf.document, &buffers, path)?;
     let doc = &gltf.document;
     let here = |s: String| Location::Element(s);
@@ -280,7 +311,12 @@ pub fn read_micromesh(path: impl AsRef<Path>) -> Result<MicroMesh> {
                 ),
             )
         })?;
-    let bary_path = path.parent().unwrap_or(Path::new(".")).join(uri);
+    let bary_path = crate::gltf_io::resolve_uri(
+        path,
+        uri,
+        &Location::Element(format!("NV_micromaps.micromaps[{mm}]")),
+        options,
+    )?;
     let bary_bytes = std::fs::read(&bary_path).map_err(|e| Error::io(&bary_path, e))?;
     let bary = read_bary(&bary_bytes, &bary_path)?;
     let group = ext.get("groupIndex").and_then(serde_json::Value::as_u64).unwrap_or(0) as usize;
@@ -343,7 +379,18 @@ pub fn read_micromesh(path: impl AsRef<Path>) -> Result<MicroMesh> {
         }
     }
     let values = values.into_iter().map(|v| if v.is_nan() { 0.0 } else { v }).collect();
-    Ok(MicroMesh { base, directions, bias, scale, topology, values })
+    let micro = MicroMesh { base, directions, bias, scale, topology, values };
+    // Finite bias, scale and values can still overflow once combined (a
+    // group scale of 1e38): such a micro-mesh cannot be measured or drawn.
+    if let Some(id) = micro.positions().iter().position(|p| !p.is_finite()) {
+        let o = micro.topology.origin(id as u32);
+        return Err(Error::malformed(
+            &bary_path,
+            Location::Element(format!("micro-vertex {id} (base face {})", o.face)),
+            "the dequantized position is not finite (bounds, group bias/scale and values overflow)",
+        ));
+    }
+    Ok(micro)
 }
 
 /// The files a micro-mesh glTF consists of: the glTF itself, its external
@@ -354,8 +401,7 @@ pub fn read_micromesh(path: impl AsRef<Path>) -> Result<MicroMesh> {
 pub fn micromesh_files(path: impl AsRef<Path>) -> Result<(Vec<PathBuf>, Option<PathBuf>)> {
     let path = path.as_ref();
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let gltf = gltf::Gltf::from_slice(&bytes)
-        .map_err(|e| Error::malformed(path, Location::File, format!("invalid glTF: {e}")))?;
+    let gltf = crate::gltf_io::parse(&bytes, path)?;
     let dir = path.parent().unwrap_or(Path::new("."));
     let mut base = vec![path.to_path_buf()];
     for b in gltf.document.buffers() {

@@ -87,8 +87,14 @@ fn resolve(word: &str, count: i64, what: &str) -> std::result::Result<u32, Strin
     let i: i64 = word.parse().map_err(|_| format!("face index '{word}' is not an integer"))?;
     let zero_based = if i < 0 { count + i } else { i - 1 };
     if i == 0 || zero_based < 0 || zero_based >= count {
+        let plural = match (what, count) {
+            (_, 1) => what.to_string(),
+            ("vertex", _) => "vertices".to_string(),
+            _ => format!("{what}s"),
+        };
+        let verb = if count == 1 { "is" } else { "are" };
         return Err(format!(
-            "face refers to {what} {i}, but only {count} {what}s are defined before it"
+            "face refers to {what} {i}, but only {count} {plural} {verb} defined before it"
         ));
     }
     Ok(zero_based as u32)

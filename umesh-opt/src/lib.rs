@@ -1,7 +1,10 @@
 //! umesh-opt: the optimizer side of micro-mesh construction (Dou et al.
-//! 2024). So far it holds the first-order optimizers, the learning-rate
-//! schedules and the evaluation metrics ([`metrics`]); the losses and the
-//! construction loop come with their issue.
+//! 2024) and the construction pipeline as a library call
+//! ([`construct`]: clean → normalize → construct → back to input units).
+//! So far it holds the first-order optimizers, the learning-rate schedules
+//! and the pipeline over the staged method; the losses and the
+//! differentiable loop come with their issue. Evaluation is not here: it
+//! lives in `umesh-eval`, which depends on no construction crate.
 //!
 //! # Key design decision
 //!
@@ -26,10 +29,10 @@
 //! ```
 #![deny(missing_docs)]
 
-pub mod metrics;
 mod optim;
+pub mod pipeline;
 mod schedule;
 
-pub use metrics::{EvalParams, Evaluation, evaluate};
 pub use optim::{Adam, Optimizer, UniformAdam};
+pub use pipeline::{BuildError, BuildParams, BuildReport, Built, Method, construct};
 pub use schedule::Schedule;

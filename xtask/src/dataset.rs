@@ -287,8 +287,9 @@ fn check_peer_outputs(data: &Path, failures: &mut Vec<String>) -> Result<usize> 
                         .find_map(|l| l.strip_prefix(key).and_then(|v| v.trim().parse().ok()))
                 };
                 let tess = m.tessellate();
-                let err = umesh_opt::metrics::geometry_error(&original, &tess);
-                let iso = umesh_opt::metrics::isotropy(&tess);
+                let err = umesh_eval::geometry_error(&original, &tess, &|_, _, _| {})
+                    .context("the original has no extent")?;
+                let iso = umesh_eval::isotropy(&tess);
                 for (key, got, tol) in [
                     ("error_avg ", err.avg, 0.05),
                     ("error_max ", err.max, 0.05),

@@ -30,12 +30,7 @@ fn run() -> Result<()> {
         ["dataset"] => dataset(None),
         ["bench", "staged"] => {
             let root = xtask::workspace_root();
-            cargo(&["build", "--release", "--quiet", "-p", "umesh-cli"])?;
-            xtask::bench::staged(
-                &root.join("../shared/data"),
-                &root.join("target/release/umesh"),
-                &root.join("target/bench/staged"),
-            )
+            xtask::bench::staged(&root.join("../shared/data"), &root.join("target/bench/staged"))
         }
         ["sample", freq, out] => {
             let f: u32 = freq.parse().context("FREQ must be a positive integer")?;

@@ -16,8 +16,10 @@ const LIBRARIES: &[&str] = &[
     "umesh-subdiv",
     "umesh-laplace",
     "umesh-raster",
+    "umesh-query",
     "umesh-bake",
     "umesh-lod",
+    "umesh-eval",
     "umesh-opt",
     "umesh-io",
 ];
@@ -28,8 +30,12 @@ pub const ALLOWED_EDGES: &[(&str, &[&str])] = &[
     ("umesh-subdiv", &["umesh-core"]),
     ("umesh-laplace", &["umesh-core"]),
     ("umesh-raster", &["umesh-core"]),
-    ("umesh-bake", &["umesh-core", "umesh-subdiv"]),
-    ("umesh-lod", &["umesh-core", "umesh-subdiv", "umesh-raster"]),
+    ("umesh-query", &["umesh-core"]),
+    ("umesh-bake", &["umesh-core", "umesh-query"]),
+    // LOD knows nothing of the optimizer (nor of baking).
+    ("umesh-lod", &["umesh-core", "umesh-subdiv", "umesh-raster", "umesh-query"]),
+    // Evaluation depends on no construction crate.
+    ("umesh-eval", &["umesh-core", "umesh-raster", "umesh-query"]),
     (
         "umesh-opt",
         &["umesh-core", "umesh-subdiv", "umesh-laplace", "umesh-raster", "umesh-bake", "umesh-lod"],

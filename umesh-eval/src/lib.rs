@@ -1,0 +1,611 @@
+//! umesh-eval: measures any micro-mesh — ours or another tool's — against
+//! its original. It depends on no construction crate (only on the
+//! vocabulary, the renderer and the spatial queries), so what it judges
+//! cannot shape how it judges. The metrics (docs/metrics.md):
+//!
+//! - **PSNR** `10·log10(1/MSE)` over linear RGB clamped to [0, 1], per
+//!   evaluation view (seeded uniform directions at least 5° from every
+//!   training view), averaged over views; also masked to the union of both
+//!   silhouettes. Both meshes are placed by the *original's* normalization
+//!   (unit bounding-box diagonal) and rendered with the same lighting.
+//! - **Shell volume** of the prismoids between values 0 and 1, in
+//!   normalized units (so relative to the input diagonal cubed), and the
+//!   inverted prismoids.
+//! - **Geometry error** (Maggiordomo et al.'s definition): the distance of
+//!   every input vertex to the nearest point of the micro-mesh over the
+//!   input diagonal; the mixed-Voronoi-area-weighted mean (Meyer et al.
+//!   2003) over vertices at or below the 99th percentile; the maximum;
+//!   percentiles.
+//! - **Isotropy** `2r/R = 4|e₁×e₂|² / (p·l₀·l₁·l₂)`, area-weighted, over base
+//!   triangles and over the displaced micro-triangles.
+//!
+//! [`Evaluation`] serializes to the keys of `umesh eval --json`
+//! (docs/reports.md); infinite PSNRs (identical images) are written as the
+//! string `"inf"`.
+#![deny(missing_docs)]
+
+use glam::Vec3;
+use rayon::prelude::*;
+use serde::Serialize;
+use umesh_core::{Camera, MicroMesh, Normalization, Progress, TriMesh, camera};
+use umesh_query::{Scratch, Surface};
+use umesh_raster::{EMPTY, Image, RenderParams, RenderSaved, Renderer, Sh9};
+
+/// What can stop an evaluation.
+#[derive(Debug, thiserror::Error, PartialEq)]
+#[non_exhaustive]
+pub enum EvalError {
+    /// The original is empty or has no extent (all its points coincide).
+    #[error("the original mesh has no extent (no faces, or all points coincide)")]
+    NoExtent,
+    /// The original's extent overflows `f32` once normalized.
+    #[error("the original's bounding-box diagonal {diagonal:e} is beyond single precision")]
+    Overflow {
+        /// The diagonal, in input units.
+        diagonal: f64,
+    },
+    /// The number of views is out of range.
+    #[error("{views} evaluation views asked for; 1..={} are allowed", EvalParams::MAX_VIEWS)]
+    Views {
+        /// Views asked for.
+        views: usize,
+    },
+    /// The image size is out of range.
+    #[error(
+        "resolution {resolution} is outside {}..={}",
+        EvalParams::MIN_RESOLUTION,
+        EvalParams::MAX_RESOLUTION
+    )]
+    Resolution {
+        /// Size asked for.
+        resolution: u32,
+    },
+    /// No direction is far enough from every training view.
+    #[error(
+        "no view direction is {min_angle_deg}° away from each of the {training_views} training views"
+    )]
+    MinAngle {
+        /// The angle asked for, in degrees.
+        min_angle_deg: f32,
+        /// Training views.
+        training_views: usize,
+    },
+}
+
+/// Options of [`evaluate`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct EvalParams {
+    /// Evaluation views.
+    pub views: usize,
+    /// Image size.
+    pub resolution: u32,
+    /// Seed of the evaluation directions.
+    pub seed: u64,
+    /// Size of the training view set the evaluation views avoid.
+    pub training_views: usize,
+    /// Minimum angle to every training view, in degrees.
+    pub min_angle_deg: f32,
+    /// Lighting.
+    pub environment: Sh9,
+    /// Keep the renders (original, micro-mesh) of every view.
+    pub keep_images: bool,
+}
+
+impl Default for EvalParams {
+    fn default() -> Self {
+        Self {
+            views: 16,
+            resolution: 512,
+            seed: 0,
+            training_views: 48,
+            min_angle_deg: 5.0,
+            environment: Sh9::default_environment(),
+            keep_images: false,
+        }
+    }
+}
+
+impl EvalParams {
+    /// Most evaluation views.
+    pub const MAX_VIEWS: usize = 4096;
+    /// Smallest image size.
+    pub const MIN_RESOLUTION: u32 = 8;
+    /// Largest image size.
+    pub const MAX_RESOLUTION: u32 = 8192;
+
+    /// Checks every option.
+    ///
+    /// # Errors
+    /// The first option out of range.
+    pub fn validate(&self) -> Result<(), EvalError> {
+        if self.views == 0 || self.views > Self::MAX_VIEWS {
+            return Err(EvalError::Views { views: self.views });
+        }
+        if !(Self::MIN_RESOLUTION..=Self::MAX_RESOLUTION).contains(&self.resolution) {
+            return Err(EvalError::Resolution { resolution: self.resolution });
+        }
+        if !(0.0..90.0).contains(&self.min_angle_deg) {
+            return Err(EvalError::MinAngle {
+                min_angle_deg: self.min_angle_deg,
+                training_views: self.training_views,
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Distance statistics of the input vertices to the micro-mesh.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GeometryError {
+    /// Area-weighted mean over vertices at or below the 99th percentile.
+    pub avg: f64,
+    /// Maximum (one-sided Hausdorff).
+    pub max: f64,
+    /// `(percentile, value)` for 1, 10, 20, …, 90, 99.
+    pub percentiles: Vec<(u32, f64)>,
+}
+
+fn percentile_map<S: serde::Serializer>(p: &[(u32, f64)], s: S) -> Result<S::Ok, S::Error> {
+    use serde::ser::SerializeMap;
+    let mut m = s.serialize_map(Some(p.len()))?;
+    for (q, v) in p {
+        m.serialize_entry(&format!("p{q}"), v)?;
+    }
+    m.end()
+}
+
+/// A PSNR in JSON: a number, or `"inf"` for identical images.
+fn psnr_json(x: f64) -> serde_json_free::Psnr {
+    serde_json_free::Psnr(x)
+}
+
+/// Serialization helpers that need no JSON library.
+mod serde_json_free {
+    use serde::Serialize;
+
+    /// A PSNR: a number, or the string `"inf"`.
+    pub struct Psnr(pub f64);
+
+    impl Serialize for Psnr {
+        fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+            if self.0.is_finite() { s.serialize_f64(self.0) } else { s.serialize_str("inf") }
+        }
+    }
+}
+
+/// Everything [`evaluate`] measures. Serializes to the flat keys of
+/// `umesh eval --json` (docs/reports.md): `psnr`, `psnr_masked`,
+/// `per_view_psnr`, `per_view_psnr_masked`, `shell_volume`,
+/// `inverted_prismoids`, `error_avg`, `error_max`, `error_percentiles`,
+/// `isotropy_base`, `isotropy_micro`, `base_faces`, `micro_faces`,
+/// `level_histogram`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Evaluation {
+    /// Mean PSNR over views (infinite when every view is identical).
+    pub psnr: f64,
+    /// Mean masked PSNR over views.
+    pub psnr_masked: f64,
+    /// Per view: (PSNR, masked PSNR).
+    pub per_view: Vec<(f64, f64)>,
+    /// Shell volume in normalized units (the original's bounding-box
+    /// diagonal is 1).
+    pub shell_volume: f64,
+    /// Prismoids of negative volume.
+    pub inverted_prismoids: usize,
+    /// Geometry error.
+    pub error: GeometryError,
+    /// Isotropy of the base triangles.
+    pub isotropy_base: f64,
+    /// Isotropy of the displaced micro-triangles.
+    pub isotropy_micro: f64,
+    /// Base faces.
+    pub base_faces: usize,
+    /// Micro-faces.
+    pub micro_faces: usize,
+    /// Base faces per level 0..=5.
+    pub level_histogram: [usize; 6],
+    /// Renders `(original, micro)` per view when asked for.
+    pub images: Vec<(Image, Image)>,
+}
+
+impl Serialize for Evaluation {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeMap;
+        let column = |k: fn(&(f64, f64)) -> f64| -> Vec<serde_json_free::Psnr> {
+            self.per_view.iter().map(|v| psnr_json(k(v))).collect()
+        };
+        let mut m = s.serialize_map(Some(14))?;
+        m.serialize_entry("psnr", &psnr_json(self.psnr))?;
+        m.serialize_entry("psnr_masked", &psnr_json(self.psnr_masked))?;
+        m.serialize_entry("per_view_psnr", &column(|v| v.0))?;
+        m.serialize_entry("per_view_psnr_masked", &column(|v| v.1))?;
+        m.serialize_entry("shell_volume", &self.shell_volume)?;
+        m.serialize_entry("inverted_prismoids", &self.inverted_prismoids)?;
+        m.serialize_entry("error_avg", &self.error.avg)?;
+        m.serialize_entry("error_max", &self.error.max)?;
+        m.serialize_entry("error_percentiles", &Percentiles(&self.error.percentiles))?;
+        m.serialize_entry("isotropy_base", &self.isotropy_base)?;
+        m.serialize_entry("isotropy_micro", &self.isotropy_micro)?;
+        m.serialize_entry("base_faces", &self.base_faces)?;
+        m.serialize_entry("micro_faces", &self.micro_faces)?;
+        m.serialize_entry("level_histogram", &self.level_histogram)?;
+        m.end()
+    }
+}
+
+/// Percentiles as `{"p1": …, "p10": …}`.
+struct Percentiles<'a>(&'a [(u32, f64)]);
+
+impl Serialize for Percentiles<'_> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        percentile_map(self.0, s)
+    }
+}
+
+/// Measures `micro` (in the input's units) against `original`.
+///
+/// Progress stages: `"error"` (input vertices), `"render original"` and
+/// `"render micro-mesh"` (views).
+///
+/// # Errors
+/// Options out of range, an original without extent, or evaluation views
+/// that cannot be placed.
+pub fn evaluate(
+    original: &TriMesh,
+    micro: &MicroMesh,
+    params: &EvalParams,
+    progress: Progress<'_>,
+) -> Result<Evaluation, EvalError> {
+    params.validate()?;
+    let unit = Normalization::fit(original).ok_or(EvalError::NoExtent)?;
+    if !(unit.scale as f32).is_normal() {
+        return Err(EvalError::Overflow { diagonal: 1.0 / unit.scale });
+    }
+    let training = camera::training_views(params.training_views, camera::DEFAULT_FOV);
+    let cams = camera::evaluation_views(
+        params.views,
+        params.seed,
+        &training,
+        params.min_angle_deg.to_radians(),
+        camera::DEFAULT_FOV,
+    )
+    .ok_or(EvalError::MinAngle {
+        min_angle_deg: params.min_angle_deg,
+        training_views: params.training_views,
+    })?;
+    let mut orig = original.clone();
+    unit.apply(&mut orig);
+    let mut m = micro.clone();
+    unit.apply_micro(&mut m);
+    let tess = m.tessellate();
+
+    let (shell_volume, inverted_prismoids) = m.shell_volume();
+    let error = geometry_error(&orig, &tess, progress).ok_or(EvalError::NoExtent)?;
+    let (per_view, images) = psnr_views(&orig, &tess, &cams, params, progress);
+    let mean = |f: fn(&(f64, f64)) -> f64| {
+        per_view.iter().map(f).sum::<f64>() / per_view.len().max(1) as f64
+    };
+    Ok(Evaluation {
+        psnr: mean(|v| v.0),
+        psnr_masked: mean(|v| v.1),
+        per_view,
+        shell_volume,
+        inverted_prismoids,
+        error,
+        isotropy_base: isotropy(&m.base),
+        isotropy_micro: isotropy(&tess),
+        base_faces: m.base.face_count(),
+        micro_faces: tess.face_count(),
+        level_histogram: m.topology.level_histogram(),
+        images,
+    })
+}
+
+/// PSNR of `b` against `a` over all pixels, or over `mask`ed pixels.
+#[must_use]
+pub fn psnr(a: &Image, b: &Image, mask: Option<&[bool]>) -> f64 {
+    let mut sum = 0.0f64;
+    let mut n = 0usize;
+    for (i, (x, y)) in a.data.iter().zip(&b.data).enumerate() {
+        if mask.is_some_and(|m| !m[i]) {
+            continue;
+        }
+        let d = x.clamp(Vec3::ZERO, Vec3::ONE) - y.clamp(Vec3::ZERO, Vec3::ONE);
+        sum += f64::from(d.length_squared());
+        n += 3;
+    }
+    if n == 0 || sum == 0.0 {
+        return f64::INFINITY;
+    }
+    10.0 * (1.0 / (sum / n as f64)).log10()
+}
+
+/// Per-view (PSNR, masked PSNR) and, when kept, the image pairs.
+type ViewResults = (Vec<(f64, f64)>, Vec<(Image, Image)>);
+
+fn psnr_views(
+    orig: &TriMesh,
+    tess: &TriMesh,
+    cams: &[Camera],
+    p: &EvalParams,
+    progress: Progress<'_>,
+) -> ViewResults {
+    let params = RenderParams { width: p.resolution, height: p.resolution, ..Default::default() };
+    // One mesh at a time: the renderer of a 4M-triangle micro-mesh is large,
+    // and two alive at once doubled the peak memory.
+    let render_all = |mesh: &TriMesh, stage: &str| -> Vec<(Image, Vec<bool>)> {
+        let renderer = Renderer::new(mesh);
+        let mut saved = RenderSaved::default();
+        progress(stage, 0, cams.len() as u64);
+        cams.iter()
+            .enumerate()
+            .map(|(k, cam)| {
+                let mut img = Image::default();
+                renderer.forward(
+                    &mesh.positions,
+                    cam,
+                    &p.environment,
+                    &params,
+                    &mut saved,
+                    &mut img,
+                );
+                let covered = saved.frame.triangle.iter().map(|&t| t != EMPTY).collect();
+                progress(stage, k as u64 + 1, cams.len() as u64);
+                (img, covered)
+            })
+            .collect()
+    };
+    let a = render_all(orig, "render original");
+    let b = render_all(tess, "render micro-mesh");
+    let mut out = Vec::with_capacity(cams.len());
+    let mut images = Vec::new();
+    for ((ia, ca), (ib, cb)) in a.into_iter().zip(b) {
+        let mask: Vec<bool> = ca.iter().zip(&cb).map(|(x, y)| *x || *y).collect();
+        out.push((psnr(&ia, &ib, None), psnr(&ia, &ib, Some(&mask))));
+        if p.keep_images {
+            images.push((ia, ib));
+        }
+    }
+    (out, images)
+}
+
+/// Geometry error of `micro` with respect to the vertices of `original`
+/// (both in the same units), relative to `original`'s bounding-box diagonal;
+/// `None` when `original` has no extent. Progress stage `"error"`.
+#[must_use]
+pub fn geometry_error(
+    original: &TriMesh,
+    micro: &TriMesh,
+    progress: Progress<'_>,
+) -> Option<GeometryError> {
+    let diag = original.bounding_box()?.diagonal();
+    if !(diag > 0.0 && diag.is_finite()) {
+        return None;
+    }
+    let surface = Surface::new(micro);
+    let n = original.vertex_count();
+    let done = std::sync::atomic::AtomicU64::new(0);
+    progress("error", 0, n as u64);
+    let chunk = 16_384;
+    let mut dist = vec![f64::INFINITY; n];
+    dist.par_chunks_mut(chunk).enumerate().for_each_init(Scratch::default, |scratch, (c, out)| {
+        for (k, d) in out.iter_mut().enumerate() {
+            let p = original.positions[c * chunk + k];
+            if let Some(q) = surface.closest_point(p, scratch) {
+                *d = f64::from(q.distance_squared).sqrt() / diag;
+            }
+        }
+        let k = done.fetch_add(out.len() as u64, std::sync::atomic::Ordering::Relaxed);
+        progress("error", k + out.len() as u64, n as u64);
+    });
+    let area = voronoi_areas(original);
+    let mut sorted: Vec<f64> = dist.iter().copied().filter(|d| d.is_finite()).collect();
+    sorted.sort_by(f64::total_cmp);
+    let pct = |q: f64| -> f64 {
+        if sorted.is_empty() {
+            return 0.0;
+        }
+        let i = ((q / 100.0) * (sorted.len() - 1) as f64).round() as usize;
+        sorted[i.min(sorted.len() - 1)]
+    };
+    let p99 = pct(99.0);
+    let (mut num, mut den) = (0.0f64, 0.0f64);
+    for (d, a) in dist.iter().zip(&area) {
+        if *d <= p99 {
+            num += d * a;
+            den += a;
+        }
+    }
+    let percentiles = [1, 10, 20, 30, 40, 50, 60, 70, 80, 90, 99]
+        .iter()
+        .map(|&q| (q, pct(f64::from(q))))
+        .collect();
+    Some(GeometryError {
+        avg: if den > 0.0 { num / den } else { 0.0 },
+        max: sorted.last().copied().unwrap_or(0.0),
+        percentiles,
+    })
+}
+
+/// Mixed Voronoi area of every vertex (Meyer, Desbrun, Schröder & Barr 2003):
+/// the Voronoi share of each non-obtuse triangle, half or a quarter of an
+/// obtuse one's area.
+#[must_use]
+pub fn voronoi_areas(mesh: &TriMesh) -> Vec<f64> {
+    let mut a = vec![0.0f64; mesh.vertex_count()];
+    for t in &mesh.triangles {
+        let p = t.map(|i| mesh.positions[i as usize].as_dvec3());
+        let area = 0.5 * (p[1] - p[0]).cross(p[2] - p[0]).length();
+        if area == 0.0 {
+            continue;
+        }
+        let angle_obtuse = |k: usize| (p[(k + 1) % 3] - p[k]).dot(p[(k + 2) % 3] - p[k]) < 0.0;
+        let obtuse = (0..3).find(|&k| angle_obtuse(k));
+        for k in 0..3 {
+            let share = match obtuse {
+                Some(o) if o == k => area / 2.0,
+                Some(_) => area / 4.0,
+                None => {
+                    // (|e_kj|² cot ∠l + |e_kl|² cot ∠j) / 8.
+                    let (j, l) = ((k + 1) % 3, (k + 2) % 3);
+                    let cot = |v: usize| {
+                        let (x, y) = (p[(v + 1) % 3] - p[v], p[(v + 2) % 3] - p[v]);
+                        x.dot(y) / x.cross(y).length()
+                    };
+                    ((p[j] - p[k]).length_squared() * cot(l)
+                        + (p[l] - p[k]).length_squared() * cot(j))
+                        / 8.0
+                }
+            };
+            a[t[k] as usize] += share;
+        }
+    }
+    a
+}
+
+/// Area-weighted mean of `2r/R` over the triangles of `mesh`.
+#[must_use]
+pub fn isotropy(mesh: &TriMesh) -> f64 {
+    let (mut num, mut den) = (0.0f64, 0.0f64);
+    for t in &mesh.triangles {
+        let p = t.map(|i| mesh.positions[i as usize].as_dvec3());
+        let l = [(p[1] - p[0]).length(), (p[2] - p[1]).length(), (p[0] - p[2]).length()];
+        let c = (p[1] - p[0]).cross(p[2] - p[0]);
+        let area = 0.5 * c.length();
+        let denom = (l[0] + l[1] + l[2]) * l[0] * l[1] * l[2];
+        if area > 0.0 && denom > 0.0 {
+            num += area * 4.0 * c.length_squared() / denom;
+            den += area;
+        }
+    }
+    if den > 0.0 { num / den } else { 0.0 }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use umesh_core::{MicroTopology, sample, vertex_normals};
+
+    #[test]
+    fn equilateral_isotropy_is_one_and_areas_sum() {
+        let m = TriMesh::new(
+            vec![Vec3::ZERO, Vec3::X, Vec3::new(0.5, 3f32.sqrt() / 2.0, 0.0)],
+            vec![[0, 1, 2]],
+        );
+        assert!((isotropy(&m) - 1.0).abs() < 1e-6);
+        let s = sample::noisy_sphere(8, 1);
+        let total: f64 = voronoi_areas(&s).iter().sum();
+        let area: f64 = (0..s.face_count()).map(|f| s.face_area(f)).sum();
+        assert!((total - area).abs() < 1e-6 * area);
+    }
+
+    #[test]
+    fn a_mesh_compared_with_itself_is_perfect_and_perturbation_lowers_psnr() {
+        let base = sample::noisy_sphere(6, 2);
+        let dirs = vertex_normals(&base);
+        let topo = MicroTopology::uniform(&base, 0).unwrap();
+        let exact = MicroMesh::fit(
+            base.clone(),
+            dirs.clone(),
+            topo.clone(),
+            &vec![0.0; base.vertex_count()],
+        );
+        let params = EvalParams { views: 3, resolution: 64, ..Default::default() };
+        let e = evaluate(&base, &exact, &params, &|_, _, _| {}).unwrap();
+        assert!(e.psnr >= 100.0, "{}", e.psnr);
+        assert!(e.error.max < 1e-6);
+        let mut last = e.psnr;
+        for amount in [0.002f32, 0.01, 0.05] {
+            let d: Vec<f32> = (0..base.vertex_count())
+                .map(|i| if i % 2 == 0 { amount } else { -amount })
+                .collect();
+            let m = MicroMesh::fit(base.clone(), dirs.clone(), topo.clone(), &d);
+            let p = evaluate(&base, &m, &params, &|_, _, _| {}).unwrap().psnr;
+            assert!(p < last, "{p} ≥ {last}");
+            last = p;
+        }
+    }
+
+    #[test]
+    fn evaluations_serialize_to_the_documented_keys() {
+        let base = sample::noisy_sphere(4, 2);
+        let topo = MicroTopology::uniform(&base, 0).unwrap();
+        let m = MicroMesh::fit(
+            base.clone(),
+            vertex_normals(&base),
+            topo,
+            &vec![0.0; base.vertex_count()],
+        );
+        let params = EvalParams { views: 2, resolution: 32, ..Default::default() };
+        let e = evaluate(&base, &m, &params, &|_, _, _| {}).unwrap();
+        let v = serde_json::to_value(&e).unwrap();
+        let keys: Vec<&str> = v.as_object().unwrap().keys().map(String::as_str).collect();
+        let mut want = vec![
+            "psnr",
+            "psnr_masked",
+            "per_view_psnr",
+            "per_view_psnr_masked",
+            "shell_volume",
+            "inverted_prismoids",
+            "error_avg",
+            "error_max",
+            "error_percentiles",
+            "isotropy_base",
+            "isotropy_micro",
+            "base_faces",
+            "micro_faces",
+            "level_histogram",
+        ];
+        want.sort_unstable();
+        let mut keys = keys;
+        keys.sort_unstable();
+        assert_eq!(keys, want);
+        // Identical renders: PSNR is infinite, written as "inf".
+        assert_eq!(v["psnr"], "inf");
+        assert_eq!(v["per_view_psnr"].as_array().unwrap().len(), 2);
+        assert!(v["error_percentiles"]["p99"].is_number());
+    }
+
+    #[test]
+    fn bad_options_are_errors() {
+        let base = sample::noisy_sphere(4, 2);
+        let topo = MicroTopology::uniform(&base, 0).unwrap();
+        let m = MicroMesh::fit(
+            base.clone(),
+            vertex_normals(&base),
+            topo,
+            &vec![0.0; base.vertex_count()],
+        );
+        let run = |p: EvalParams| evaluate(&base, &m, &p, &|_, _, _| {}).err();
+        let d = EvalParams::default;
+        assert_eq!(
+            run(EvalParams { views: 1_000_000, ..d() }),
+            Some(EvalError::Views { views: 1_000_000 })
+        );
+        assert_eq!(run(EvalParams { views: 0, ..d() }), Some(EvalError::Views { views: 0 }));
+        assert_eq!(
+            run(EvalParams { resolution: 4, ..d() }),
+            Some(EvalError::Resolution { resolution: 4 })
+        );
+        assert!(matches!(
+            run(EvalParams { min_angle_deg: 80.0, ..d() }),
+            Some(EvalError::MinAngle { .. })
+        ));
+        let point = TriMesh::new(vec![Vec3::ONE; 3], vec![[0, 1, 2]]);
+        assert_eq!(evaluate(&point, &m, &d(), &|_, _, _| {}).err(), Some(EvalError::NoExtent));
+    }
+
+    #[test]
+    fn evaluation_views_never_coincide_with_training_views() {
+        let train = camera::training_views(48, camera::DEFAULT_FOV);
+        let eval = camera::evaluation_views(16, 0, &train, 5f32.to_radians(), camera::DEFAULT_FOV)
+            .unwrap();
+        for e in &eval {
+            assert!(
+                train
+                    .iter()
+                    .all(|t| e.direction().angle_between(t.direction()) > 5f32.to_radians() - 1e-4)
+            );
+        }
+    }
+}

@@ -1,0 +1,382 @@
+//! The construction pipeline as one library call: clean → normalize →
+//! construct → back to the input's units, with one parameter struct checked
+//! before any work, a progress callback, and a typed, serializable report.
+//! `umesh build` is read → [`construct`] → write; benchmarks call the same
+//! function in-process.
+
+use serde::Serialize;
+use std::time::Instant;
+use umesh_bake::{BakeError, StagedParams, build_staged};
+use umesh_core::{
+    CleanupParams, CleanupReport, MicroMesh, Normalization, Progress, TriMesh, cleanup,
+};
+
+/// Construction methods.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize)]
+#[serde(rename_all = "lowercase")]
+#[non_exhaustive]
+pub enum Method {
+    /// Decimate, bake along directions, fit bounds, quantize.
+    #[default]
+    Staged,
+}
+
+/// Options of [`construct`].
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct BuildParams {
+    /// Construction method.
+    pub method: Method,
+    /// Input faces per base face (≥ 1).
+    pub ratio: f32,
+    /// Subdivision level of every base face (0..=5).
+    pub level: u8,
+    /// Search distance along a direction, in mean base edge lengths (> 0).
+    pub bound: f32,
+    /// Fold the direction bounds into positions and directions.
+    pub fold_bounds: bool,
+    /// Let decimation drop components it collapses (by default every
+    /// component of the input keeps faces).
+    pub allow_dropped_components: bool,
+}
+
+impl Default for BuildParams {
+    fn default() -> Self {
+        Self {
+            method: Method::Staged,
+            ratio: 64.0,
+            level: 4,
+            bound: 0.5,
+            fold_bounds: false,
+            allow_dropped_components: false,
+        }
+    }
+}
+
+impl BuildParams {
+    /// Largest bounding-box diagonal of an input: beyond it, directions in
+    /// input units (of the order of the diagonal) and shell vectors could
+    /// overflow `f32` when written back.
+    pub const MAX_DIAGONAL: f64 = 1e36;
+
+    fn staged(&self) -> StagedParams {
+        StagedParams {
+            ratio: self.ratio,
+            level: self.level,
+            levels: None,
+            bound_factor: self.bound,
+            allow_dropped_components: self.allow_dropped_components,
+        }
+    }
+
+    /// Checks every option.
+    ///
+    /// # Errors
+    /// The first option out of range.
+    pub fn validate(&self) -> Result<(), BuildError> {
+        self.staged().validate().map_err(BuildError::Parameter)
+    }
+}
+
+/// What can stop a construction.
+#[derive(Debug, thiserror::Error, PartialEq)]
+#[non_exhaustive]
+pub enum BuildError {
+    /// An option is out of range.
+    #[error(transparent)]
+    Parameter(BakeError),
+    /// Cleanup removed every face.
+    #[error(
+        "no usable face is left after cleanup ({} with bad indices, {} with non-finite corners, {} degenerate, {} duplicate faces dropped)",
+        .0.out_of_range_faces, .0.non_finite_faces, .0.degenerate_faces, .0.duplicate_faces
+    )]
+    NoFaces(CleanupReport),
+    /// All points of the input coincide.
+    #[error("the input has no extent (all its points coincide)")]
+    NoExtent,
+    /// The input is too large for single precision.
+    #[error(
+        "the input's bounding-box diagonal {diagonal:e} exceeds {max:e}: its micro-mesh could not be written in single precision (scale it down first)",
+        max = BuildParams::MAX_DIAGONAL
+    )]
+    TooLarge {
+        /// The diagonal, in input units.
+        diagonal: f64,
+    },
+    /// Construction failed.
+    #[error(transparent)]
+    Bake(BakeError),
+}
+
+/// Wall time of one stage.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Timing {
+    /// Stage name.
+    pub stage: &'static str,
+    /// Seconds.
+    pub seconds: f64,
+}
+
+/// Sizes before and after construction.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Counts {
+    /// Faces of the input as read.
+    pub input_faces: usize,
+    /// Faces after cleanup.
+    pub cleaned_faces: usize,
+    /// Connected components after cleanup.
+    pub components: usize,
+    /// Base faces asked for.
+    pub target_base_faces: usize,
+    /// Base faces.
+    pub base_faces: usize,
+    /// Base vertices.
+    pub base_vertices: usize,
+    /// Micro-faces of the tessellation.
+    pub micro_faces: usize,
+    /// Micro-vertices.
+    pub micro_vertices: usize,
+    /// Base faces per level 0..=5.
+    pub level_histogram: [usize; 6],
+    /// Micro-vertices that fell back to the closest point.
+    pub bake_fallbacks: usize,
+    /// Faces dropped to repair non-manifold edges of the base.
+    pub non_manifold_faces_dropped: usize,
+    /// Base vertex copies added to repair non-manifold vertices.
+    pub vertices_split: usize,
+    /// Components that decimation collapsed and that were restored.
+    pub components_restored: usize,
+    /// Components without a face in the base mesh.
+    pub components_dropped: usize,
+}
+
+/// What cleanup changed in the input.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct CleanupCounts {
+    /// Vertices merged by welding.
+    pub vertices_welded: usize,
+    /// Faces with an out-of-range index dropped.
+    pub out_of_range_faces: usize,
+    /// Faces with a non-finite corner dropped.
+    pub non_finite_faces: usize,
+    /// Degenerate faces dropped.
+    pub degenerate_faces: usize,
+    /// Duplicate faces dropped.
+    pub duplicate_faces: usize,
+    /// Faces reoriented.
+    pub faces_flipped: usize,
+}
+
+/// The typed report of a construction: what `report.json` holds besides
+/// the file names and sizes (docs/reports.md).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct BuildReport {
+    /// The options used.
+    pub parameters: BuildParams,
+    /// Wall time per stage, in order, ending with `total`.
+    pub timings: Vec<Timing>,
+    /// Sizes.
+    pub counts: Counts,
+    /// What cleanup changed.
+    pub cleanup: CleanupCounts,
+    /// meshopt's decimation error, relative to the mesh extent.
+    pub decimation_relative_error: f32,
+    /// Shell volume in normalized units (the input's bounding-box diagonal
+    /// is 1).
+    pub shell_volume: f64,
+    /// Shell volume in the input's units.
+    pub shell_volume_input_units: f64,
+    /// Prismoids of negative volume.
+    pub inverted_prismoids: usize,
+    /// Things the user should know although the build succeeded.
+    pub warnings: Vec<String>,
+}
+
+/// The result of [`construct`].
+#[derive(Clone, Debug)]
+pub struct Built {
+    /// The micro-mesh in the input's units.
+    pub micro: MicroMesh,
+    /// Its dequantized tessellation (input units).
+    pub tessellation: TriMesh,
+    /// The report.
+    pub report: BuildReport,
+}
+
+/// Builds the micro-mesh of `mesh` (as read; positions in any units).
+///
+/// Progress stages: `"clean"`, then the method's (`"decimate"`, `"bvh"`,
+/// `"bake"` for staged).
+///
+/// # Errors
+/// Options out of range (before any work), an input that cleanup empties,
+/// an input without extent or too large for `f32`, or a failed
+/// construction.
+pub fn construct(
+    mut mesh: TriMesh,
+    params: &BuildParams,
+    progress: Progress<'_>,
+) -> Result<Built, BuildError> {
+    params.validate()?;
+    let start = Instant::now();
+    let mut timings = Vec::new();
+    let input_faces = mesh.face_count();
+    progress("clean", 0, 1);
+    let clean = cleanup(&mut mesh, &CleanupParams::default());
+    progress("clean", 1, 1);
+    if mesh.face_count() == 0 {
+        return Err(BuildError::NoFaces(clean));
+    }
+    let diagonal = mesh.bounding_box().map_or(0.0, |b| b.diagonal());
+    if diagonal > BuildParams::MAX_DIAGONAL {
+        return Err(BuildError::TooLarge { diagonal });
+    }
+    let unit = Normalization::fit(&mesh).ok_or(BuildError::NoExtent)?;
+    unit.apply(&mut mesh);
+    timings.push(Timing { stage: "clean", seconds: start.elapsed().as_secs_f64() });
+
+    let staged = match params.method {
+        Method::Staged => {
+            build_staged(&mesh, &params.staged(), progress).map_err(BuildError::Bake)?
+        }
+    };
+    timings
+        .extend(staged.timings.iter().map(|(stage, d)| Timing { stage, seconds: d.as_secs_f64() }));
+    let mut micro = staged.micro;
+    let (shell_volume, inverted_prismoids) = micro.shell_volume();
+    unit.invert_micro(&mut micro);
+    if params.fold_bounds {
+        micro.fold_bounds();
+    }
+    let t = Instant::now();
+    let tessellation = micro.tessellate();
+    timings.push(Timing { stage: "tessellate", seconds: t.elapsed().as_secs_f64() });
+    timings.push(Timing { stage: "total", seconds: start.elapsed().as_secs_f64() });
+
+    let d = &staged.decimation;
+    let mut warnings = Vec::new();
+    if d.components_restored > 0 {
+        warnings.push(format!(
+            "decimation collapsed {} of {} components; each was decimated again on its own, so the base has {} faces for a target of {}",
+            d.components_restored, d.components, d.faces, d.target_faces
+        ));
+    }
+    if d.components_dropped > 0 {
+        warnings.push(format!(
+            "{} of {} components have no face in the base mesh (dropping was allowed)",
+            d.components_dropped, d.components
+        ));
+    }
+    if d.faces * 2 < d.target_faces || d.faces > d.target_faces * 3 / 2 {
+        warnings.push(format!(
+            "the base mesh has {} faces for a target of {}",
+            d.faces, d.target_faces
+        ));
+    }
+    if inverted_prismoids > 0 {
+        warnings.push(format!("{inverted_prismoids} prismoids of the shell are inverted"));
+    }
+    let report = BuildReport {
+        parameters: params.clone(),
+        timings,
+        counts: Counts {
+            input_faces,
+            cleaned_faces: mesh.face_count(),
+            components: d.components,
+            target_base_faces: d.target_faces,
+            base_faces: d.faces,
+            base_vertices: d.vertices,
+            micro_faces: tessellation.face_count(),
+            micro_vertices: tessellation.vertex_count(),
+            level_histogram: micro.topology.level_histogram(),
+            bake_fallbacks: staged.fallbacks,
+            non_manifold_faces_dropped: d.non_manifold_faces_dropped,
+            vertices_split: d.vertices_split,
+            components_restored: d.components_restored,
+            components_dropped: d.components_dropped,
+        },
+        cleanup: CleanupCounts {
+            vertices_welded: clean.vertices_welded,
+            out_of_range_faces: clean.out_of_range_faces,
+            non_finite_faces: clean.non_finite_faces,
+            degenerate_faces: clean.degenerate_faces,
+            duplicate_faces: clean.duplicate_faces,
+            faces_flipped: clean.faces_flipped,
+        },
+        decimation_relative_error: d.relative_error,
+        shell_volume,
+        shell_volume_input_units: shell_volume / unit.scale.powi(3),
+        inverted_prismoids,
+        warnings,
+    };
+    Ok(Built { micro, tessellation, report })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use umesh_core::{Vec3, sample, validate};
+
+    #[test]
+    fn the_pipeline_returns_to_input_units() {
+        let mut input = sample::noisy_sphere(12, 2);
+        for p in &mut input.positions {
+            *p = *p * 250.0 + Vec3::new(1000.0, -20.0, 5.0);
+        }
+        let params = BuildParams { ratio: 16.0, level: 2, ..Default::default() };
+        let built = construct(input.clone(), &params, &|_, _, _| {}).unwrap();
+        let bb = built.tessellation.bounding_box().unwrap();
+        let ib = input.bounding_box().unwrap();
+        assert!((bb.diagonal() - ib.diagonal()).abs() < 0.02 * ib.diagonal());
+        assert!(bb.center().distance(ib.center()) < 0.02 * ib.diagonal());
+        assert!(validate(&built.tessellation).is_watertight());
+        let r = &built.report;
+        assert_eq!(r.counts.input_faces, input.face_count());
+        assert_eq!(r.counts.micro_faces, built.tessellation.face_count());
+        assert_eq!(r.counts.level_histogram[2], r.counts.base_faces);
+        assert!((r.shell_volume_input_units / r.shell_volume - 250f64.powi(3) * 1.0).abs() > 0.0);
+        assert_eq!(r.timings.last().unwrap().stage, "total");
+        let json = serde_json::to_value(r).unwrap();
+        assert_eq!(json["parameters"]["method"], "staged");
+        assert!(json["counts"]["base_faces"].as_u64().unwrap() > 0);
+    }
+
+    #[test]
+    fn bad_inputs_and_options_are_errors() {
+        let run = |m: TriMesh, p: BuildParams| construct(m, &p, &|_, _, _| {}).err();
+        let ok = sample::icosphere(4);
+        let d = BuildParams::default;
+        assert!(matches!(
+            run(ok.clone(), BuildParams { level: 9, ..d() }),
+            Some(BuildError::Parameter(_))
+        ));
+        assert!(matches!(
+            run(ok.clone(), BuildParams { bound: -1.0, ..d() }),
+            Some(BuildError::Parameter(_))
+        ));
+        let empty = TriMesh::new(vec![Vec3::ZERO; 3], vec![[0, 1, 2]]);
+        assert!(matches!(run(empty, d()), Some(BuildError::NoFaces(_))));
+        let mut huge = ok.clone();
+        for p in &mut huge.positions {
+            *p *= 2e38;
+        }
+        assert!(matches!(run(huge, d()), Some(BuildError::TooLarge { .. })));
+    }
+
+    #[test]
+    fn components_are_kept_and_reported() {
+        let mut mesh = sample::icosphere(16);
+        for k in 0..10 {
+            let small = sample::icosphere(1);
+            let off = mesh.vertex_count() as u32;
+            mesh.positions.extend(
+                small.positions.iter().map(|p| *p * 0.02 + Vec3::X * (2.0 + k as f32 * 0.1)),
+            );
+            mesh.triangles.extend(small.triangles.iter().map(|t| t.map(|i| i + off)));
+        }
+        let params = BuildParams { ratio: 1e6, level: 1, ..Default::default() };
+        let built = construct(mesh, &params, &|_, _, _| {}).unwrap();
+        assert_eq!(validate(&built.micro.base).components, 11);
+        assert!(built.report.counts.components_restored > 0);
+        assert!(!built.report.warnings.is_empty());
+    }
+}

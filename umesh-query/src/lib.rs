@@ -1,0 +1,322 @@
+//! umesh-query: spatial queries against a triangle mesh through a BVH
+//! (obvhs' BVH2, built once): the nearest hit of a line along ±direction
+//! within a bound, and the closest point of the surface to a point, each
+//! with the id of the face it lies on.
+//!
+//! It is its own crate because three consumers need it and must not depend
+//! on each other: staged baking (umesh-bake) casts micro-vertices onto the
+//! original, evaluation (umesh-eval) measures the distance of every input
+//! vertex to a micro-mesh, and the Chamfer level-of-detail criterion
+//! (umesh-lod) measures distances both ways.
+//!
+//! Queries take `&self` and are meant to run concurrently; the closest-point
+//! traversal keeps its stack in a caller-owned [`Scratch`], so a loop over
+//! millions of points allocates nothing after its first query per thread.
+//!
+//! # Example
+//!
+//! ```
+//! use umesh_core::{glam::Vec3, sample::icosphere};
+//! use umesh_query::{Scratch, Surface};
+//!
+//! let sphere = Surface::new(&icosphere(8));
+//! let hit = sphere.nearest_along(Vec3::ZERO, Vec3::X, 2.0).unwrap();
+//! assert!((hit.s - 1.0).abs() < 0.02);
+//! let mut scratch = Scratch::default();
+//! let c = sphere.closest_point(Vec3::new(0.0, 3.0, 0.0), &mut scratch).unwrap();
+//! assert!((c.distance_squared.sqrt() - 2.0).abs() < 0.02);
+//! assert!((c.face as usize) < icosphere(8).face_count());
+//! ```
+#![deny(missing_docs)]
+
+use glam::{Vec3, Vec3A};
+use obvhs::BvhBuildParams;
+use obvhs::bvh2::Bvh2;
+use obvhs::ray::{Ray, RayHit};
+use obvhs::rt_triangle::RtTriangle;
+use umesh_core::TriMesh;
+
+/// A hit of a line `origin + s·dir`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LineHit {
+    /// The signed line parameter (in units of `dir`).
+    pub s: f32,
+    /// The face hit (index into the mesh's triangles).
+    pub face: u32,
+}
+
+/// The closest point of the surface to a query point.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ClosestPoint {
+    /// The point on the surface.
+    pub point: Vec3,
+    /// Its squared distance to the query point.
+    pub distance_squared: f32,
+    /// The face it lies on (index into the mesh's triangles).
+    pub face: u32,
+}
+
+/// Traversal state of [`Surface::closest_point`], owned by the caller and
+/// reused across queries (one per thread).
+#[derive(Clone, Debug, Default)]
+pub struct Scratch {
+    stack: Vec<(u32, f32)>,
+}
+
+/// A triangle mesh with a BVH over its triangles.
+pub struct Surface {
+    bvh: Bvh2,
+    /// Corner positions in BVH primitive order.
+    corners: Vec<[Vec3; 3]>,
+    /// The mesh face of every BVH primitive.
+    faces: Vec<u32>,
+}
+
+impl Surface {
+    /// Builds the BVH of `mesh`. Triangles with an index out of range, a
+    /// non-finite corner, or an extent that overflows `f32` are left out (no
+    /// query can hit them, and obvhs' builder does not terminate on infinite
+    /// boxes).
+    #[must_use]
+    pub fn new(mesh: &TriMesh) -> Self {
+        let n = mesh.vertex_count();
+        let (faces, corners): (Vec<u32>, Vec<[Vec3; 3]>) = mesh
+            .triangles
+            .iter()
+            .enumerate()
+            .filter(|(_, t)| t.iter().all(|&i| (i as usize) < n))
+            .map(|(f, t)| (f as u32, t.map(|i| mesh.positions[i as usize])))
+            .filter(|(_, c)| {
+                let lo = c[0].min(c[1]).min(c[2]);
+                let hi = c[0].max(c[1]).max(c[2]);
+                c.iter().all(|p| p.is_finite()) && (hi - lo).is_finite() && (hi + lo).is_finite()
+            })
+            .unzip();
+        let tris: Vec<RtTriangle> = corners
+            .iter()
+            .map(|c| RtTriangle::new(c[0].into(), c[1].into(), c[2].into()))
+            .collect();
+        let mut time = std::time::Duration::ZERO;
+        let bvh = obvhs::bvh2::builder::build_bvh2(&tris, BvhBuildParams::fast_build(), &mut time);
+        // Reorder primitives into BVH order so leaves index them directly.
+        let order = &bvh.primitive_indices;
+        let corners = order.iter().map(|&i| corners[i as usize]).collect();
+        let faces = order.iter().map(|&i| faces[i as usize]).collect();
+        Self { bvh, corners, faces }
+    }
+
+    /// Triangles in the BVH.
+    #[must_use]
+    pub fn triangle_count(&self) -> usize {
+        self.corners.len()
+    }
+
+    /// Nearest intersection of the line `origin + s·dir`, `|s| ≤ max_s`
+    /// (both directions). Ties between `+s` and `−s` go to `+s`.
+    #[must_use]
+    pub fn nearest_along(&self, origin: Vec3, dir: Vec3, max_s: f32) -> Option<LineHit> {
+        if self.corners.is_empty()
+            || max_s.is_nan()
+            || max_s <= 0.0
+            || dir == Vec3::ZERO
+            || !origin.is_finite()
+            || !dir.is_finite()
+        {
+            return None;
+        }
+        let mut best: Option<LineHit> = None;
+        for sign in [1.0f32, -1.0] {
+            let limit = best.map_or(max_s, |b| b.s.abs());
+            let ray = Ray::new(Vec3A::from(origin), Vec3A::from(dir * sign), 0.0, limit);
+            let mut hit = RayHit::none();
+            if self.bvh.ray_traverse(ray, &mut hit, |r, id| intersect(&self.corners[id], r))
+                && hit.t <= limit
+            {
+                best =
+                    Some(LineHit { s: sign * hit.t, face: self.faces[hit.primitive_id as usize] });
+            }
+        }
+        best
+    }
+
+    /// The closest point of the surface to `p`; `None` for an empty
+    /// surface or a non-finite `p`.
+    #[must_use]
+    pub fn closest_point(&self, p: Vec3, scratch: &mut Scratch) -> Option<ClosestPoint> {
+        let nodes = &self.bvh.nodes;
+        if nodes.is_empty() || self.corners.is_empty() || !p.is_finite() {
+            return None;
+        }
+        let pa = Vec3A::from(p);
+        let box_dist = |i: usize| {
+            let n = &nodes[i];
+            let d = (n.aabb.min - pa).max(pa - n.aabb.max).max(Vec3A::ZERO);
+            d.length_squared()
+        };
+        let mut best = (Vec3::ZERO, f32::INFINITY, 0usize);
+        let stack = &mut scratch.stack;
+        stack.clear();
+        stack.push((0, box_dist(0)));
+        while let Some((i, d)) = stack.pop() {
+            if d >= best.1 {
+                continue;
+            }
+            let n = &nodes[i as usize];
+            if n.prim_count > 0 {
+                for k in n.first_index..n.first_index + n.prim_count {
+                    let [a, b, c] = self.corners[k as usize];
+                    let q = closest_on_triangle(p, a, b, c);
+                    let dq = q.distance_squared(p);
+                    if dq < best.1 {
+                        best = (q, dq, k as usize);
+                    }
+                }
+            } else {
+                let (l, r) = (n.first_index, n.first_index + 1);
+                let (dl, dr) = (box_dist(l as usize), box_dist(r as usize));
+                // Visit the nearer child first (pushed last).
+                if dl < dr {
+                    stack.push((r, dr));
+                    stack.push((l, dl));
+                } else {
+                    stack.push((l, dl));
+                    stack.push((r, dr));
+                }
+            }
+        }
+        best.1.is_finite().then(|| ClosestPoint {
+            point: best.0,
+            distance_squared: best.1,
+            face: self.faces[best.2],
+        })
+    }
+}
+
+/// Two-sided Möller–Trumbore intersection with a small tolerance on the
+/// barycentric tests, so that a line through an edge or vertex of a closed
+/// mesh is not missed by both triangles (obvhs' `RtTriangle::intersect`
+/// rejects `−0.0` weights and so misses exact edge hits).
+fn intersect(t: &[Vec3; 3], ray: &Ray) -> f32 {
+    const EPS: f32 = 1e-6;
+    let (o, d) = (Vec3::from(ray.origin), Vec3::from(ray.direction));
+    let (e1, e2) = (t[1] - t[0], t[2] - t[0]);
+    let pv = d.cross(e2);
+    let det = e1.dot(pv);
+    if det == 0.0 || !det.is_finite() {
+        return f32::INFINITY;
+    }
+    let inv = 1.0 / det;
+    let tv = o - t[0];
+    let u = tv.dot(pv) * inv;
+    if !(-EPS..=1.0 + EPS).contains(&u) {
+        return f32::INFINITY;
+    }
+    let qv = tv.cross(e1);
+    let v = d.dot(qv) * inv;
+    if v < -EPS || u + v > 1.0 + EPS {
+        return f32::INFINITY;
+    }
+    let s = e2.dot(qv) * inv;
+    if s >= ray.tmin && s <= ray.tmax { s } else { f32::INFINITY }
+}
+
+/// The point of triangle `abc` closest to `p` (Ericson, *Real-Time Collision
+/// Detection*, §5.1.5), by Voronoi regions.
+#[must_use]
+pub fn closest_on_triangle(p: Vec3, a: Vec3, b: Vec3, c: Vec3) -> Vec3 {
+    let (ab, ac, ap) = (b - a, c - a, p - a);
+    let (d1, d2) = (ab.dot(ap), ac.dot(ap));
+    if d1 <= 0.0 && d2 <= 0.0 {
+        return a;
+    }
+    let bp = p - b;
+    let (d3, d4) = (ab.dot(bp), ac.dot(bp));
+    if d3 >= 0.0 && d4 <= d3 {
+        return b;
+    }
+    let vc = d1 * d4 - d3 * d2;
+    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
+        return a + ab * (d1 / (d1 - d3));
+    }
+    let cp = p - c;
+    let (d5, d6) = (ab.dot(cp), ac.dot(cp));
+    if d6 >= 0.0 && d5 <= d6 {
+        return c;
+    }
+    let vb = d5 * d2 - d1 * d6;
+    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
+        return a + ac * (d2 / (d2 - d6));
+    }
+    let va = d3 * d6 - d5 * d4;
+    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
+        return b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)));
+    }
+    let denom = 1.0 / (va + vb + vc);
+    a + ab * (vb * denom) + ac * (vc * denom)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use umesh_core::sample::icosphere;
+
+    #[test]
+    fn rays_and_closest_points_on_a_sphere() {
+        let m = icosphere(16);
+        let s = Surface::new(&m);
+        let mut scratch = Scratch::default();
+        // From the centre along +x, the sphere is hit at about 1.
+        let t = s.nearest_along(Vec3::ZERO, Vec3::X, 2.0).unwrap();
+        assert!((t.s.abs() - 1.0).abs() < 1e-2, "{t:?}");
+        // From outside, the nearest hit is backwards along −x.
+        let t = s.nearest_along(Vec3::new(1.2, 0.0, 0.0), Vec3::X, 1.0).unwrap();
+        assert!((t.s + 0.2).abs() < 1e-2, "{t:?}");
+        // The face id is the face the hit point lies on.
+        let [a, b, c] = m.triangles[t.face as usize].map(|i| m.positions[i as usize]);
+        let p = Vec3::new(1.2 + t.s, 0.0, 0.0);
+        assert!(closest_on_triangle(p, a, b, c).distance(p) < 1e-5);
+        assert!(s.nearest_along(Vec3::new(3.0, 0.0, 0.0), Vec3::Y, 1.0).is_none());
+        let c = s.closest_point(Vec3::new(0.0, 2.0, 0.0), &mut scratch).unwrap();
+        assert!((c.point.length() - 1.0).abs() < 1e-2);
+        assert!((c.distance_squared.sqrt() - 1.0).abs() < 1e-2);
+        // Brute force agrees, on the distance and on the face.
+        for p in [Vec3::new(0.3, -0.2, 0.1), Vec3::new(1.5, 0.7, -0.4)] {
+            let (face, brute) = m
+                .triangles
+                .iter()
+                .map(|t| {
+                    let [a, b, c] = t.map(|i| m.positions[i as usize]);
+                    closest_on_triangle(p, a, b, c).distance_squared(p)
+                })
+                .enumerate()
+                .fold((0, f32::INFINITY), |b, (f, d)| if d < b.1 { (f, d) } else { b });
+            let c = s.closest_point(p, &mut scratch).unwrap();
+            assert!((c.distance_squared - brute).abs() < 1e-6);
+            let [a0, b0, c0] = m.triangles[c.face as usize].map(|i| m.positions[i as usize]);
+            let on_face = closest_on_triangle(p, a0, b0, c0).distance_squared(p);
+            assert!((on_face - brute).abs() < 1e-6, "face {} vs {face}", c.face);
+        }
+    }
+
+    #[test]
+    fn non_finite_and_overflowing_triangles_are_left_out() {
+        let big = 3e38f32;
+        let m = TriMesh::new(
+            vec![
+                Vec3::ZERO,
+                Vec3::X,
+                Vec3::Y,
+                Vec3::new(-big, 0.0, 0.0),
+                Vec3::new(big, 0.0, 0.0),
+                Vec3::new(0.0, f32::NAN, 0.0),
+            ],
+            vec![[0, 1, 2], [3, 4, 0], [0, 1, 5], [0, 1, 9]],
+        );
+        let s = Surface::new(&m);
+        assert_eq!(s.triangle_count(), 1);
+        let mut scratch = Scratch::default();
+        assert_eq!(s.closest_point(Vec3::new(0.2, 0.2, 1.0), &mut scratch).unwrap().face, 0);
+        assert!(s.closest_point(Vec3::NAN, &mut scratch).is_none());
+        assert!(s.nearest_along(Vec3::NAN, Vec3::Z, 1.0).is_none());
+    }
+}
