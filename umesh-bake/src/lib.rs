@@ -28,6 +28,7 @@
 //! assert!(volume > 0.0 && inverted == 0);
 //! ```
 #![deny(missing_docs)]
+#![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::missing_panics_doc)]
 
 mod decimate;
 

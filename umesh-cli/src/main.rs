@@ -6,6 +6,8 @@
 //! and what is wrong), 2 a usage error (clap's), 130 interrupted (Ctrl-C or
 //! SIGTERM; temporary files are removed first).
 
+#![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
 mod build;
 mod eval;
 mod info;

@@ -37,6 +37,7 @@
 //! assert!(validate(&mesh).is_watertight());
 //! ```
 #![deny(missing_docs)]
+#![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::missing_panics_doc)]
 
 pub mod camera;
 mod cleanup;

@@ -394,14 +394,8 @@ impl MicroTopology {
                     if face_ids[slot] != NONE {
                         continue;
                     }
-                    let w = n - u - v;
-                    let (k, i) = if v == 0 && w != 0 {
-                        (0, u)
-                    } else if w == 0 && u != 0 {
-                        (1, v)
-                    } else {
-                        (2, n - v)
-                    };
+                    // Only boundary slots are still unassigned here.
+                    let (k, i) = edge_position(u, v, n).unwrap_or((2, n - v));
                     let i = if decimated[f] & (1 << k) != 0 && i % 2 == 1 {
                         if i > n / 2 { i + 1 } else { i - 1 }
                     } else {
@@ -574,6 +568,27 @@ impl MicroTopology {
 
 /// The point `i` steps along edge `k` of a grid of resolution `n`, from
 /// corner k.
+/// The base edge that micro-vertex `(u, v)` of a face at resolution
+/// `n = 2^L` lies on, and its position along that edge from the edge's
+/// start corner — the one definition of the `(u, v)` ↔ base-edge mapping:
+/// edge 0 (`v = 0`) runs from W, edge 1 (`w = 0`) from U, edge 2 (`u = 0`)
+/// from V, so position `i` is `u`, `v` and `n − v` respectively. A corner
+/// belongs to the edge that starts at it (position 0). `None` inside the
+/// face.
+#[must_use]
+pub fn edge_position(u: u32, v: u32, n: u32) -> Option<(usize, u32)> {
+    let w = n - u - v;
+    if v == 0 && w != 0 {
+        Some((0, u))
+    } else if w == 0 && u != 0 {
+        Some((1, v))
+    } else if u == 0 {
+        Some((2, n - v))
+    } else {
+        None
+    }
+}
+
 fn edge_point(k: usize, i: u32, n: u32) -> (u32, u32) {
     match k {
         0 => (i, 0),
@@ -642,16 +657,7 @@ impl Lookup<'_> {
         if v == n {
             return t[2];
         }
-        let on_edge = if v == 0 {
-            Some((0, u))
-        } else if w == 0 {
-            Some((1, v))
-        } else if u == 0 {
-            Some((2, n - v))
-        } else {
-            None
-        };
-        match on_edge {
+        match edge_position(u, v, n) {
             Some((k, i)) => {
                 let e = self.topo.face_edges[f][k] as usize;
                 let s = if t[k] == self.topo.edges[e][0] { i } else { n - i };

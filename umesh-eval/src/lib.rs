@@ -23,6 +23,7 @@
 //! (docs/reports.md); infinite PSNRs (identical images) are written as the
 //! string `"inf"`.
 #![deny(missing_docs)]
+#![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::missing_panics_doc)]
 
 use glam::Vec3;
 use rayon::prelude::*;

@@ -365,9 +365,8 @@ pub fn read_micromesh_with(
                 // Odd slots of a decimated edge are not vertices of the mesh
                 // (edge 0: v = 0, edge 1: u + v = n, edge 2: u = 0).
                 let (uu, vv) = (u, w);
-                let on_decimated = (dec & 1 != 0 && vv == 0 && uu % 2 == 1)
-                    || (dec & 2 != 0 && uu + vv == n && vv % 2 == 1)
-                    || (dec & 4 != 0 && uu == 0 && vv % 2 == 1);
+                let on_decimated = umesh_core::micro::edge_position(uu, vv, n)
+                    .is_some_and(|(k, i)| dec & (1 << k) != 0 && i % 2 == 1);
                 if on_decimated {
                     continue;
                 }

@@ -72,14 +72,14 @@ fn bench(c: &mut Criterion) {
         group.bench_function(BenchmarkId::new("solve3", n), |b| {
             b.iter(|| {
                 x.copy_from_slice(&rhs);
-                r.from_differential(&mut x, 3);
+                r.from_differential(&mut x, 3).unwrap();
             })
         });
         let mut x1 = rhs[..n].to_vec();
         group.bench_function(BenchmarkId::new("solve1", n), |b| {
             b.iter(|| {
                 x1.copy_from_slice(&rhs[..n]);
-                r.from_differential(&mut x1, 1);
+                r.from_differential(&mut x1, 1).unwrap();
             })
         });
         // Baselines in the same run: single-threaded schedule, and faer's
@@ -92,7 +92,7 @@ fn bench(c: &mut Criterion) {
         group.bench_function(BenchmarkId::new("solve3_1thread", n), |b| {
             b.iter(|| {
                 x.copy_from_slice(&rhs);
-                rs.from_differential(&mut x, 3);
+                rs.from_differential(&mut x, 3).unwrap();
             })
         });
         let (symbolic, _) = r.factor();

@@ -48,12 +48,12 @@ fn main() {
         let mut x = rhs.clone();
         timed(&format!("solve3{what}"), reps, || {
             x.copy_from_slice(&rhs);
-            r.from_differential(&mut x, 3);
+            r.from_differential(&mut x, 3).unwrap();
         });
         let mut x1 = rhs[..n].to_vec();
         timed(&format!("solve1{what}"), reps, || {
             x1.copy_from_slice(&rhs[..n]);
-            r.from_differential(&mut x1, 1);
+            r.from_differential(&mut x1, 1).unwrap();
         });
     }
 }

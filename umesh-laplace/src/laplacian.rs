@@ -117,6 +117,9 @@ impl Pattern {
 
     /// Fills `values` (length [`Pattern::nnz`]) with `c₀I + c₁L` for the
     /// given edge weights.
+    ///
+    /// # Panics
+    /// When `values` or `weights` do not have those lengths.
     pub fn fill(&self, weights: &[f64], c0: f64, c1: f64, values: &mut [f64]) {
         assert_eq!(values.len(), self.nnz());
         assert_eq!(weights.len(), self.edges.len());
@@ -136,6 +139,9 @@ impl Pattern {
 
 /// Per-edge weights of the Laplacian of `pattern`'s mesh at `positions`,
 /// written into `out` (length = edge count).
+///
+/// # Panics
+/// When `out` does not have one entry per edge.
 pub fn edge_weights(pattern: &Pattern, positions: &[Vec3], weights: Weights, out: &mut [f64]) {
     assert_eq!(out.len(), pattern.edges.len());
     match weights {

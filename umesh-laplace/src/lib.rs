@@ -47,10 +47,11 @@
 //! let x: Vec<f64> = (0..mesh.vertex_count() * 3).map(|i| (i as f64 * 0.1).sin()).collect();
 //! let mut u = vec![0.0; x.len()];
 //! reparam.to_differential(&x, 3, &mut u);      // u = A x
-//! reparam.from_differential(&mut u, 3);        // u = A⁻¹ u = x
+//! reparam.from_differential(&mut u, 3).unwrap(); // u = A⁻¹ u = x
 //! assert!(u.iter().zip(&x).all(|(a, b)| (a - b).abs() < 1e-9));
 //! ```
 #![deny(missing_docs)]
+#![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::missing_panics_doc)]
 
 mod laplacian;
 mod reparam;
@@ -58,6 +59,7 @@ mod supernodal;
 
 pub use laplacian::{Pattern, Weights, edge_weights, laplacian};
 pub use reparam::{Form, Reparam, ReparamParams};
+pub use supernodal::SolveScratch;
 
 /// What can go wrong building or factorizing a reparameterization.
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -85,6 +87,24 @@ pub enum Error {
     /// The mesh is unusable (an index out of range, a non-finite position).
     #[error("invalid mesh: {0}")]
     InvalidMesh(String),
+    /// The last refactorization failed, so there is no factor to solve
+    /// with; a successful `refactor` makes the solver usable again.
+    #[error(
+        "no valid factor: the last refactorization failed (refactor successfully before solving)"
+    )]
+    NotFactored,
+    /// Data of the wrong length was passed to a solve or product.
+    #[error("expected {expected} values ({rows} rows × {columns} columns), got {got}")]
+    Length {
+        /// Values expected.
+        expected: usize,
+        /// Values given.
+        got: usize,
+        /// Rows (vertices).
+        rows: usize,
+        /// Columns.
+        columns: usize,
+    },
     /// faer failed for another reason (out of memory, index overflow).
     #[error("sparse factorization failed: {0}")]
     Factorization(String),

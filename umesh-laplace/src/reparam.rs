@@ -11,7 +11,7 @@
 
 use crate::Error;
 use crate::laplacian::{Pattern, Weights, edge_weights};
-use crate::supernodal::Supernodal;
+use crate::supernodal::{SolveScratch, Supernodal};
 use faer::Side;
 use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::linalg::cholesky::{
@@ -72,6 +72,9 @@ pub struct Reparam {
     symbolic: SymbolicCholesky<usize>,
     supernodal: Supernodal,
     factor: Vec<f64>,
+    /// Whether `factor` holds the factorization of `values` (false after a
+    /// failed refactorization: solves are refused).
+    factored: bool,
 }
 
 impl std::fmt::Debug for Reparam {
@@ -126,6 +129,7 @@ impl Reparam {
             coefficients,
             symbolic,
             supernodal,
+            factored: false,
         };
         this.refactor(&mesh.positions)?;
         Ok(this)
@@ -156,6 +160,9 @@ impl Reparam {
     /// A position count that does not match, a non-finite position, or a
     /// matrix that is not positive definite.
     pub fn refactor(&mut self, positions: &[Vec3]) -> Result<(), Error> {
+        // Whatever fails below, the old factor no longer matches the
+        // positions the caller meant: refuse solves until a success.
+        self.factored = false;
         if positions.len() != self.pattern.n {
             return Err(Error::TopologyMismatch { expected: self.pattern.n, got: positions.len() });
         }
@@ -169,9 +176,18 @@ impl Reparam {
     }
 
     fn factorize(&mut self) -> Result<(), Error> {
+        self.factored = false;
         self.supernodal
             .factorize(&self.values, &mut self.factor)
-            .map_err(|column| Error::NotPositiveDefinite { column })
+            .map_err(|column| Error::NotPositiveDefinite { column })?;
+        self.factored = true;
+        Ok(())
+    }
+
+    /// Whether a solve can run: the last (re)factorization succeeded.
+    #[must_use]
+    pub fn is_factored(&self) -> bool {
+        self.factored
     }
 
     /// faer's symbolic analysis (ordering, supernodes) the factor is laid
@@ -208,23 +224,72 @@ impl Reparam {
         }
     }
 
-    /// `u ← A⁻¹ u` for row-major `n × k` data.
+    /// `u ← A⁻¹ u` for row-major `n × k` data, in buffers the solver keeps
+    /// between calls (see [`Reparam::from_differential_with`] for
+    /// caller-owned ones).
     ///
-    /// # Panics
-    /// When the length is not `n · k`.
-    pub fn from_differential(&self, u: &mut [f64], k: usize) {
+    /// # Errors
+    /// [`Error::NotFactored`] after a failed refactorization (nothing is
+    /// written), [`Error::Length`] when the length is not `n · k`.
+    pub fn from_differential(&self, u: &mut [f64], k: usize) -> Result<(), Error> {
+        self.solve(u, k, None)
+    }
+
+    /// [`Reparam::from_differential`] in caller-owned buffers (one per
+    /// thread; reused, so a loop of solves allocates nothing after the
+    /// first).
+    ///
+    /// # Errors
+    /// As [`Reparam::from_differential`].
+    pub fn from_differential_with(
+        &self,
+        u: &mut [f64],
+        k: usize,
+        scratch: &mut SolveScratch,
+    ) -> Result<(), Error> {
+        self.solve(u, k, Some(scratch))
+    }
+
+    fn solve(
+        &self,
+        u: &mut [f64],
+        k: usize,
+        scratch: Option<&mut SolveScratch>,
+    ) -> Result<(), Error> {
         let n = self.pattern.n;
-        assert_eq!(u.len(), n * k, "expected {n} × {k} values");
-        if k == 0 || n == 0 {
-            return;
+        if !self.factored {
+            return Err(Error::NotFactored);
         }
-        self.supernodal.solve(&self.factor, u, k);
+        if u.len() != n * k {
+            return Err(Error::Length { expected: n * k, got: u.len(), rows: n, columns: k });
+        }
+        if k == 0 || n == 0 {
+            return Ok(());
+        }
+        self.supernodal.solve(&self.factor, u, k, scratch);
+        Ok(())
     }
 
     /// The gradient with respect to `u` of a loss of `x = A⁻¹u`, given the
     /// gradient with respect to `x`, in place: `g ← A⁻¹ g` (A is symmetric).
-    pub fn pull_back(&self, g: &mut [f64], k: usize) {
-        self.from_differential(g, k);
+    ///
+    /// # Errors
+    /// As [`Reparam::from_differential`].
+    pub fn pull_back(&self, g: &mut [f64], k: usize) -> Result<(), Error> {
+        self.from_differential(g, k)
+    }
+
+    /// [`Reparam::pull_back`] in caller-owned buffers.
+    ///
+    /// # Errors
+    /// As [`Reparam::from_differential`].
+    pub fn pull_back_with(
+        &self,
+        g: &mut [f64],
+        k: usize,
+        scratch: &mut SolveScratch,
+    ) -> Result<(), Error> {
+        self.from_differential_with(g, k, scratch)
     }
 
     /// [`Reparam::to_differential`] for per-vertex vectors.
@@ -233,8 +298,11 @@ impl Reparam {
     }
 
     /// [`Reparam::from_differential`] for per-vertex vectors.
-    pub fn from_differential_vec3(&self, u: &mut [DVec3]) {
-        self.from_differential(bytemuck::cast_slice_mut(u), 3);
+    ///
+    /// # Errors
+    /// As [`Reparam::from_differential`].
+    pub fn from_differential_vec3(&self, u: &mut [DVec3]) -> Result<(), Error> {
+        self.from_differential(bytemuck::cast_slice_mut(u), 3)
     }
 }
 
@@ -257,7 +325,7 @@ mod tests {
                 let n = r.len();
                 let b: Vec<f64> = (0..2 * n).map(|i| (0.3 * i as f64).cos()).collect();
                 let mut x = b.clone();
-                r.from_differential(&mut x, 2);
+                r.from_differential(&mut x, 2).unwrap();
                 let mut ax = vec![0.0; 2 * n];
                 r.to_differential(&x, 2, &mut ax);
                 let res = ax.iter().zip(&b).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt();
@@ -268,6 +336,44 @@ mod tests {
     }
 
     /// The optimizer may hold one per parameter tensor across threads.
+    #[test]
+    fn a_failed_refactorization_refuses_solves_until_a_success() {
+        let mesh = umesh_core::sample::icosphere(6);
+        let mut r = Reparam::new(&mesh, &ReparamParams::default()).unwrap();
+        let b: Vec<f64> = (0..3 * r.len()).map(|i| (0.2 * i as f64).sin()).collect();
+        let (mut x, mut y) = (b.clone(), b.clone());
+        r.from_differential(&mut x, 3).unwrap();
+        let mut scratch = SolveScratch::default();
+        r.from_differential_with(&mut y, 3, &mut scratch).unwrap();
+        assert_eq!(x, y, "caller-owned buffers solve the same");
+        let mut z = b.clone();
+        r.from_differential_with(&mut z, 3, &mut scratch).unwrap();
+        assert_eq!(x, z, "reused buffers solve the same");
+        assert_eq!(
+            r.from_differential(&mut x[1..], 3),
+            Err(Error::Length {
+                expected: 3 * r.len(),
+                got: 3 * r.len() - 1,
+                rows: r.len(),
+                columns: 3
+            })
+        );
+
+        let mut bad = mesh.positions.clone();
+        bad[5].y = f32::NAN;
+        assert!(r.refactor(&bad).is_err());
+        assert!(!r.is_factored());
+        let mut w = b.clone();
+        assert_eq!(r.from_differential(&mut w, 3), Err(Error::NotFactored));
+        assert_eq!(w, b, "a refused solve writes nothing");
+        assert_eq!(r.pull_back_with(&mut w, 3, &mut scratch), Err(Error::NotFactored));
+        assert!(r.refactor(&mesh.positions[1..]).is_err());
+        assert_eq!(r.from_differential(&mut w, 3), Err(Error::NotFactored));
+        r.refactor(&mesh.positions).unwrap();
+        r.from_differential(&mut w, 3).unwrap();
+        assert_eq!(w, y);
+    }
+
     #[test]
     fn reparam_is_send_and_sync() {
         fn send_sync<T: Send + Sync>() {}
@@ -280,14 +386,14 @@ mod tests {
     fn empty_meshes_and_isolated_vertices_solve() {
         let r = Reparam::new(&TriMesh::default(), &ReparamParams::default()).unwrap();
         assert!(r.is_empty());
-        r.from_differential(&mut [], 3);
+        r.from_differential(&mut [], 3).unwrap();
         let mut mesh = umesh_core::sample::icosphere(12);
         let n0 = mesh.positions.len();
         mesh.positions.extend((0..2000).map(|i| Vec3::splat(i as f32)));
         let r = Reparam::new(&mesh, &ReparamParams::default()).unwrap();
         let b: Vec<f64> = (0..3 * r.len()).map(|i| (0.1 * i as f64).sin()).collect();
         let mut x = b.clone();
-        r.from_differential(&mut x, 3);
+        r.from_differential(&mut x, 3).unwrap();
         assert_eq!(x[3 * n0..], b[3 * n0..], "identity rows");
         let mut ax = vec![0.0; x.len()];
         r.to_differential(&x, 3, &mut ax);

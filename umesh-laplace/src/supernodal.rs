@@ -90,6 +90,18 @@ struct FactorWs {
     stack: MemBuffer,
 }
 
+/// Buffers of a solve, owned by the caller and reused across solves
+/// (see [`crate::Reparam::from_differential_with`]).
+#[derive(Clone, Debug, Default)]
+pub struct SolveScratch {
+    /// The permuted right-hand side.
+    xp: Vec<f64>,
+    /// Per-task private rows of the top.
+    private: Vec<f64>,
+    /// Column groups of solves with more than four columns.
+    group: Vec<f64>,
+}
+
 /// The symbolic structure, the assembly map and the parallel schedule of one
 /// matrix pattern.
 pub(crate) struct Supernodal {
@@ -135,7 +147,7 @@ pub(crate) struct Supernodal {
     max_product: usize,
     pool: Mutex<Vec<FactorWs>>,
     /// The permuted right-hand side and the tasks' private top rows.
-    solve_buffers: Mutex<(Vec<f64>, Vec<f64>)>,
+    solve_buffers: Mutex<SolveScratch>,
 }
 
 /// A slice shared between tasks that write disjoint parts of it.
@@ -372,7 +384,8 @@ impl Supernodal {
         let mut owner = vec![NONE; nsn];
         let mut stack = Vec::new();
         for &r in &task_roots {
-            let std::cmp::Reverse((l, t)) = load.pop().expect("ntasks ≥ 1");
+            // The heap holds `ntasks ≥ 1` entries: one is popped and pushed back.
+            let Some(std::cmp::Reverse((l, t))) = load.pop() else { break };
             load.push(std::cmp::Reverse((l + subtree[r as usize] as u64, t)));
             stack.push(r);
             while let Some(s) = stack.pop() {
@@ -444,7 +457,7 @@ impl Supernodal {
             max_cols,
             max_product,
             pool: Mutex::new(Vec::new()),
-            solve_buffers: Mutex::new((Vec::new(), Vec::new())),
+            solve_buffers: Mutex::new(SolveScratch::default()),
         })
     }
 
@@ -537,43 +550,59 @@ impl Supernodal {
             .map_err(|c| self.perm[c] as usize)
     }
 
-    /// `x ← (PᵀLLᵀP)⁻¹ x` for row-major `n × k` data, with the factor `l`.
-    pub(crate) fn solve(&self, l: &[f64], x: &mut [f64], k: usize) {
+    /// `x ← (PᵀLLᵀP)⁻¹ x` for row-major `n × k` data, with the factor `l`,
+    /// in `scratch`'s buffers, or in buffers kept inside the solver between
+    /// solves when `scratch` is `None` (a fresh 2 MB vector costs its page
+    /// faults every time; a solve that finds them in use by another thread
+    /// allocates its own).
+    pub(crate) fn solve(
+        &self,
+        l: &[f64],
+        x: &mut [f64],
+        k: usize,
+        scratch: Option<&mut SolveScratch>,
+    ) {
         let n = self.n;
         assert_eq!(x.len(), n * k);
+        let mut cached = self.solve_buffers.try_lock();
+        let mut own = SolveScratch::default();
+        let scratch = match (scratch, cached.as_deref_mut()) {
+            (Some(s), _) => s,
+            (None, Ok(s)) => s,
+            (None, Err(_)) => &mut own,
+        };
+        self.solve_in(l, x, k, scratch);
+    }
+
+    fn solve_in(&self, l: &[f64], x: &mut [f64], k: usize, scratch: &mut SolveScratch) {
+        let n = self.n;
         match k {
             0 => {}
-            1 => self.solve_k::<1>(l, x),
-            2 => self.solve_k::<2>(l, x),
-            3 => self.solve_k::<3>(l, x),
-            4 => self.solve_k::<4>(l, x),
+            1 => self.solve_k::<1>(l, x, scratch),
+            2 => self.solve_k::<2>(l, x, scratch),
+            3 => self.solve_k::<3>(l, x, scratch),
+            4 => self.solve_k::<4>(l, x, scratch),
             _ => {
-                let mut group = vec![0.0; 4 * n];
+                let mut group = std::mem::take(&mut scratch.group);
+                group.resize(4 * n, 0.0);
                 for c0 in (0..k).step_by(4) {
                     let w = (k - c0).min(4);
                     let g = &mut group[..w * n];
                     for (i, row) in g.chunks_exact_mut(w).enumerate() {
                         row.copy_from_slice(&x[i * k + c0..i * k + c0 + w]);
                     }
-                    self.solve(l, g, w);
+                    self.solve_in(l, g, w, scratch);
                     for (i, row) in g.chunks_exact(w).enumerate() {
                         x[i * k + c0..i * k + c0 + w].copy_from_slice(row);
                     }
                 }
+                scratch.group = group;
             }
         }
     }
 
-    fn solve_k<const K: usize>(&self, l: &[f64], x: &mut [f64]) {
-        // The permuted copy and the private buffers are kept between solves
-        // (a fresh 2 MB vector costs its page faults every time); a solve
-        // that finds them in use by another thread allocates its own.
-        let mut cached = self.solve_buffers.try_lock();
-        let mut own = (Vec::new(), Vec::new());
-        let (xp, private) = match cached.as_deref_mut() {
-            Ok(buffers) => buffers,
-            Err(_) => &mut own,
-        };
+    fn solve_k<const K: usize>(&self, l: &[f64], x: &mut [f64], scratch: &mut SolveScratch) {
+        let SolveScratch { xp, private, .. } = scratch;
         let n = self.n;
         xp.resize(n * K, 0.0);
         self.permute::<K>(xp, x, &self.perm);
@@ -1255,8 +1284,8 @@ mod tests {
             for k in 1..=5 {
                 let b: Vec<f64> = (0..k * p.n).map(|i| (0.7 * i as f64).sin()).collect();
                 let (mut x1, mut x4) = (b.clone(), b.clone());
-                one.solve(&l1, &mut x1, k);
-                pool.install(|| wide.solve(&l4, &mut x4, k));
+                one.solve(&l1, &mut x1, k, None);
+                pool.install(|| wide.solve(&l4, &mut x4, k, Some(&mut SolveScratch::default())));
                 let diff = x1.iter().zip(&x4).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
                 assert!(diff < 1e-12, "{name}, k = {k}: solves differ by {diff}");
             }

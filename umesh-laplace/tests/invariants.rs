@@ -70,8 +70,8 @@ proptest! {
         let n = base.vertex_count();
         let b: Vec<f64> = (0..3 * n).map(|i| ((i as f64) * 0.77 + seed as f64 * 1e-3).cos()).collect();
         let (mut x, mut y) = (b.clone(), b.clone());
-        r.from_differential(&mut x, 3);
-        fresh.from_differential(&mut y, 3);
+        r.from_differential(&mut x, 3).unwrap();
+        fresh.from_differential(&mut y, 3).unwrap();
         let norm_b = b.iter().map(|v| v * v).sum::<f64>().sqrt();
         let diff = x.iter().zip(&y).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt();
         let norm_x = x.iter().map(|v| v * v).sum::<f64>().sqrt();
@@ -86,16 +86,16 @@ proptest! {
         let wts: Vec<f64> = (0..3 * n).map(|i| 1.0 + (i % 5) as f64).collect();
         let phi = |r: &mut Reparam, u: &[f64]| {
             let mut x = u.to_vec();
-            r.from_differential(&mut x, 3);
+            r.from_differential(&mut x, 3).unwrap();
             x.iter().zip(&wts).map(|(x, w)| 0.5 * w * x * x).sum::<f64>()
         };
         let u = b.clone();
         let mut g = u.clone();
-        r.from_differential(&mut g, 3);
+        r.from_differential(&mut g, 3).unwrap();
         for (gi, wi) in g.iter_mut().zip(&wts) {
             *gi *= wi;
         }
-        r.pull_back(&mut g, 3);
+        r.pull_back(&mut g, 3).unwrap();
         let h = 1e-5;
         for i in [0, n, 3 * n - 1] {
             let (mut up, mut dn) = (u.clone(), u.clone());
@@ -123,8 +123,8 @@ fn parallel_schedule_matches_sequential() {
         let rhs: Vec<f64> =
             (0..k * mesh.vertex_count()).map(|i| (i as f64 * 0.013).sin()).collect();
         let (mut x, mut y) = (rhs.clone(), rhs.clone());
-        a.from_differential(&mut x, k);
-        b.from_differential(&mut y, k);
+        a.from_differential(&mut x, k).unwrap();
+        b.from_differential(&mut y, k).unwrap();
         let diff = x.iter().zip(&y).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max);
         assert!(diff < 1e-12, "k = {k}: {diff}");
         let mut ax = vec![0.0; rhs.len()];
@@ -181,7 +181,7 @@ fn factor_and_solve_match_faer() {
         let n = r.len();
         let rhs: Vec<f64> = (0..3 * n).map(|i| (i as f64 * 0.37).cos()).collect();
         let mut x = rhs.clone();
-        r.from_differential(&mut x, 3);
+        r.from_differential(&mut x, 3).unwrap();
         let mut y = faer::Mat::from_fn(n, 3, |i, c| rhs[i * 3 + c]);
         let mut scratch = MemBuffer::new(symbolic.solve_in_place_scratch::<f64>(3, faer::Par::Seq));
         LltRef::new(symbolic, &theirs).solve_in_place_with_conj(

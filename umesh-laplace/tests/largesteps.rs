@@ -95,7 +95,7 @@ fn matrices_products_and_solves_match_large_steps() {
                 .flat_map(|i| (0..3).map(move |c| (0.13 * i as f64 + 0.71 * c as f64).cos()))
                 .collect();
             let mut x = rhs.clone();
-            r.from_differential(&mut x, 3);
+            r.from_differential(&mut x, 3).unwrap();
             assert_close(&what("solve_b_x"), &x, &b["solve_b_x"], tol);
             let mut ax = vec![0.0; 3 * n];
             r.to_differential(&x, 3, &mut ax);
@@ -103,17 +103,17 @@ fn matrices_products_and_solves_match_large_steps() {
             assert!(residual < 1e-12, "{}: {residual}", what("residual"));
 
             let mut x1: Vec<f64> = (0..n).map(|i| rhs[3 * i]).collect();
-            r.from_differential(&mut x1, 1);
+            r.from_differential(&mut x1, 1).unwrap();
             assert_close(&what("solve_b1_x"), &x1, &b["solve_b1_x"], tol);
 
             let mut round = u0.clone();
-            r.from_differential(&mut round, 3);
+            r.from_differential(&mut round, 3).unwrap();
             assert_close(&what("roundtrip_x"), &round, &b["roundtrip_x"], tol);
 
             let mut g: Vec<f64> = (0..n)
                 .flat_map(|i| (0..3).map(move |c| (0.05 * i as f64 + c as f64).sin()))
                 .collect();
-            r.pull_back(&mut g, 3);
+            r.pull_back(&mut g, 3).unwrap();
             assert_close(&what("grad_u_of_sumWx"), &g, &b["grad_u_of_sumWx"], tol);
         }
     }

@@ -28,6 +28,7 @@
 //! assert!(x.iter().all(|v| (v - 3.0).abs() < 1e-2));
 //! ```
 #![deny(missing_docs)]
+#![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::missing_panics_doc)]
 
 mod optim;
 pub mod pipeline;

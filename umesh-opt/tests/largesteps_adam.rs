@@ -67,7 +67,7 @@ fn three_uniform_adam_steps_match_large_steps() {
                     opt.step(&mut u, &g);
                     assert_close(&what("u"), &u, &want["u"], tol);
                     let mut x = u.clone();
-                    m.from_differential(&mut x, k);
+                    m.from_differential(&mut x, k).unwrap();
                     assert_close(&what("x"), &x, &want["x"], tol);
                     if k == 3 {
                         let (m1, m2) = opt.moments();

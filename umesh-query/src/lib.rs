@@ -28,6 +28,7 @@
 //! assert!((c.face as usize) < icosphere(8).face_count());
 //! ```
 #![deny(missing_docs)]
+#![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::missing_panics_doc)]
 
 use glam::{Vec3, Vec3A};
 use obvhs::BvhBuildParams;

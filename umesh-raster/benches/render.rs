@@ -6,7 +6,7 @@
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use glam::Vec3;
 use umesh_core::{Camera, camera::DEFAULT_FOV, sample::icosphere};
-use umesh_raster::{Image, RenderParams, RenderSaved, Renderer, Sh9, l1_loss};
+use umesh_raster::{BackwardScratch, Image, RenderParams, RenderSaved, Renderer, Sh9, l1_loss};
 
 fn bench(c: &mut Criterion) {
     let mut group = c.benchmark_group("render_512");
@@ -39,12 +39,23 @@ fn bench(c: &mut Criterion) {
         if f == 224 {
             let reference = Image::filled(512, 512, Vec3::splat(0.3));
             let (mut gimg, mut grad) = (Vec::new(), vec![Vec3::ZERO; mesh.vertex_count()]);
+            let mut scratch = BackwardScratch::default();
             group.bench_function(BenchmarkId::new("forward_l1_backward", tris), |b| {
                 b.iter(|| {
                     moved(&mut pos);
                     renderer.forward(&pos, &camera, &sh, &params, &mut saved, &mut img);
                     let loss = l1_loss(&img, &reference, &mut gimg);
-                    renderer.backward(&pos, &sh, &params, &saved, &gimg, &mut grad);
+                    renderer.backward(&saved, &gimg, &mut scratch, &mut grad).unwrap();
+                    loss
+                })
+            });
+            // The implementation it replaced, in the same run (the baseline).
+            group.bench_function(BenchmarkId::new("forward_l1_backward_reference", tris), |b| {
+                b.iter(|| {
+                    moved(&mut pos);
+                    renderer.forward(&pos, &camera, &sh, &params, &mut saved, &mut img);
+                    let loss = l1_loss(&img, &reference, &mut gimg);
+                    renderer.backward_reference(&pos, &sh, &params, &saved, &gimg, &mut grad);
                     loss
                 })
             });

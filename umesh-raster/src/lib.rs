@@ -28,11 +28,14 @@
 //! assert_eq!(image.data[0], Vec3::ZERO); // the corner is background
 //! ```
 #![deny(missing_docs)]
+#![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::missing_panics_doc)]
 
 pub mod raster;
 mod render;
 pub mod sh;
 
 pub use raster::{Cull, EMPTY, Frame, Projected, Rasterizer, project_into, rasterize_reference};
-pub use render::{Image, RenderParams, RenderSaved, Renderer, l1_loss};
+pub use render::{
+    BackwardError, BackwardScratch, Image, RenderParams, RenderSaved, Renderer, l1_loss,
+};
 pub use sh::Sh9;

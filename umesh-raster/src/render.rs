@@ -16,9 +16,12 @@
 //! image continuous in the vertex positions and gives silhouette and
 //! occlusion gradients; position gradients are zero where `f` was clamped.
 //!
-//! Determinism: per-pixel gradients accumulate into one buffer per rayon
-//! thread (row bands in a fixed order) and are summed in band order, so a
-//! run is reproducible for a given thread count.
+//! Determinism: the backward pass computes one gradient record per pixel in
+//! parallel, then every vertex sums the records of the pixels it shades in
+//! pixel order (threads split the vertices, not the pixels), so results are
+//! bit-identical for any thread count. Its buffers are caller-owned
+//! ([`BackwardScratch`]) and the forward pass's inputs are kept in
+//! [`RenderSaved`], so the backward pass takes none of them again.
 
 use crate::raster::{Cull, EMPTY, Frame, Projected, Rasterizer, project_into};
 use crate::sh::Sh9;
@@ -156,6 +159,67 @@ pub struct RenderSaved {
     records: Vec<AaRecord>,
     width: u32,
     height: u32,
+    /// The forward pass's inputs, so that the backward pass takes none.
+    positions: Vec<Vec3>,
+    sh: Option<Sh9>,
+    params: RenderParams,
+    triangle_count: usize,
+}
+
+/// The gradient of one shaded pixel: `∂/∂N` (before the barycentric
+/// split) and `∂/∂(x, y, w)` of its triangle's three projected corners.
+#[derive(Clone, Copy, Debug, Default)]
+struct PixelGrad {
+    g_n: Vec3,
+    b: [f32; 3],
+    d_p: [Vec3; 3],
+    live: bool,
+}
+
+/// Caller-owned buffers of [`Renderer::backward`], reused across calls:
+/// after the first call at a given mesh and image size, a backward pass
+/// allocates nothing that scales with the vertex or pixel count.
+#[derive(Clone, Debug, Default)]
+pub struct BackwardScratch {
+    g: Vec<Vec3>,
+    g_shaded: Vec<Vec3>,
+    pixels: Vec<PixelGrad>,
+    d_n: Vec<Vec3>,
+    d_proj: Vec<Vec3>,
+    d_s: Vec<Vec3>,
+    g_face: Vec<Vec3>,
+}
+
+/// Why [`Renderer::backward`] refused to run.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[non_exhaustive]
+pub enum BackwardError {
+    /// The saved state is not a forward pass of this renderer.
+    #[error(
+        "the saved state is not from a forward pass of this renderer ({saved} triangles saved, {renderer} rendered)"
+    )]
+    NotThisRenderer {
+        /// Triangles of the saved pass.
+        saved: usize,
+        /// Triangles of this renderer.
+        renderer: usize,
+    },
+    /// The image gradient has the wrong size.
+    #[error("the image gradient has {given} pixels; the forward pass rendered {expected}")]
+    ImageSize {
+        /// Pixels given.
+        given: usize,
+        /// Pixels rendered.
+        expected: usize,
+    },
+    /// The output has the wrong length.
+    #[error("the gradient output has {given} entries for {expected} vertices")]
+    OutputSize {
+        /// Entries given.
+        given: usize,
+        /// Vertices.
+        expected: usize,
+    },
 }
 
 impl Renderer {
@@ -203,6 +267,11 @@ impl Renderer {
         out: &mut Image,
     ) {
         assert_eq!(positions.len(), self.vertex_count, "one position per vertex");
+        saved.positions.clear();
+        saved.positions.extend_from_slice(positions);
+        saved.sh = Some(*sh);
+        saved.params.clone_from(params);
+        saved.triangle_count = self.triangles.len();
         let s = if params.supersample { 2 } else { 1 };
         let (w, h) = (params.width * s, params.height * s);
         saved.width = w;
@@ -392,12 +461,204 @@ impl Renderer {
         None
     }
 
-    /// Writes `∂loss/∂positions` into `grad` given `∂loss/∂image` of the last
-    /// [`Renderer::forward`] (same positions, environment and params).
+    /// Writes `∂loss/∂positions` into `grad` given `∂loss/∂image` of the
+    /// forward pass saved in `saved` (which holds that pass's positions,
+    /// environment and options), using `scratch`'s buffers.
+    ///
+    /// Deterministic and independent of the thread count: every vertex sums
+    /// its pixel contributions in pixel order (threads split the vertices,
+    /// not the pixels).
+    ///
+    /// # Errors
+    /// When `saved` is not a forward pass of this renderer, or the image
+    /// gradient or the output have the wrong size; nothing is written then.
+    pub fn backward(
+        &self,
+        saved: &RenderSaved,
+        d_image: &[Vec3],
+        scratch: &mut BackwardScratch,
+        grad: &mut [Vec3],
+    ) -> Result<(), BackwardError> {
+        let nv = self.vertex_count;
+        let Some(sh) = saved.sh.as_ref().filter(|_| {
+            saved.triangle_count == self.triangles.len() && saved.positions.len() == nv
+        }) else {
+            return Err(BackwardError::NotThisRenderer {
+                saved: saved.triangle_count,
+                renderer: self.triangles.len(),
+            });
+        };
+        let params = &saved.params;
+        let expected = (params.width * params.height) as usize;
+        if d_image.len() != expected {
+            return Err(BackwardError::ImageSize { given: d_image.len(), expected });
+        }
+        if grad.len() != nv {
+            return Err(BackwardError::OutputSize { given: grad.len(), expected: nv });
+        }
+        let (w, h) = (saved.width as usize, saved.height as usize);
+        let BackwardScratch { g, g_shaded, pixels, d_n, d_proj, d_s, g_face } = scratch;
+        // Gradient at the internal resolution.
+        g.clear();
+        if params.supersample {
+            g.extend(
+                (0..w * h)
+                    .map(|i| d_image[(i / w / 2) * params.width as usize + (i % w) / 2] * 0.25),
+            );
+        } else {
+            g.extend_from_slice(d_image);
+        }
+        // Antialiasing: colour gradients and edge-crossing gradients, in
+        // record order.
+        d_proj.clear();
+        d_proj.resize(nv, Vec3::ZERO);
+        g_shaded.clone_from(g);
+        for r in &saved.records {
+            let (t, s) = (r.target as usize, r.source as usize);
+            let gt = g[t];
+            g_shaded[s] += gt * r.alpha;
+            g_shaded[t] -= gt * r.alpha;
+            if r.df_sign != 0.0 {
+                let d_alpha = gt.dot(saved.shaded[s] - saved.shaded[t]);
+                let d_f = d_alpha * r.df_sign;
+                let (pa, pb) = (saved.projected[r.a as usize], saved.projected[r.b as usize]);
+                let (au, av, bu, bv) =
+                    if r.vertical { (pa.y, pa.x, pb.y, pb.x) } else { (pa.x, pa.y, pb.x, pb.y) };
+                let (du, dv) = (bu - au, bv - av);
+                let s_ = (r.centre - av) / dv;
+                let k = d_f * r.dir;
+                let d_au = k * (1.0 - s_);
+                let d_bu = k * s_;
+                let d_av = k * du * (s_ - 1.0) / dv;
+                let d_bv = -k * du * s_ / dv;
+                let (ga, gb) = if r.vertical {
+                    (Vec3::new(d_av, d_au, 0.0), Vec3::new(d_bv, d_bu, 0.0))
+                } else {
+                    (Vec3::new(d_au, d_av, 0.0), Vec3::new(d_bu, d_bv, 0.0))
+                };
+                d_proj[r.a as usize] += ga;
+                d_proj[r.b as usize] += gb;
+            }
+        }
+        // Shading: one gradient record per pixel, in parallel.
+        let k = params.albedo / std::f32::consts::PI;
+        let frame = &saved.frame;
+        pixels.resize(w * h, PixelGrad::default());
+        pixels.par_chunks_mut(w.max(1)).enumerate().for_each(|(y, row)| {
+            for (x, out) in row.iter_mut().enumerate() {
+                let i = y * w + x;
+                let t = frame.triangle[i];
+                let gs = g_shaded[i];
+                *out = if t == EMPTY || gs == Vec3::ZERO {
+                    PixelGrad::default()
+                } else {
+                    let p = (x as f32 + 0.5, y as f32 + 0.5);
+                    self.shade_grad(t, frame.bary[i], p, gs, k, sh, saved).unwrap_or_default()
+                };
+            }
+        });
+        // Scatter in pixel order; each thread owns a range of vertices.
+        d_n.clear();
+        d_n.resize(nv, Vec3::ZERO);
+        let chunk = nv.div_ceil(rayon::current_num_threads().max(1)).max(4096);
+        let pixels = &*pixels;
+        d_n.par_chunks_mut(chunk).zip(d_proj.par_chunks_mut(chunk)).enumerate().for_each(
+            |(c, (dn, dp))| {
+                let lo = (c * chunk) as u32;
+                let hi = lo + dn.len() as u32;
+                for (i, pg) in pixels.iter().enumerate() {
+                    if !pg.live {
+                        continue;
+                    }
+                    let tri = self.triangles[frame.triangle[i] as usize];
+                    for j in 0..3 {
+                        let v = tri[j];
+                        if (lo..hi).contains(&v) {
+                            dn[(v - lo) as usize] += pg.g_n * pg.b[j];
+                            dp[(v - lo) as usize] += pg.d_p[j];
+                        }
+                    }
+                }
+            },
+        );
+        // Normals: ∂N → ∂s (normalization) → per-face G → positions.
+        d_s.resize(nv, Vec3::ZERO);
+        d_s.par_iter_mut()
+            .zip(d_n.par_iter())
+            .zip(saved.vertex_sum.par_iter())
+            .zip(saved.normals.par_iter())
+            .with_min_len(4096)
+            .for_each(|(((o, dn), s), n)| {
+                let len = s.length();
+                *o = if len > 0.0 { (*dn - *n * n.dot(*dn)) / len } else { Vec3::ZERO };
+            });
+        g_face.resize(self.triangles.len(), Vec3::ZERO);
+        let d_s = &*d_s;
+        g_face
+            .par_iter_mut()
+            .zip(self.triangles.par_iter())
+            .with_min_len(4096)
+            .for_each(|(o, t)| *o = d_s[t[0] as usize] + d_s[t[1] as usize] + d_s[t[2] as usize]);
+        self.positions_backward(&saved.positions, saved, d_proj, g_face, w, h, grad);
+        Ok(())
+    }
+
+    /// Projection and face-normal backward, per vertex: `d_proj` holds
+    /// `∂/∂(x, y, w)` and `g_face` the gradient of every face's cross
+    /// product.
+    fn positions_backward(
+        &self,
+        positions: &[Vec3],
+        saved: &RenderSaved,
+        d_proj: &[Vec3],
+        g_face: &[Vec3],
+        w: usize,
+        h: usize,
+        grad: &mut [Vec3],
+    ) {
+        let (hw, hh) = (w as f32 * 0.5, h as f32 * 0.5);
+        let m = saved.matrix;
+        grad.par_iter_mut().enumerate().with_min_len(2048).for_each(|(v, out)| {
+            // Projection: (x, y, w) → clip → world.
+            let dp = d_proj[v];
+            let c = m * positions[v].extend(1.0);
+            let iw = 1.0 / c.w;
+            let dcx = hw * dp.x * iw;
+            let dcy = -hh * dp.y * iw;
+            let dcw = -hw * dp.x * c.x * iw * iw + hh * dp.y * c.y * iw * iw + dp.z;
+            let rows = m.transpose();
+            let mut acc = (rows.x_axis * dcx + rows.y_axis * dcy + rows.w_axis * dcw).truncate();
+            // Normals: contributions of every incident face's cross product.
+            let range = self.face_offsets[v] as usize..self.face_offsets[v + 1] as usize;
+            for &f in &self.faces[range] {
+                let t = self.triangles[f as usize];
+                let gf = g_face[f as usize];
+                let [p0, p1, p2] = t.map(|i| positions[i as usize]);
+                let (e1, e2) = (p1 - p0, p2 - p0);
+                let (d1, d2) = (e2.cross(gf), gf.cross(e1));
+                if t[0] == v as u32 {
+                    acc -= d1 + d2;
+                }
+                if t[1] == v as u32 {
+                    acc += d1;
+                }
+                if t[2] == v as u32 {
+                    acc += d2;
+                }
+            }
+            *out = acc;
+        });
+    }
+
+    /// The first implementation of [`Renderer::backward`], kept as the
+    /// reference it is tested against: it takes the forward pass's inputs
+    /// again, allocates per-thread vertex-sized buffers on every call, and
+    /// its sums depend on the thread count.
     ///
     /// # Panics
     /// When the lengths do not match that forward pass.
-    pub fn backward(
+    #[doc(hidden)]
+    pub fn backward_reference(
         &self,
         positions: &[Vec3],
         sh: &Sh9,
@@ -468,17 +729,15 @@ impl Renderer {
                             continue;
                         }
                         let p = (x as f32 + 0.5, y as f32 + 0.5);
-                        self.shade_backward(
-                            t,
-                            frame.bary[i],
-                            p,
-                            gs,
-                            k,
-                            sh,
-                            saved,
-                            &mut d_n,
-                            &mut d_p,
-                        );
+                        if let Some(pg) = self.shade_grad(t, frame.bary[i], p, gs, k, sh, saved) {
+                            let tri = self.triangles[t as usize];
+                            for c in 0..3 {
+                                d_n[tri[c] as usize] += pg.g_n * pg.b[c];
+                            }
+                            for j in 0..3 {
+                                d_p[tri[j] as usize] += pg.d_p[j];
+                            }
+                        }
                     }
                 }
                 (d_n, d_p)
@@ -507,42 +766,12 @@ impl Renderer {
             .with_min_len(4096)
             .map(|t| d_s[t[0] as usize] + d_s[t[1] as usize] + d_s[t[2] as usize])
             .collect();
-        let (hw, hh) = (w as f32 * 0.5, h as f32 * 0.5);
-        let m = saved.matrix;
-        grad.par_iter_mut().enumerate().with_min_len(2048).for_each(|(v, out)| {
-            // Projection: (x, y, w) → clip → world.
-            let dp = d_proj[v];
-            let c = m * positions[v].extend(1.0);
-            let iw = 1.0 / c.w;
-            let dcx = hw * dp.x * iw;
-            let dcy = -hh * dp.y * iw;
-            let dcw = -hw * dp.x * c.x * iw * iw + hh * dp.y * c.y * iw * iw + dp.z;
-            let rows = m.transpose();
-            let mut acc = (rows.x_axis * dcx + rows.y_axis * dcy + rows.w_axis * dcw).truncate();
-            // Normals: contributions of every incident face's cross product.
-            let range = self.face_offsets[v] as usize..self.face_offsets[v + 1] as usize;
-            for &f in &self.faces[range] {
-                let t = self.triangles[f as usize];
-                let gf = g_face[f as usize];
-                let [p0, p1, p2] = t.map(|i| positions[i as usize]);
-                let (e1, e2) = (p1 - p0, p2 - p0);
-                let (d1, d2) = (e2.cross(gf), gf.cross(e1));
-                if t[0] == v as u32 {
-                    acc -= d1 + d2;
-                }
-                if t[1] == v as u32 {
-                    acc += d1;
-                }
-                if t[2] == v as u32 {
-                    acc += d2;
-                }
-            }
-            *out = acc;
-        });
+        self.positions_backward(positions, saved, &d_proj, &g_face, w, h, grad);
     }
 
-    /// Backward of one shaded pixel into the band's accumulators.
-    fn shade_backward(
+    /// The gradient of one shaded pixel, or `None` where it has none
+    /// (a zero normal or a degenerate projected triangle).
+    fn shade_grad(
         &self,
         t: u32,
         bary: [f32; 2],
@@ -551,16 +780,14 @@ impl Renderer {
         k: Vec3,
         sh: &Sh9,
         saved: &RenderSaved,
-        d_n: &mut [Vec3],
-        d_p: &mut [Vec3],
-    ) {
+    ) -> Option<PixelGrad> {
         let tri = self.triangles[t as usize];
         let b = [1.0 - bary[0] - bary[1], bary[0], bary[1]];
         let nv = tri.map(|i| saved.normals[i as usize]);
         let n = nv[0] * b[0] + nv[1] * b[1] + nv[2] * b[2];
         let len = n.length();
         if len == 0.0 {
-            return;
+            return None;
         }
         let nh = n / len;
         let (_, jac) = sh.irradiance_with_gradient(nh);
@@ -569,7 +796,6 @@ impl Renderer {
         let g_n = (g_nh - nh * nh.dot(g_nh)) / len;
         let mut g_b = [0f32; 3];
         for c in 0..3 {
-            d_n[tri[c] as usize] += g_n * b[c];
             g_b[c] = nv[c].dot(g_n);
         }
         // Perspective-correct barycentrics b = (λ/w) / Σ(λ/w) → λ and w.
@@ -580,14 +806,14 @@ impl Renderer {
         let v2 = pv.map(|q| (q.x, q.y));
         let area = dd(v2[0], v2[1], v2[2]);
         if area == 0.0 {
-            return;
+            return None;
         }
         let d_i = [dd(p, v2[1], v2[2]), dd(p, v2[2], v2[0]), dd(p, v2[0], v2[1])];
         let lam = d_i.map(|d| d / area);
         let q = [lam[0] / pv[0].w, lam[1] / pv[1].w, lam[2] / pv[2].w];
         let qs = q[0] + q[1] + q[2];
         if qs == 0.0 {
-            return;
+            return None;
         }
         let mean = b[0] * g_b[0] + b[1] * g_b[1] + b[2] * g_b[2];
         let g_q = [0, 1, 2].map(|j| (g_b[j] - mean) / qs);
@@ -611,9 +837,11 @@ impl Renderer {
                 g_xy[j].1 -= g_lam[i] * d_i[i] * ga[j].1 / (area * area);
             }
         }
+        let mut d_p = [Vec3::ZERO; 3];
         for j in 0..3 {
             let g_w = -g_q[j] * lam[j] / (pv[j].w * pv[j].w);
-            d_p[tri[j] as usize] += Vec3::new(g_xy[j].0, g_xy[j].1, g_w);
+            d_p[j] = Vec3::new(g_xy[j].0, g_xy[j].1, g_w);
         }
+        Some(PixelGrad { g_n, b, d_p, live: true })
     }
 }

@@ -6,7 +6,9 @@
 
 use glam::Vec3;
 use umesh_core::{Camera, TriMesh, camera::DEFAULT_FOV, sample::icosphere};
-use umesh_raster::{EMPTY, Image, RenderParams, RenderSaved, Renderer, Sh9, l1_loss};
+use umesh_raster::{
+    BackwardScratch, EMPTY, Image, RenderParams, RenderSaved, Renderer, Sh9, l1_loss,
+};
 
 fn params(size: u32) -> RenderParams {
     RenderParams { width: size, height: size, ..Default::default() }
@@ -65,7 +67,7 @@ impl Setup {
     fn grad(&self, positions: &[Vec3], w: &[Vec3]) -> Vec<Vec3> {
         let (saved, _) = self.render(positions);
         let mut g = vec![Vec3::ZERO; positions.len()];
-        self.renderer.backward(positions, &self.sh, &self.params, &saved, w, &mut g);
+        self.renderer.backward(&saved, w, &mut BackwardScratch::default(), &mut g).unwrap();
         g
     }
 
@@ -288,6 +290,7 @@ fn recovers_a_spheres_translation_and_scale() {
         .collect();
     let (mut t, mut s) = (Vec3::ZERO, 1.0f32);
     let (mut saved, mut img, mut gimg) = (RenderSaved::default(), Image::default(), Vec::new());
+    let mut scratch = BackwardScratch::default();
     let mut g = vec![Vec3::ZERO; mesh.vertex_count()];
     for it in 0..150 {
         let pos = place(t, s);
@@ -295,7 +298,7 @@ fn recovers_a_spheres_translation_and_scale() {
         for (c, r) in cams.iter().zip(&refs) {
             renderer.forward(&pos, c, &sh, &p, &mut saved, &mut img);
             l1_loss(&img, r, &mut gimg);
-            renderer.backward(&pos, &sh, &p, &saved, &gimg, &mut g);
+            renderer.backward(&saved, &gimg, &mut scratch, &mut g).unwrap();
             for (gv, q) in g.iter().zip(&mesh.positions) {
                 gt += *gv;
                 gs += gv.dot(*q * 0.4);
@@ -346,4 +349,57 @@ fn supersampled_gradient_is_the_box_filtered_double_resolution_gradient() {
         assert!(a.distance(*b) <= 1e-4 * scale, "{a} vs {b}");
     }
     assert!(ss.phi(&mesh.positions, &w).is_finite());
+}
+
+/// The backward pass equals the reference implementation it replaced (up to
+/// the order of floating-point sums), is bit-identical for any thread
+/// count, and refuses state that is not its own.
+#[test]
+fn backward_matches_the_reference_for_any_thread_count() {
+    let mesh = icosphere(24);
+    let cam = Camera::framing(Vec3::new(0.3, 0.4, 1.0), 1.1, DEFAULT_FOV);
+    for supersample in [false, true] {
+        let mut s = Setup::new(&mesh, cam, 96);
+        s.params.supersample = supersample;
+        let w = weights(96 * 96, 3);
+        let (saved, _) = s.render(&mesh.positions);
+        let mut reference = vec![Vec3::ZERO; mesh.vertex_count()];
+        s.renderer.backward_reference(
+            &mesh.positions,
+            &s.sh,
+            &s.params,
+            &saved,
+            &w,
+            &mut reference,
+        );
+        let scale = reference.iter().map(|g| g.length()).fold(0.0f32, f32::max);
+        assert!(scale > 0.0);
+        let mut runs = Vec::new();
+        for threads in [1, 2, 3, 8] {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            let g = pool.install(|| {
+                let mut g = vec![Vec3::ZERO; mesh.vertex_count()];
+                let mut scratch = BackwardScratch::default();
+                // Twice with the same scratch: reuse changes nothing.
+                s.renderer.backward(&saved, &w, &mut scratch, &mut g).unwrap();
+                s.renderer.backward(&saved, &w, &mut scratch, &mut g).unwrap();
+                g
+            });
+            for (a, b) in g.iter().zip(&reference) {
+                assert!(a.distance(*b) <= 1e-5 * scale, "{a} vs {b}");
+            }
+            runs.push(g);
+        }
+        assert!(runs.windows(2).all(|r| r[0] == r[1]), "thread count changed the result");
+    }
+    let s = Setup::new(&mesh, cam, 32);
+    let mut g = vec![Vec3::ZERO; mesh.vertex_count()];
+    let w = weights(32 * 32, 1);
+    let mut scratch = BackwardScratch::default();
+    assert!(s.renderer.backward(&RenderSaved::default(), &w, &mut scratch, &mut g).is_err());
+    let (saved, _) = s.render(&mesh.positions);
+    assert!(s.renderer.backward(&saved, &w[1..], &mut scratch, &mut g).is_err());
+    assert!(s.renderer.backward(&saved, &w, &mut scratch, &mut g[1..]).is_err());
+    let other = Renderer::new(&icosphere(5));
+    assert!(other.backward(&saved, &w, &mut scratch, &mut g).is_err());
 }

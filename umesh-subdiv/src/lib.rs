@@ -40,6 +40,7 @@
 //! assert_eq!(micro.face_count(), base.face_count() * 64);
 //! ```
 #![deny(missing_docs)]
+#![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::missing_panics_doc)]
 
 mod levels;
 mod tessellate;

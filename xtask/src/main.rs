@@ -19,6 +19,30 @@ fn dataset(data: Option<PathBuf>) -> Result<()> {
     xtask::dataset::run(&data, &root.join("target/release/umesh"))
 }
 
+/// Everything CI runs, in order; `.ci/run` is `cargo xtask ci`, so this is
+/// the one definition.
+fn ci() -> Result<()> {
+    println!("== fmt");
+    cargo(&["fmt", "--all", "--check"])?;
+    println!("== clippy");
+    cargo(&["clippy", "--workspace", "--all-targets", "--", "-D", "warnings"])?;
+    println!("== tests: cargo test --workspace (the README's test command)");
+    cargo(&["test", "--workspace"])?;
+    println!("== docs");
+    let status = Command::new(env!("CARGO"))
+        .args(["doc", "--workspace", "--no-deps", "--quiet"])
+        .env("RUSTDOCFLAGS", "-D warnings")
+        .status()
+        .context("running cargo doc")?;
+    if !status.success() {
+        bail!("cargo doc found warnings");
+    }
+    println!("== tidy");
+    xtask::tidy::run(&xtask::workspace_root())?;
+    println!("== dataset");
+    dataset(None)
+}
+
 fn run() -> Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     match args.iter().map(String::as_str).collect::<Vec<_>>().as_slice() {
@@ -40,16 +64,11 @@ fn run() -> Result<()> {
             Ok(())
         }
         ["dataset", "--data", dir] => dataset(Some(PathBuf::from(dir))),
-        ["ci"] => {
-            cargo(&["fmt", "--all", "--check"])?;
-            cargo(&["clippy", "--workspace", "--all-targets", "--quiet", "--", "-D", "warnings"])?;
-            cargo(&["test", "--workspace", "--quiet"])?;
-            dataset(None)
-        }
+        ["ci"] => ci(),
         _ => bail!(
             "usage: cargo xtask <command>\n\n  tidy                 dependency edges, //! headers, no ignored tests\n  \
              dataset [--data DIR] umesh info over shared/data/meshes against MANIFEST.md\n  \
-             ci                   fmt, clippy, tests, dataset\n  \
+             ci                   what CI runs: fmt, clippy, tests, docs, tidy, dataset\n  \
              bench staged         build + eval every dataset mesh; table in target/bench/staged/\n  \
              sample FREQ OUT      write the noisy sphere with 20·FREQ² faces (benchmark inputs)"
         ),
