@@ -81,8 +81,8 @@ pub fn decimate(
     let indices: Vec<u32> = mesh.triangles.iter().flatten().copied().collect();
     let components = Components::new(mesh);
     use meshopt::SimplifyOptions as O;
-    // meshopt can leave a few non-manifold edges (crates.md measured 3 at
-    // 1M → 15.7k); a slightly different target count or regularization
+    // meshopt can leave a few non-manifold edges (3 at 1M → 15.7k faces,
+    // measured); a slightly different target count or regularization
     // usually avoids them, and that is better than cutting holes to repair.
     let attempts = [
         (O::Regularize | O::LockBorder, 1.0f32),
@@ -94,9 +94,17 @@ pub fn decimate(
     let mut best: Option<(TriMesh, f32, usize, usize, usize)> = None;
     for (options, factor) in attempts {
         let target = ((target_faces as f32 * factor) as usize).clamp(1, faces);
-        let (mut out, error) = simplify(mesh, &indices, target, options)?;
-        let (restored, dropped) =
-            components.restore(mesh, &mut out, ratio, options, params.allow_dropped_components)?;
+        let allow = params.allow_dropped_components;
+        let (mut out, mut error) = simplify(mesh, &indices, target, options)?;
+        let (mut restored, mut dropped, added) =
+            components.restore(mesh, &mut out, ratio, options, allow)?;
+        if added > 0 && target > added {
+            // Restored components cost faces: take them from the global
+            // budget so that the base still lands near the target.
+            let (o, e) = simplify(mesh, &indices, target - added, options)?;
+            (out, error) = (o, e);
+            (restored, dropped, _) = components.restore(mesh, &mut out, ratio, options, allow)?;
+        }
         let mut base = TriMesh::new(
             mesh.positions.clone(),
             out.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).collect(),
@@ -198,8 +206,9 @@ impl Components {
 
     /// Gives every component that has fewer than its minimum of faces in
     /// `out` (raw decimated indices) its own decimation, appended to `out`;
-    /// returns (restored, dropped) counts. With `allow_drop`, nothing is
-    /// restored and the collapsed components are counted as dropped.
+    /// returns the (restored, dropped) counts and the faces this added. With
+    /// `allow_drop`, nothing is restored and the collapsed components are
+    /// counted as dropped.
     fn restore(
         &self,
         mesh: &TriMesh,
@@ -207,7 +216,7 @@ impl Components {
         ratio: f32,
         options: meshopt::SimplifyOptions,
         allow_drop: bool,
-    ) -> Result<(usize, usize), BakeError> {
+    ) -> Result<(usize, usize, usize), BakeError> {
         // Count what cleanup will keep: distinct, non-degenerate faces.
         let mut kept = vec![0usize; self.count];
         let mut seen = std::collections::HashSet::new();
@@ -218,6 +227,7 @@ impl Components {
             }
         }
         let (mut restored, mut dropped) = (0, 0);
+        let before = out.len() / 3;
         for (c, &k) in kept.iter().enumerate() {
             let faces = self.indices[c].len() / 3;
             let floor = faces.min(MIN_COMPONENT_FACES);
@@ -244,7 +254,7 @@ impl Components {
             }
             restored += 1;
         }
-        Ok((restored, dropped))
+        Ok((restored, dropped, (out.len() / 3).saturating_sub(before)))
     }
 }
 
@@ -356,6 +366,11 @@ mod tests {
             assert!(v.is_watertight(), "ratio {r}");
             assert_eq!(rep.components, 11);
             assert_eq!(rep.components_dropped, 0);
+            if r == 64.0 {
+                // The restored components' faces come out of the budget.
+                assert!(rep.components_restored > 0, "{rep:?}");
+                assert!(rep.faces * 10 <= rep.target_faces * 11, "{rep:?}");
+            }
         }
         let (base, rep) =
             decimate(&mesh, &DecimateParams { ratio: 1e6, allow_dropped_components: true })

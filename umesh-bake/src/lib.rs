@@ -6,7 +6,7 @@
 //! and the differentiable optimizer starts from its output.
 //!
 //! Directions are the base mesh's area-weighted vertex normals, interpolated
-//! linearly (not renormalized) across faces (DESIGN.md §4). A micro-vertex
+//! linearly (not renormalized) across faces (docs/conventions.md). A micro-vertex
 //! at `p = lerp(V)` with direction `n = lerp(N)` takes the nearest hit of
 //! the line `p + s·n` within `|s|·|n| ≤ bound_factor · ℓ` (ℓ the mean edge
 //! length of its base face); with no hit it takes the projection of the

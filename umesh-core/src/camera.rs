@@ -6,7 +6,7 @@
 //! views sit on a Fibonacci sphere (even coverage, deterministic);
 //! evaluation views are drawn uniformly at random from a seed and are kept
 //! only if at least `min_angle` away from every training view, so no
-//! evaluation image is a training image (DESIGN.md §5, §10).
+//! evaluation image is a training image (docs/conventions.md).
 
 use glam::{Mat4, Vec3};
 

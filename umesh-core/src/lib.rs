@@ -9,7 +9,7 @@
 //!
 //! # Conventions
 //!
-//! These hold across the whole workspace (DESIGN.md §3):
+//! These hold across the whole workspace (docs/conventions.md):
 //!
 //! - Right-handed, y-up world; counter-clockwise triangles are front faces.
 //! - Indices are `u32`; geometry is `f32` ([`glam::Vec3`]); reductions where

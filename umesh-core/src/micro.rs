@@ -24,7 +24,7 @@
 //! # Layouts
 //!
 //! [`umajor_index`] and [`bird_index`] give a micro-vertex's slot in a
-//! `.bary` triangle (bary-format.md §2). The bird curve visits sub-triangles
+//! `.bary` triangle (docs/conventions.md). The bird curve visits sub-triangles
 //! in the order W, M, U, V of NVIDIA's DispC1 split (corners
 //! `(A, AB, CA)`, `(CA, BC, AB)`, `(AB, B, BC)`, `(BC, CA, C)`); each upright
 //! triangle of level ℓ − 1 owns the three level-ℓ vertices at its edge
@@ -132,7 +132,7 @@ pub fn vertex_level(u: u32, v: u32, level: u8) -> u8 {
     level - tz as u8
 }
 
-/// Slot of `(u, v)` in bird-curve order at `level` (bary-format.md §2).
+/// Slot of `(u, v)` in bird-curve order at `level` (docs/conventions.md).
 ///
 /// # Panics
 /// When `level > MAX_LEVEL` or `u + v > 2^level`.

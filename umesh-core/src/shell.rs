@@ -1,6 +1,6 @@
 //! The quantized micro-mesh: base mesh, per-vertex directions and direction
-//! bounds, levels, and one UNORM11 value per micro-vertex (DESIGN.md §7,
-//! NVIDIA's displacement model, bary-format.md §3):
+//! bounds, levels, and one UNORM11 value per micro-vertex (docs/conventions.md,
+//! NVIDIA's displacement model):
 //!
 //! ```text
 //! p_b = p + n·bias,  d_b = n·scale,  P = lerp(p_b) + lerp(d_b) · value / 2047

@@ -1,5 +1,5 @@
 //! The `.bary` container (NVIDIA's micro-map format, version 100;
-//! bary-format.md §1): writing uncompressed `eR11_unorm_pack16` values with
+//! docs/format.md): writing uncompressed `eR11_unorm_pack16` values with
 //! Groups, Triangles and TriangleMinMaxs, and reading files written by other
 //! tools — properties in any order and found by UUID, u-major or bird-curve
 //! layouts, `eR11_unorm_pack16`, `eR11_unorm_packed_align32` (dense 11-bit

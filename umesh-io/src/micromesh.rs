@@ -1,4 +1,4 @@
-//! Micro-meshes as glTF 2.0 + `.bary` (DESIGN.md §8, bary-format.md §3, §7):
+//! Micro-meshes as glTF 2.0 + `.bary` (docs/format.md):
 //! the base mesh with `NV_displacement_micromap` (directions VEC3 FLOAT,
 //! directionBounds VEC2 FLOAT unless folded, primitiveFlags SCALAR
 //! UNSIGNED_BYTE) and a root `NV_micromaps` entry naming the `.bary`; both

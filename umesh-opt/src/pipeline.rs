@@ -256,7 +256,7 @@ pub fn construct(
     let mut warnings = Vec::new();
     if d.components_restored > 0 {
         warnings.push(format!(
-            "decimation collapsed {} of {} components; each was decimated again on its own, so the base has {} faces for a target of {}",
+            "decimation collapsed {} of {} components; each was decimated again on its own (base mesh: {} faces, target {})",
             d.components_restored, d.components, d.faces, d.target_faces
         ));
     }

@@ -1,5 +1,5 @@
-//! Finite-difference tests of the renderer's backward pass (rendering.md
-//! §1.6): interior motion, silhouettes against the background, an occluding
+//! Finite-difference tests of the renderer's backward pass (the renderer is
+//! described in docs/metrics.md): interior motion, silhouettes against the background, an occluding
 //! edge, a fold silhouette, split vertices along an edge, SH shading, an
 //! end-to-end fit of a sphere's translation and scale, and a 4M-triangle
 //! sphere with sub-pixel triangles.

@@ -14,7 +14,7 @@
 //! linearly and not renormalized, NVIDIA's model, so that value 0 and value 1
 //! bound an exact prismoid per face. The backward is `∂/∂O = Sᵀ g` and
 //! `∂/∂d_m = ⟨(S N)_m, g_m⟩` ([`Tessellation::backward`]); the directions are
-//! detached (DESIGN.md §4).
+//! detached (docs/conventions.md).
 //!
 //! Key decision: everything that depends only on the level assignment (the
 //! numbering, `S` and `Sᵀ`, the index buffer) is built once in

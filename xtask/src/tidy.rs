@@ -1,6 +1,6 @@
 //! `cargo xtask tidy`: repository rules that no compiler checks.
 //!
-//! - Crate dependency edges are exactly those allowed by DESIGN.md §2
+//! - Crate dependency edges are exactly those allowed by the table in ARCHITECTURE.md
 //!   (dependencies point inward to `umesh-core`; nothing depends on
 //!   `umesh-cli` or `xtask`).
 //! - Every Rust file opens with a `//!` header saying what it is.
@@ -29,7 +29,7 @@ const LIBRARIES: &[&str] = &[
     "umesh-io",
 ];
 
-/// Internal crates each crate may depend on (DESIGN.md §2).
+/// Internal crates each crate may depend on (ARCHITECTURE.md).
 pub const ALLOWED_EDGES: &[(&str, &[&str])] = &[
     ("umesh-core", &[]),
     ("umesh-subdiv", &["umesh-core"]),
@@ -134,14 +134,14 @@ fn check_edges(root: &Path, problems: &mut Vec<String>) -> Result<()> {
             continue;
         }
         let Some(&(_, allowed)) = ALLOWED_EDGES.iter().find(|(c, _)| *c == name) else {
-            problems.push(format!("{name}: a crate that DESIGN.md §2 does not list"));
+            problems.push(format!("{name}: a crate that ARCHITECTURE.md does not list"));
             continue;
         };
         let text = std::fs::read_to_string(&manifest)?;
         for dep in internal_dependencies(&text) {
             if !allowed.contains(&dep.as_str()) {
                 problems.push(format!(
-                    "{name}/Cargo.toml: depends on {dep}, an edge DESIGN.md §2 does not allow"
+                    "{name}/Cargo.toml: depends on {dep}, an edge ARCHITECTURE.md does not allow"
                 ));
             }
         }
