@@ -46,11 +46,6 @@ pub use micromesh::{
     write_micromesh,
 };
 
-/// The README's examples, compiled as doc tests so they cannot drift.
-#[cfg(doctest)]
-#[doc = include_str!("../../README.md")]
-struct ReadmeDoctests;
-
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 use umesh_core::TriMesh;

@@ -72,9 +72,18 @@ pub enum Error {
         /// Offending column (vertex id).
         column: usize,
     },
-    /// A parameter is out of range.
-    #[error("invalid parameter: {0}")]
-    InvalidParameter(String),
+    /// λ is negative or not finite.
+    #[error("λ must be finite and ≥ 0, got {lambda}")]
+    Lambda {
+        /// The λ given.
+        lambda: f64,
+    },
+    /// α is outside `[0, 1)`.
+    #[error("α must be in [0, 1), got {alpha}")]
+    Alpha {
+        /// The α given.
+        alpha: f64,
+    },
     /// The mesh passed to `refactor` does not have the topology of the one
     /// the reparameterization was built for.
     #[error("positions for {got} vertices, but the reparameterization has {expected}")]
@@ -84,9 +93,18 @@ pub enum Error {
         /// Vertices given.
         got: usize,
     },
-    /// The mesh is unusable (an index out of range, a non-finite position).
-    #[error("invalid mesh: {0}")]
-    InvalidMesh(String),
+    /// A face refers to a vertex that does not exist.
+    #[error("face {face} has an index out of range")]
+    IndexOutOfRange {
+        /// The face.
+        face: usize,
+    },
+    /// A vertex position is NaN or infinite.
+    #[error("vertex {vertex} has a non-finite position")]
+    NonFiniteVertex {
+        /// The vertex.
+        vertex: usize,
+    },
     /// The last refactorization failed, so there is no factor to solve
     /// with; a successful `refactor` makes the solver usable again.
     #[error(

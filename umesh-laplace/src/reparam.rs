@@ -35,10 +35,8 @@ impl Form {
         match self {
             Form::Lambda(l) if l >= 0.0 && l.is_finite() => Ok((1.0, l)),
             Form::Alpha(a) if (0.0..1.0).contains(&a) => Ok((1.0 - a, a)),
-            Form::Lambda(l) => {
-                Err(Error::InvalidParameter(format!("λ must be finite and ≥ 0, got {l}")))
-            }
-            Form::Alpha(a) => Err(Error::InvalidParameter(format!("α must be in [0, 1), got {a}"))),
+            Form::Lambda(l) => Err(Error::Lambda { lambda: l }),
+            Form::Alpha(a) => Err(Error::Alpha { alpha: a }),
         }
     }
 }
@@ -97,11 +95,11 @@ impl Reparam {
     pub fn new(mesh: &TriMesh, params: &ReparamParams) -> Result<Self, Error> {
         let coefficients = params.form.coefficients()?;
         if coefficients.0 <= 0.0 && params.weights == Weights::Uniform {
-            return Err(Error::InvalidParameter("α = 1 leaves the Laplacian singular".into()));
+            return Err(Error::Alpha { alpha: 1.0 });
         }
         let n = mesh.positions.len();
         if let Some(f) = mesh.triangles.iter().position(|t| t.iter().any(|&i| i as usize >= n)) {
-            return Err(Error::InvalidMesh(format!("face {f} has an index out of range")));
+            return Err(Error::IndexOutOfRange { face: f });
         }
         let pattern = Pattern::new(mesh);
         // AMD: geometric nested dissection was tried and gave the same fill
@@ -167,7 +165,7 @@ impl Reparam {
             return Err(Error::TopologyMismatch { expected: self.pattern.n, got: positions.len() });
         }
         if let Some(v) = positions.iter().position(|p| !p.is_finite()) {
-            return Err(Error::InvalidMesh(format!("vertex {v} has a non-finite position")));
+            return Err(Error::NonFiniteVertex { vertex: v });
         }
         edge_weights(&self.pattern, positions, self.params.weights, &mut self.weights);
         let (c0, c1) = self.coefficients;
@@ -405,16 +403,13 @@ mod tests {
     fn bad_parameters_and_meshes_are_errors() {
         let m = zoo::cube();
         let p = |form| ReparamParams { form, ..Default::default() };
-        assert!(matches!(
-            Reparam::new(&m, &p(Form::Lambda(-1.0))),
-            Err(Error::InvalidParameter(_))
-        ));
-        assert!(matches!(Reparam::new(&m, &p(Form::Alpha(1.0))), Err(Error::InvalidParameter(_))));
+        assert!(matches!(Reparam::new(&m, &p(Form::Lambda(-1.0))), Err(Error::Lambda { .. })));
+        assert!(matches!(Reparam::new(&m, &p(Form::Alpha(1.0))), Err(Error::Alpha { .. })));
         let mut r = Reparam::new(&m, &p(Form::Lambda(1.0))).unwrap();
         assert_eq!(r.refactor(&[Vec3::ZERO]), Err(Error::TopologyMismatch { expected: 8, got: 1 }));
         let mut bad = m.positions.clone();
         bad[3] = Vec3::NAN;
-        assert!(matches!(r.refactor(&bad), Err(Error::InvalidMesh(_))));
+        assert!(matches!(r.refactor(&bad), Err(Error::NonFiniteVertex { vertex: 3 })));
     }
 
     #[test]

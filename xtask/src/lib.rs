@@ -4,7 +4,14 @@
 
 pub mod bench;
 pub mod dataset;
+pub mod readme;
 pub mod tidy;
+
+/// The README's Rust examples, compiled as doc tests so they cannot drift
+/// (xtask sees every library crate).
+#[cfg(doctest)]
+#[doc = include_str!("../../README.md")]
+struct ReadmeDoctests;
 
 use std::path::PathBuf;
 

@@ -16,7 +16,11 @@ fn dataset(data: Option<PathBuf>) -> Result<()> {
     let root = xtask::workspace_root();
     let data = data.unwrap_or_else(|| root.join("../shared/data"));
     cargo(&["build", "--release", "--quiet", "-p", "umesh-cli"])?;
-    xtask::dataset::run(&data, &root.join("target/release/umesh"))
+    let umesh = root.join("target/release/umesh");
+    xtask::dataset::run(&data, &umesh)?;
+    let n = xtask::readme::run(&root.join("README.md"), &data, &umesh)?;
+    println!("README check: {n} passed, 0 failed");
+    Ok(())
 }
 
 /// Everything CI runs, in order; `.ci/run` is `cargo xtask ci`, so this is
@@ -52,6 +56,17 @@ fn run() -> Result<()> {
             Ok(())
         }
         ["dataset"] => dataset(None),
+        ["readme"] => {
+            let root = xtask::workspace_root();
+            cargo(&["build", "--release", "--quiet", "-p", "umesh-cli"])?;
+            let n = xtask::readme::run(
+                &root.join("README.md"),
+                &root.join("../shared/data"),
+                &root.join("target/release/umesh"),
+            )?;
+            println!("README check: {n} passed, 0 failed");
+            Ok(())
+        }
         ["bench", "staged"] => {
             let root = xtask::workspace_root();
             xtask::bench::staged(&root.join("../shared/data"), &root.join("target/bench/staged"))
@@ -67,7 +82,8 @@ fn run() -> Result<()> {
         ["ci"] => ci(),
         _ => bail!(
             "usage: cargo xtask <command>\n\n  tidy                 dependency edges, //! headers, no ignored tests\n  \
-             dataset [--data DIR] umesh info over shared/data/meshes against MANIFEST.md\n  \
+             dataset [--data DIR] info vs MANIFEST.md, builds, peer files, the README's umesh commands\n  \
+             readme               run the README's umesh commands (also part of dataset)\n  \
              ci                   what CI runs: fmt, clippy, tests, docs, tidy, dataset\n  \
              bench staged         build + eval every dataset mesh; table in target/bench/staged/\n  \
              sample FREQ OUT      write the noisy sphere with 20·FREQ² faces (benchmark inputs)"
