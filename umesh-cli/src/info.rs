@@ -52,7 +52,12 @@ pub fn run(args: &InfoArgs) -> Result<ExitCode> {
     for (i, input) in inputs.iter().enumerate() {
         let result = match input {
             None => Ok(sample_loaded()),
-            Some(path) => umesh_io::read_mesh_with(path, &crate::read_options()),
+            Some(path) => {
+                let spinner = crate::progress::Spinner::new(format!("reading {}", path.display()));
+                let r = umesh_io::read_mesh_with(path, &crate::read_options());
+                spinner.finish();
+                r
+            }
         };
         let name = input.map_or(sample::SAMPLE_NAME.to_string(), |p| p.display().to_string());
         match result {

@@ -68,6 +68,21 @@ proptest! {
         }
     }
 
+    /// `S` and `MicroTopology::interpolate` are one definition of the
+    /// micro-vertex interpolation: bit-identical.
+    #[test]
+    fn the_operator_is_the_topology_interpolation(which in 0usize..5, raw in prop::collection::vec(0u8..4, 1..40)) {
+        let mesh = &bases()[which];
+        let levels = legal_levels(mesh, &raw);
+        let tess = Tessellation::new(mesh, levels).unwrap();
+        let mut out = vec![Vec3::ZERO; tess.vertex_count()];
+        tess.subdivision().apply(&mesh.positions, &mut out);
+        let topo = tess.topology();
+        for (id, p) in out.iter().enumerate() {
+            prop_assert_eq!(*p, topo.interpolate(id as u32, &mesh.positions));
+        }
+    }
+
     #[test]
     fn raising_levels_keeps_the_prefix(which in 0usize..5, level in 0u8..3, raw in prop::collection::vec(0u8..2, 1..40)) {
         let base = &bases()[which];
