@@ -54,6 +54,8 @@ pub fn run(args: &TessellateArgs) -> Result<()> {
             "umesh: note: raised {raised} faces so that neighbours differ by at most one level"
         );
     }
+    let spinner =
+        crate::progress::Spinner::new(format!("tessellating, writing {}", args.output.display()));
     let tess =
         Tessellation::new(&mesh, levels).with_context(|| format!("{}", args.mesh.display()))?;
     let mut positions = vec![Vec3::ZERO; tess.vertex_count()];
@@ -65,6 +67,7 @@ pub fn run(args: &TessellateArgs) -> Result<()> {
         crate::watch_temporaries(dir);
     }
     umesh_io::write_mesh(&args.output, &micro, overwrite)?;
+    spinner.finish();
     println!(
         "{}: {} base faces → {} micro-triangles, {} micro-vertices (max level {})",
         args.output.display(),
