@@ -20,6 +20,25 @@ use umesh_opt::{BuildParams, BuildReport, Method, construct};
 pub enum MethodArg {
     /// Decimate, bake along directions, fit bounds, quantize.
     Staged,
+    /// Differentiable construction, experimental (not yet clearly better
+    /// than staged: BENCHMARKS.md): the staged result optimized end to end
+    /// through the differentiable renderer (Dou et al. 2024).
+    Diff,
+}
+
+/// Starts of the differentiable method.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum InitArg {
+    /// The staged bake.
+    Staged,
+    /// The decimated base with zero displacement (the paper's start).
+    Zero,
+}
+
+/// A finite number ≥ 0.
+fn parse_non_negative(s: &str) -> Result<f64, String> {
+    let r: f64 = s.parse().map_err(|_| format!("'{s}' is not a number"))?;
+    if r.is_finite() && r >= 0.0 { Ok(r) } else { Err(format!("{s} is not a finite number ≥ 0")) }
 }
 
 /// `.bary` value layouts.
@@ -82,6 +101,45 @@ pub struct BuildArgs {
     /// Output base name (default: the input's file stem).
     #[arg(long)]
     name: Option<String>,
+    /// diff: iterations in all.
+    #[arg(long, default_value_t = 1600, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
+    iterations: u32,
+    /// diff: training views (a Fibonacci sphere).
+    #[arg(long, default_value_t = 48, value_parser = clap::value_parser!(u16).range(1..=4096))]
+    views: u16,
+    /// diff: views per iteration.
+    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u16).range(1..=4096))]
+    batch: u16,
+    /// diff: training image size (16–4096).
+    #[arg(long, default_value_t = 256, value_parser = clap::value_parser!(u32).range(16..=4096))]
+    train_res: u32,
+    /// diff: λ of the base mesh's (I + λL).
+    #[arg(long, default_value_t = 10.0, value_parser = parse_non_negative)]
+    lambda_base: f64,
+    /// diff: λ of the micro-mesh's (I + λL).
+    #[arg(long, default_value_t = 10.0, value_parser = parse_non_negative)]
+    lambda_disp: f64,
+    /// diff: learning rate of the offsets and displacements at the start.
+    #[arg(long, default_value_t = 1e-3, value_parser = parse_non_negative)]
+    lr: f64,
+    /// diff: seed of the view order.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// diff: where the optimization starts.
+    #[arg(long, value_enum, default_value_t = InitArg::Staged)]
+    init: InitArg,
+    /// diff ablation: start at the final level (no progressive subdivision).
+    #[arg(long)]
+    no_progressive: bool,
+    /// diff ablation: no reparameterization (λ = 0 and plain Adam).
+    #[arg(long)]
+    no_reparam: bool,
+    /// diff ablation: no shell-variance loss.
+    #[arg(long)]
+    no_shell_loss: bool,
+    /// diff ablation: no isotropy loss.
+    #[arg(long)]
+    no_iso_loss: bool,
     /// Replace existing outputs.
     #[arg(long)]
     force: bool,
@@ -154,15 +212,39 @@ pub fn run(args: &BuildArgs) -> Result<()> {
     if name.is_empty() || name.contains(['/', '\\']) || name.starts_with('.') {
         bail!("--name must be a plain file name not starting with '.', got {name:?}");
     }
+    let defaults = umesh_opt::DiffParams::default();
+    let diff = umesh_opt::DiffParams {
+        iterations: args.iterations,
+        final_iterations: defaults.final_iterations.min(args.iterations / 8),
+        views: usize::from(args.views),
+        batch: usize::from(args.batch),
+        train_res: args.train_res,
+        lambda_base: args.lambda_base,
+        lambda_disp: args.lambda_disp,
+        seed: args.seed,
+        lr: args.lr,
+        init: match args.init {
+            InitArg::Staged => umesh_opt::Init::Staged,
+            InitArg::Zero => umesh_opt::Init::Zero,
+        },
+        progressive: !args.no_progressive,
+        reparam: !args.no_reparam,
+        shell_weight: if args.no_shell_loss { 0.0 } else { defaults.shell_weight },
+        iso_weight: if args.no_iso_loss { 0.0 } else { defaults.iso_weight },
+        milestones: scaled_milestones(&defaults.milestones, defaults.iterations, args.iterations),
+        ..defaults
+    };
     let params = BuildParams {
         method: match args.method {
             MethodArg::Staged => Method::Staged,
+            MethodArg::Diff => Method::Diff,
         },
         ratio: args.ratio,
         level: args.level,
         bound: args.bound,
         fold_bounds: args.fold_bounds,
         allow_dropped_components: args.allow_dropped_components,
+        diff,
     };
     params.validate()?;
     let layout = match args.layout {
@@ -256,6 +338,20 @@ pub fn run(args: &BuildArgs) -> Result<()> {
         r.timings.last().map_or(0.0, |t| t.seconds)
     );
     Ok(())
+}
+
+/// The paper's milestones (50/150/400/800 of 1600) scaled to another
+/// iteration count, kept strictly ascending.
+fn scaled_milestones(base: &[u32], of: u32, iterations: u32) -> Vec<u32> {
+    let mut out: Vec<u32> = Vec::new();
+    for &m in base {
+        let s = ((u64::from(m) * u64::from(iterations)) / u64::from(of.max(1))) as u32;
+        let s = s.max(out.last().map_or(1, |l| l + 1));
+        if s < iterations {
+            out.push(s);
+        }
+    }
+    out
 }
 
 /// Whether two paths name the same existing file.

@@ -16,7 +16,7 @@ impl Bar {
     pub fn new() -> Self {
         let bar = ProgressBar::new(1);
         bar.set_style(
-            ProgressStyle::with_template("{msg:>18} [{bar:40}] {pos}/{len} {elapsed}")
+            ProgressStyle::with_template("{msg:>24} [{bar:40}] {pos}/{len} {elapsed} (eta {eta})")
                 .unwrap_or_else(|_| ProgressStyle::default_bar()),
         );
         bar.enable_steady_tick(Duration::from_millis(200));
@@ -25,13 +25,15 @@ impl Bar {
 
     /// The callback to hand to a library call.
     pub fn update(&self, stage: &str, done: u64, total: u64) {
-        if let Ok(mut s) = self.stage.lock()
-            && *s != stage
-        {
-            *s = stage.to_string();
+        // A stage is named by its first word; the rest (level, loss) only
+        // updates the message.
+        let key = stage.split_whitespace().next().unwrap_or(stage);
+        if let Ok(mut s) = self.stage.lock() {
+            if *s != key {
+                *s = key.to_string();
+                self.bar.set_position(0);
+            }
             self.bar.set_message(stage.to_string());
-            self.bar.set_length(total.max(1));
-            self.bar.set_position(0);
         }
         self.bar.set_length(total.max(1));
         self.bar.set_position(done);

@@ -30,10 +30,15 @@
 #![deny(missing_docs)]
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::missing_panics_doc)]
 
+pub mod diff;
+pub mod losses;
 mod optim;
 pub mod pipeline;
 mod schedule;
 
+pub use diff::{DiffError, DiffParams, Init, optimize};
 pub use optim::{Adam, Optimizer, UniformAdam};
-pub use pipeline::{BuildError, BuildParams, BuildReport, Built, Method, construct};
+pub use pipeline::{
+    BuildError, BuildParams, BuildReport, Built, Method, OptimizationReport, construct,
+};
 pub use schedule::Schedule;

@@ -4,6 +4,7 @@
 //! `umesh build` is read → [`construct`] → write; benchmarks call the same
 //! function in-process.
 
+use crate::diff::{CurvePoint, DiffError, DiffParams, DiffTimings, Init, Start, optimize};
 use serde::Serialize;
 use std::time::Instant;
 use umesh_bake::{BakeError, StagedParams, build_staged};
@@ -19,6 +20,9 @@ pub enum Method {
     /// Decimate, bake along directions, fit bounds, quantize.
     #[default]
     Staged,
+    /// The staged result (or its base with zero displacement) optimized end
+    /// to end through the differentiable renderer (Dou et al. 2024).
+    Diff,
 }
 
 /// Options of [`construct`].
@@ -37,6 +41,8 @@ pub struct BuildParams {
     /// Let decimation drop components it collapses (by default every
     /// component of the input keeps faces).
     pub allow_dropped_components: bool,
+    /// Options of the differentiable method (used with [`Method::Diff`]).
+    pub diff: DiffParams,
 }
 
 impl Default for BuildParams {
@@ -48,6 +54,7 @@ impl Default for BuildParams {
             bound: 0.5,
             fold_bounds: false,
             allow_dropped_components: false,
+            diff: DiffParams::default(),
         }
     }
 }
@@ -73,7 +80,11 @@ impl BuildParams {
     /// # Errors
     /// The first option out of range.
     pub fn validate(&self) -> Result<(), BuildError> {
-        self.staged().validate().map_err(BuildError::Parameter)
+        self.staged().validate().map_err(BuildError::Parameter)?;
+        if self.method == Method::Diff {
+            self.diff.validate().map_err(BuildError::Diff)?;
+        }
+        Ok(())
     }
 }
 
@@ -105,6 +116,9 @@ pub enum BuildError {
     /// Construction failed.
     #[error(transparent)]
     Bake(BakeError),
+    /// The differentiable optimization failed.
+    #[error(transparent)]
+    Diff(DiffError),
 }
 
 /// Wall time of one stage.
@@ -187,8 +201,19 @@ pub struct BuildReport {
     pub shell_volume_input_units: f64,
     /// Prismoids of negative volume.
     pub inverted_prismoids: usize,
+    /// The differentiable optimization (for [`Method::Diff`]).
+    pub optimization: Option<OptimizationReport>,
     /// Things the user should know although the build succeeded.
     pub warnings: Vec<String>,
+}
+
+/// What the differentiable optimization did.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct OptimizationReport {
+    /// Loss curves, one point per iteration.
+    pub curve: Vec<CurvePoint>,
+    /// Stage times.
+    pub timings: DiffTimings,
 }
 
 /// The result of [`construct`].
@@ -234,14 +259,24 @@ pub fn construct(
     unit.apply(&mut mesh);
     timings.push(Timing { stage: "clean", seconds: start.elapsed().as_secs_f64() });
 
-    let staged = match params.method {
-        Method::Staged => {
-            build_staged(&mesh, &params.staged(), progress).map_err(BuildError::Bake)?
-        }
-    };
+    // The staged construction is the differentiable method's start too.
+    let staged = build_staged(&mesh, &params.staged(), progress).map_err(BuildError::Bake)?;
     timings
         .extend(staged.timings.iter().map(|(stage, d)| Timing { stage, seconds: d.as_secs_f64() }));
-    let mut micro = staged.micro;
+    let (mut micro, optimization) = match params.method {
+        Method::Staged => (staged.micro, None),
+        Method::Diff => {
+            let t = Instant::now();
+            let start = Start {
+                base: &staged.micro.base,
+                staged: (params.diff.init == Init::Staged).then_some(&staged.micro),
+            };
+            let out = optimize(&mesh, &start, params.level, &params.diff, progress)
+                .map_err(BuildError::Diff)?;
+            timings.push(Timing { stage: "optimize", seconds: t.elapsed().as_secs_f64() });
+            (out.micro, Some(OptimizationReport { curve: out.curve, timings: out.timings }))
+        }
+    };
     let (shell_volume, inverted_prismoids) = micro.shell_volume();
     unit.invert_micro(&mut micro);
     if params.fold_bounds {
@@ -306,6 +341,7 @@ pub fn construct(
         shell_volume,
         shell_volume_input_units: shell_volume / unit.scale.powi(3),
         inverted_prismoids,
+        optimization,
         warnings,
     };
     Ok(Built { micro, tessellation, report })

@@ -1,0 +1,127 @@
+//! `umesh build --method diff` end to end on a small mesh with few
+//! iterations: the training loss falls at the final level, the held-out
+//! PSNR (`umesh eval`) stays close to its own staged start, the files read
+//! back, and the report carries the loss curves.
+//!
+//! The method is experimental: on this sphere it does not yet beat its
+//! staged start on held-out views (41.2 against 42.2 dB when this test was
+//! written; issue 14 asks for ≥), so the test guards against a collapse,
+//! not for the improvement still to come.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn umesh() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_umesh"))
+}
+
+fn scratch() -> PathBuf {
+    let d = std::env::temp_dir().join(format!("umesh-diff-test-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn psnr(input: &PathBuf, gltf: &PathBuf, json: &PathBuf) -> f64 {
+    let run = umesh()
+        .arg("eval")
+        .arg(input)
+        .arg(gltf)
+        .args(["--views", "6", "--res", "96", "--force", "--json"])
+        .arg(json)
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(json).unwrap()).unwrap();
+    v["psnr"].as_f64().unwrap()
+}
+
+#[test]
+fn diff_trains_and_stays_near_its_staged_start() {
+    let d = scratch();
+    let input = d.join("sphere.ply");
+    umesh_io::write_mesh(
+        &input,
+        &umesh_core::sample::noisy_sphere(24, 3),
+        umesh_io::Overwrite::Yes,
+    )
+    .unwrap();
+    let common = ["--ratio", "16", "--level", "2"];
+    let staged = umesh()
+        .arg("build")
+        .arg(&input)
+        .arg("-o")
+        .arg(d.join("staged"))
+        .args(common)
+        .output()
+        .unwrap();
+    assert!(staged.status.success(), "{}", String::from_utf8_lossy(&staged.stderr));
+    let diff = umesh()
+        .arg("build")
+        .arg(&input)
+        .arg("-o")
+        .arg(d.join("diff"))
+        .args(common)
+        .args(["--method", "diff", "--iterations", "120", "--train-res", "96", "--views", "16"])
+        .args(["--batch", "2"])
+        .output()
+        .unwrap();
+    assert!(diff.status.success(), "{}", String::from_utf8_lossy(&diff.stderr));
+
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(d.join("diff/report.json")).unwrap()).unwrap();
+    assert_eq!(report["parameters"]["method"], "diff");
+    let curve = report["optimization"]["curve"].as_array().unwrap();
+    assert_eq!(curve.len(), 120);
+    // The training loss at the final level: its last stretch below its first.
+    let last_level: Vec<f64> =
+        curve.iter().filter(|p| p["level"] == 2).map(|p| p["l1"].as_f64().unwrap()).collect();
+    assert!(last_level.len() >= 40, "{} iterations at the final level", last_level.len());
+    let mean = |s: &[f64]| s.iter().sum::<f64>() / s.len() as f64;
+    let (head, tail) = (mean(&last_level[..16]), mean(&last_level[last_level.len() - 16..]));
+    assert!(tail < head, "training loss did not fall: {head} → {tail}");
+
+    let p_staged = psnr(&input, &d.join("staged/sphere.gltf"), &d.join("staged.json"));
+    let p_diff = psnr(&input, &d.join("diff/sphere.gltf"), &d.join("diff.json"));
+    assert!(
+        p_diff > p_staged - 2.0,
+        "held-out PSNR {p_diff:.2} dB, more than 2 dB below the staged start {p_staged:.2} dB"
+    );
+    // The files read back like the staged ones.
+    let micro = umesh_io::read_micromesh(d.join("diff/sphere.gltf")).unwrap();
+    assert!(umesh_core::validate(&micro.tessellate()).faces > 0);
+}
+
+#[test]
+fn bad_optimizer_options_are_usage_errors() {
+    let d = scratch();
+    for flags in [
+        &["--iterations", "0"][..],
+        &["--train-res", "8"],
+        &["--lr", "nan"],
+        &["--lambda-base", "-1"],
+    ] {
+        let run = umesh()
+            .args(["build", "--method", "diff", "-o"])
+            .arg(d.join("x"))
+            .args(flags)
+            .output()
+            .unwrap();
+        assert_eq!(
+            run.status.code(),
+            Some(2),
+            "{flags:?}: {}",
+            String::from_utf8_lossy(&run.stderr)
+        );
+    }
+    // A batch larger than the views passes clap and is refused by the
+    // library before any work.
+    let run = umesh()
+        .args(["build", "--method", "diff", "--views", "4", "--batch", "8", "-o"])
+        .arg(d.join("y"))
+        .output()
+        .unwrap();
+    assert_eq!(run.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&run.stderr).contains("batch"));
+    assert!(!d.join("y").exists());
+}

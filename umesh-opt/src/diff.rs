@@ -1,0 +1,742 @@
+//! The differentiable construction (Dou et al. 2024, §3–4.1): base offsets
+//! `Ō` and micro-displacements `D̄`, reparameterized by `(I + λ₁L)` and
+//! `(I + λ₂L^ℓ)`, optimized end to end so that renders of the micro-mesh
+//! match renders of the original, with the shell-variance and isotropy
+//! regularizers.
+//!
+//! One iteration: solve `O = A₁⁻¹Ō`, `D = A₂⁻¹D̄`; tessellate
+//! `V^ℓ = S(V+O) + (S N) ⊙ D`; render a batch of training views and take
+//! the L1 distance to the cached reference renders of the original;
+//! backward through the renderer and the tessellation; add the
+//! regularizers' gradients; pull back through the two solves; step
+//! UniformAdam on `Ō` and `D̄`. At each milestone the level rises by one:
+//! directions are recomputed from the offset base (detached), every
+//! existing micro-vertex is re-expressed on its new line so that none
+//! jumps, new micro-vertices start from their parents' displacement (or,
+//! started from the staged bake, from the bake's surface point), the
+//! Laplacians are rebuilt (the base one at the offset positions, the
+//! micro-mesh one at the new level) and the learning rates decay. The last
+//! iterations freeze `Ō` and anneal `D̄`'s rate to 0.
+//!
+//! Determinism: the view order comes from the seed, and every stage (the
+//! renderer's backward, the solves, the tessellation) is deterministic for
+//! a given thread count, so a seed and a thread count give bit-identical
+//! results.
+
+use crate::losses::{ShellVariance, isotropy_loss};
+use crate::optim::{Adam, Optimizer, UniformAdam};
+use glam::{DVec3, Vec3};
+use serde::Serialize;
+use std::time::{Duration, Instant};
+use umesh_core::{
+    Camera, MicroMesh, MicroTopology, Progress, SplitMix64, TriMesh, camera, vertex_normals,
+};
+use umesh_laplace::{Form, Reparam, ReparamParams};
+use umesh_raster::{BackwardScratch, Image, RenderParams, RenderSaved, Renderer, Sh9, l1_loss};
+use umesh_subdiv::{Saved, Tessellation, init_new_displacements};
+
+/// How the optimization starts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Init {
+    /// The staged bake's displacements (our improvement over the paper).
+    #[default]
+    Staged,
+    /// Zero displacement on the decimated base (the paper's start).
+    Zero,
+}
+
+/// Options of [`optimize`]; the defaults are the paper's schedule.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct DiffParams {
+    /// Iterations in all.
+    pub iterations: u32,
+    /// Iterations at which the level rises by one (the first `level` are
+    /// used).
+    pub milestones: Vec<u32>,
+    /// Learning rate of `Ō` and `D̄` at the start.
+    pub lr: f64,
+    /// Multiplier of `Ō`'s rate at each milestone.
+    pub decay_offsets: f64,
+    /// Multiplier of `D̄`'s rate at each milestone.
+    pub decay_displacements: f64,
+    /// The last iterations, with `Ō` frozen and `D̄`'s rate annealed to 0.
+    pub final_iterations: u32,
+    /// λ₁ of `(I + λ₁L)` on the base mesh.
+    pub lambda_base: f64,
+    /// λ₂ of `(I + λ₂L^ℓ)` on the micro-mesh.
+    pub lambda_disp: f64,
+    /// Weight of the shell-variance loss.
+    pub shell_weight: f64,
+    /// Weight of the isotropy loss.
+    pub iso_weight: f64,
+    /// Training views (a Fibonacci sphere).
+    pub views: usize,
+    /// Views per iteration.
+    pub batch: usize,
+    /// Training image size.
+    pub train_res: u32,
+    /// Seed of the view order.
+    pub seed: u64,
+    /// Start from the staged bake or from zero.
+    pub init: Init,
+    /// Raise the level at the milestones (off: start at the final level).
+    pub progressive: bool,
+    /// Reparameterize and use UniformAdam (off: λ = 0 and plain Adam).
+    pub reparam: bool,
+}
+
+impl Default for DiffParams {
+    fn default() -> Self {
+        Self {
+            iterations: 1600,
+            milestones: vec![50, 150, 400, 800],
+            // The paper's is 2e-3; on nefertiti (level 3, 200 iterations)
+            // 5e-4 / 1e-3 / 2e-3 gave 40.32 / 40.38 / 40.28 dB.
+            lr: 1e-3,
+            decay_offsets: 0.8,
+            decay_displacements: 0.95,
+            final_iterations: 200,
+            lambda_base: 10.0,
+            lambda_disp: 10.0,
+            shell_weight: 10.0,
+            iso_weight: 100.0,
+            views: 48,
+            batch: 4,
+            train_res: 256,
+            seed: 0,
+            init: Init::Staged,
+            progressive: true,
+            reparam: true,
+        }
+    }
+}
+
+/// What can stop the optimization.
+#[derive(Debug, thiserror::Error, PartialEq)]
+#[non_exhaustive]
+pub enum DiffError {
+    /// An option is out of range.
+    #[error("optimizer option {name} = {value} is out of range ({expected})")]
+    Parameter {
+        /// The option.
+        name: &'static str,
+        /// Its value.
+        value: f64,
+        /// What is allowed.
+        expected: &'static str,
+    },
+    /// A loss term became NaN or infinite.
+    #[error("the {term} loss is not finite at iteration {iteration}")]
+    NonFinite {
+        /// The iteration.
+        iteration: u32,
+        /// The term (`l1`, `shell`, `iso`, or `gradient`).
+        term: &'static str,
+    },
+    /// A Laplacian could not be factorized.
+    #[error("reparameterization at iteration {iteration}: {source}")]
+    Reparam {
+        /// The iteration.
+        iteration: u32,
+        /// The solver's error.
+        source: umesh_laplace::Error,
+    },
+    /// The level assignment was refused.
+    #[error("levels: {0}")]
+    Levels(#[from] umesh_core::LevelError),
+}
+
+impl DiffParams {
+    /// Checks every option.
+    ///
+    /// # Errors
+    /// The first option out of range.
+    pub fn validate(&self) -> Result<(), DiffError> {
+        let bad = |name, value: f64, expected| Err(DiffError::Parameter { name, value, expected });
+        if self.iterations == 0 || self.iterations > 1_000_000 {
+            return bad("iterations", f64::from(self.iterations), "1..=1000000");
+        }
+        if !(self.lr > 0.0 && self.lr.is_finite()) {
+            return bad("lr", self.lr, "a finite number > 0");
+        }
+        for (name, v) in [
+            ("decay_offsets", self.decay_offsets),
+            ("decay_displacements", self.decay_displacements),
+        ] {
+            if !(v > 0.0 && v <= 1.0) {
+                return bad(name, v, "(0, 1]");
+            }
+        }
+        for (name, v) in [
+            ("lambda_base", self.lambda_base),
+            ("lambda_disp", self.lambda_disp),
+            ("shell_weight", self.shell_weight),
+            ("iso_weight", self.iso_weight),
+        ] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return bad(name, v, "a finite number ≥ 0");
+            }
+        }
+        if self.views == 0 || self.views > 4096 {
+            return bad("views", self.views as f64, "1..=4096");
+        }
+        if self.batch == 0 || self.batch > self.views {
+            return bad("batch", self.batch as f64, "1..=views");
+        }
+        if !(16..=4096).contains(&self.train_res) {
+            return bad("train_res", f64::from(self.train_res), "16..=4096");
+        }
+        if self.final_iterations >= self.iterations {
+            return bad("final_iterations", f64::from(self.final_iterations), "< iterations");
+        }
+        if self.milestones.windows(2).any(|w| w[0] >= w[1]) {
+            return bad("milestones", 0.0, "strictly ascending");
+        }
+        Ok(())
+    }
+}
+
+/// One point of the loss curves.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct CurvePoint {
+    /// Iteration.
+    pub iteration: u32,
+    /// Level of the tessellation.
+    pub level: u8,
+    /// Mean L1 image loss over the batch.
+    pub l1: f64,
+    /// Shell-variance loss (unweighted).
+    pub shell: f64,
+    /// Isotropy loss (unweighted).
+    pub iso: f64,
+    /// Learning rate of `Ō` (0 when frozen).
+    pub lr_offsets: f64,
+    /// Learning rate of `D̄`.
+    pub lr_displacements: f64,
+}
+
+/// Wall time per stage of the optimization, in seconds.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct DiffTimings {
+    /// Reference renders of the original.
+    pub reference: f64,
+    /// Tessellation forward and backward.
+    pub tessellation: f64,
+    /// Renderer forward passes (and the L1 loss).
+    pub render_forward: f64,
+    /// Renderer backward passes.
+    pub render_backward: f64,
+    /// The solves of the reparameterization.
+    pub solves: f64,
+    /// Factorizations at the milestones (and subdivision).
+    pub refactorizations: f64,
+    /// Regularizers and optimizer steps.
+    pub optimizer: f64,
+    /// Seconds per iteration at each level (mean).
+    pub per_iteration: Vec<(u8, f64)>,
+}
+
+/// The result of [`optimize`].
+#[derive(Clone, Debug)]
+pub struct DiffOutcome {
+    /// The fitted, quantized micro-mesh (normalized units).
+    pub micro: MicroMesh,
+    /// Loss curves, one point per iteration.
+    pub curve: Vec<CurvePoint>,
+    /// Stage times.
+    pub timings: DiffTimings,
+}
+
+/// A start for [`optimize`]: the base mesh, and where displacements begin.
+pub struct Start<'a> {
+    /// The (normalized) base mesh.
+    pub base: &'a TriMesh,
+    /// A micro-mesh on `base` whose positions give the starting
+    /// displacements (the staged bake), or `None` for zero.
+    pub staged: Option<&'a MicroMesh>,
+}
+
+/// Views in a seeded order: a fresh permutation per pass over the set.
+struct ViewOrder {
+    rng: SplitMix64,
+    order: Vec<usize>,
+    next: usize,
+}
+
+impl ViewOrder {
+    fn new(count: usize, seed: u64) -> Self {
+        Self { rng: SplitMix64::new(seed), order: (0..count).collect(), next: count }
+    }
+
+    fn take(&mut self) -> usize {
+        if self.next == self.order.len() {
+            for i in (1..self.order.len()).rev() {
+                let j = self.rng.below(i + 1);
+                self.order.swap(i, j);
+            }
+            self.next = 0;
+        }
+        self.next += 1;
+        self.order[self.next - 1]
+    }
+}
+
+/// The state of one level: tessellation, its Laplacian, renderer and sets.
+struct Level {
+    level: u8,
+    tess: Tessellation,
+    renderer: Renderer,
+    shell: ShellVariance,
+    reparam: Option<Reparam>,
+}
+
+fn reparam_of(mesh: &TriMesh, lambda: f64, iteration: u32) -> Result<Reparam, DiffError> {
+    let params = ReparamParams { form: Form::Lambda(lambda), ..Default::default() };
+    Reparam::new(mesh, &params).map_err(|source| DiffError::Reparam { iteration, source })
+}
+
+fn to_f32(x: &[f64]) -> Vec<f32> {
+    x.iter().map(|&v| v as f32).collect()
+}
+
+/// Displacement of the point `x` on the line `lerp(p) + lerp(n)·d` of
+/// micro-vertex `id`: the projection, so that the vertex does not move
+/// more than its distance to the line.
+fn project(topo: &MicroTopology, id: u32, p: &[Vec3], n: &[Vec3], x: Vec3) -> f64 {
+    let o = topo.interpolate(id, p);
+    let dir = topo.interpolate(id, n);
+    let len2 = f64::from(dir.length_squared());
+    if len2 > 0.0 { f64::from((x - o).dot(dir)) / len2 } else { 0.0 }
+}
+
+/// Optimizes the micro-mesh of `original` (normalized, cleaned) from
+/// `start` to uniform level `level`.
+///
+/// Progress: stage `"optimize"`, then `"optimize L<level> <l1>"` per
+/// iteration (iterations done of all).
+///
+/// # Errors
+/// Bad options, a Laplacian that cannot be factorized, or a loss that
+/// stops being finite (named with its iteration and term).
+pub fn optimize(
+    original: &TriMesh,
+    start: &Start<'_>,
+    level: u8,
+    params: &DiffParams,
+    progress: Progress<'_>,
+) -> Result<DiffOutcome, DiffError> {
+    params.validate()?;
+    let mut timings = DiffTimings::default();
+    let base = start.base;
+    let nb = base.vertex_count();
+    let sh = Sh9::default_environment();
+    let render =
+        RenderParams { width: params.train_res, height: params.train_res, ..Default::default() };
+
+    // Reference renders of the original, once.
+    let t = Instant::now();
+    let cameras: Vec<Camera> = camera::training_views(params.views, camera::DEFAULT_FOV);
+    let references: Vec<Image> = {
+        let renderer = Renderer::new(original);
+        let mut saved = RenderSaved::default();
+        cameras
+            .iter()
+            .map(|cam| {
+                let mut img = Image::default();
+                renderer.forward(&original.positions, cam, &sh, &render, &mut saved, &mut img);
+                img
+            })
+            .collect()
+    };
+    timings.reference = t.elapsed().as_secs_f64();
+
+    // The schedule: milestones that raise the level.
+    let first_level = if params.progressive { 0 } else { level };
+    let milestones: Vec<u32> = if params.progressive {
+        params
+            .milestones
+            .iter()
+            .copied()
+            .filter(|&m| m < params.iterations)
+            .take(usize::from(level))
+            .collect()
+    } else {
+        Vec::new()
+    };
+    let last_level = first_level + milestones.len() as u8;
+    let freeze_at = params.iterations - params.final_iterations;
+
+    // Parameters at the first level.
+    let v_base: Vec<Vec3> = base.positions.clone();
+    let mut offsets = vec![DVec3::ZERO; nb]; // O
+    let mut directions = vertex_normals(base);
+    let top = start.staged.map(|m| (m.topology.clone(), m.positions()));
+    // The staged bake's detail per micro-vertex: its displacement (on the
+    // staged lines) minus the mean of its parents'.
+    let staged_detail: Option<Vec<f32>> = top.as_ref().map(|(topo, x)| {
+        let d: Vec<f64> = (0..topo.vertex_count() as u32)
+            .map(|id| project(topo, id, &v_base, &directions, x[id as usize]))
+            .collect();
+        (0..topo.vertex_count() as u32)
+            .map(|id| match topo.parents(id) {
+                Some([a, b]) => (d[id as usize] - 0.5 * (d[a as usize] + d[b as usize])) as f32,
+                None => 0.0,
+            })
+            .collect()
+    });
+    let t = Instant::now();
+    let (mut d, mut lvl) = {
+        let tess = Tessellation::uniform(base, first_level)?;
+        let topo = tess.topology();
+        let d: Vec<f64> = match &top {
+            // Level-major ids: the first level's vertices are a prefix of the
+            // staged topology's when it is at least as fine.
+            Some((staged_topo, x)) if staged_topo.max_level() >= first_level => {
+                (0..tess.vertex_count() as u32)
+                    .map(|id| project(topo, id, &v_base, &directions, x[id as usize]))
+                    .collect()
+            }
+            _ => vec![0.0; tess.vertex_count()],
+        };
+        new_level(&v_base, &directions, tess, d, params, 0)?
+    };
+    timings.refactorizations += t.elapsed().as_secs_f64();
+    let mut reparam_base =
+        if params.reparam { Some(reparam_of(base, params.lambda_base, 0)?) } else { None };
+
+    // Differential coordinates and optimizers.
+    let mut o_bar: Vec<f64> = vec![0.0; 3 * nb];
+    let mut d_bar: Vec<f64> = to_differential(lvl.reparam.as_ref(), &d, 1);
+    let mut lr_o = params.lr;
+    let mut lr_d = params.lr;
+    let make_opt = |len: usize, lr: f64| -> Box<dyn Optimizer + Send> {
+        if params.reparam {
+            Box::new(UniformAdam::new(len, lr))
+        } else {
+            Box::new(Adam::new(len, lr))
+        }
+    };
+    let mut opt_o = make_opt(3 * nb, lr_o);
+    let mut opt_d = make_opt(d_bar.len(), lr_d);
+
+    // Buffers.
+    let mut views = ViewOrder::new(params.views, params.seed);
+    let mut saved = Saved::default();
+    let mut micro_pos: Vec<Vec3> = Vec::new();
+    let mut rsaved = RenderSaved::default();
+    let mut scratch = BackwardScratch::default();
+    let mut img = Image::default();
+    let mut d_img = Vec::new();
+    let mut g_view: Vec<Vec3> = Vec::new();
+    let mut g_micro: Vec<Vec3> = Vec::new();
+    let mut g_offsets = vec![Vec3::ZERO; nb];
+    let mut g_d: Vec<f32> = Vec::new();
+    let mut g_o64: Vec<f64> = vec![0.0; 3 * nb];
+    let mut g_d64: Vec<f64> = Vec::new();
+    let mut curve = Vec::with_capacity(params.iterations as usize);
+    let mut level_time: Vec<(u8, Duration, u32)> = Vec::new();
+    let mut positions: Vec<Vec3> = v_base.clone();
+
+    progress("optimize", 0, u64::from(params.iterations));
+    for it in 0..params.iterations {
+        let it_start = Instant::now();
+        // Milestone: raise the level.
+        if milestones.contains(&it) {
+            let t = Instant::now();
+            // Where every micro-vertex is now, on the current lines.
+            let d32 = to_f32(&d);
+            micro_pos.resize(lvl.tess.vertex_count(), Vec3::ZERO);
+            lvl.tess.forward(&positions, &directions, &d32, &mut saved, &mut micro_pos);
+            let offset_base = TriMesh::new(positions.clone(), base.triangles.clone());
+            directions = vertex_normals(&offset_base);
+            let tess = Tessellation::uniform(base, lvl.level + 1)?;
+            let topo = tess.topology();
+            let n_old = micro_pos.len();
+            let mut d_new = vec![0f32; tess.vertex_count()];
+            for id in 0..n_old {
+                d_new[id] = project(topo, id as u32, &positions, &directions, micro_pos[id]) as f32;
+            }
+            // New micro-vertices: the mean of their two parents (the paper),
+            // plus, started from the staged bake, the bake's detail at that
+            // vertex (its displacement minus its parents' mean there).
+            init_new_displacements(topo, &mut d_new, n_old);
+            if let Some(detail) = &staged_detail
+                && detail.len() >= d_new.len()
+            {
+                for id in n_old..d_new.len() {
+                    d_new[id] += detail[id];
+                }
+            }
+            let d64: Vec<f64> = d_new.iter().map(|&x| f64::from(x)).collect();
+            (d, lvl) = new_level(&positions, &directions, tess, d64, params, it)?;
+            if let Some(r) = reparam_base.as_mut() {
+                r.refactor(&positions)
+                    .map_err(|source| DiffError::Reparam { iteration: it, source })?;
+            }
+            let o_flat: Vec<f64> = offsets.iter().flat_map(|o| o.to_array()).collect();
+            o_bar = to_differential(reparam_base.as_ref(), &o_flat, 3);
+            d_bar = to_differential(lvl.reparam.as_ref(), &d, 1);
+            lr_o *= params.decay_offsets;
+            lr_d *= params.decay_displacements;
+            opt_o = make_opt(3 * nb, lr_o);
+            opt_d = make_opt(d_bar.len(), lr_d);
+            timings.refactorizations += t.elapsed().as_secs_f64();
+        }
+        let frozen = it >= freeze_at;
+        let lr_d_now = if frozen {
+            let x = f64::from(it - freeze_at) / f64::from(params.final_iterations.max(1));
+            lr_d * 0.5 * (1.0 + (std::f64::consts::PI * x).cos())
+        } else {
+            lr_d
+        };
+        opt_d.set_lr(lr_d_now);
+
+        // Solves: O = A₁⁻¹ Ō, D = A₂⁻¹ D̄.
+        let t = Instant::now();
+        let o_flat = from_differential(reparam_base.as_ref(), &o_bar, 3, it)?;
+        for (o, c) in offsets.iter_mut().zip(o_flat.chunks_exact(3)) {
+            *o = DVec3::new(c[0], c[1], c[2]);
+        }
+        d = from_differential(lvl.reparam.as_ref(), &d_bar, 1, it)?;
+        timings.solves += t.elapsed().as_secs_f64();
+
+        // Tessellate.
+        let t = Instant::now();
+        for ((p, v), o) in positions.iter_mut().zip(&v_base).zip(&offsets) {
+            *p = *v + o.as_vec3();
+        }
+        let d32 = to_f32(&d);
+        let n = lvl.tess.vertex_count();
+        micro_pos.resize(n, Vec3::ZERO);
+        lvl.tess.forward(&positions, &directions, &d32, &mut saved, &mut micro_pos);
+        timings.tessellation += t.elapsed().as_secs_f64();
+
+        // Render the batch: L1 and its gradient with respect to V^ℓ.
+        g_micro.clear();
+        g_micro.resize(n, Vec3::ZERO);
+        g_view.resize(n, Vec3::ZERO);
+        let mut l1 = 0.0;
+        for _ in 0..params.batch {
+            let v = views.take();
+            let t = Instant::now();
+            lvl.renderer.forward(&micro_pos, &cameras[v], &sh, &render, &mut rsaved, &mut img);
+            l1 += l1_loss(&img, &references[v], &mut d_img);
+            timings.render_forward += t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            // The backward's only failure is a mismatched state, which this
+            // loop cannot produce; treat it as a non-finite gradient.
+            lvl.renderer
+                .backward(&rsaved, &d_img, &mut scratch, &mut g_view)
+                .map_err(|_| DiffError::NonFinite { iteration: it, term: "gradient" })?;
+            for (a, b) in g_micro.iter_mut().zip(&g_view) {
+                *a += *b;
+            }
+            timings.render_backward += t.elapsed().as_secs_f64();
+        }
+        let inv_batch = 1.0 / params.batch as f32;
+        for g in &mut g_micro {
+            *g *= inv_batch;
+        }
+        l1 /= params.batch as f64;
+
+        // Backward through the tessellation, then the regularizers.
+        let t = Instant::now();
+        g_d.resize(n, 0.0);
+        lvl.tess.backward(&saved, &g_micro, &mut g_offsets, &mut g_d);
+        timings.tessellation += t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let shell = lvl.shell.loss_and_grad(&d32, params.shell_weight, &mut g_d);
+        let iso = isotropy_loss(&positions, &base.triangles, params.iso_weight, &mut g_offsets);
+        for (term, x) in [("l1", l1), ("shell", shell), ("iso", iso)] {
+            if !x.is_finite() {
+                return Err(DiffError::NonFinite { iteration: it, term });
+            }
+        }
+        for (g, v) in g_o64.chunks_exact_mut(3).zip(&g_offsets) {
+            g.copy_from_slice(&v.as_dvec3().to_array());
+        }
+        g_d64.clear();
+        g_d64.extend(g_d.iter().map(|&x| f64::from(x)));
+        if g_o64.iter().chain(&g_d64).any(|g| !g.is_finite()) {
+            return Err(DiffError::NonFinite { iteration: it, term: "gradient" });
+        }
+        timings.optimizer += t.elapsed().as_secs_f64();
+
+        // Pull back through the solves (A symmetric) and step.
+        let t = Instant::now();
+        let g_obar = from_differential(reparam_base.as_ref(), &g_o64, 3, it)?;
+        let g_dbar = from_differential(lvl.reparam.as_ref(), &g_d64, 1, it)?;
+        timings.solves += t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        if !frozen {
+            opt_o.step(&mut o_bar, &g_obar);
+        }
+        opt_d.step(&mut d_bar, &g_dbar);
+        timings.optimizer += t.elapsed().as_secs_f64();
+
+        curve.push(CurvePoint {
+            iteration: it,
+            level: lvl.level,
+            l1,
+            shell,
+            iso,
+            lr_offsets: if frozen { 0.0 } else { lr_o },
+            lr_displacements: lr_d_now,
+        });
+        match level_time.last_mut() {
+            Some((l, dur, k)) if *l == lvl.level => {
+                *dur += it_start.elapsed();
+                *k += 1;
+            }
+            _ => level_time.push((lvl.level, it_start.elapsed(), 1)),
+        }
+        let stage = format!("optimize L{} {l1:.4}", lvl.level);
+        progress(&stage, u64::from(it) + 1, u64::from(params.iterations));
+    }
+    debug_assert_eq!(lvl.level, last_level);
+    timings.per_iteration =
+        level_time.iter().map(|(l, dur, k)| (*l, dur.as_secs_f64() / f64::from(*k))).collect();
+
+    // The last parameters, fitted and quantized.
+    let o_flat = from_differential(reparam_base.as_ref(), &o_bar, 3, params.iterations)?;
+    for (p, (v, c)) in positions.iter_mut().zip(v_base.iter().zip(o_flat.chunks_exact(3))) {
+        *p = *v + DVec3::new(c[0], c[1], c[2]).as_vec3();
+    }
+    d = from_differential(lvl.reparam.as_ref(), &d_bar, 1, params.iterations)?;
+    let offset_base = TriMesh::new(positions, base.triangles.clone());
+    let micro = MicroMesh::fit(offset_base, directions, lvl.tess.topology().clone(), &to_f32(&d));
+    Ok(DiffOutcome { micro, curve, timings })
+}
+
+/// The state of a new level: its renderer, shell sets and micro-mesh
+/// Laplacian (at the micro-vertex positions of `d`).
+fn new_level(
+    positions: &[Vec3],
+    directions: &[Vec3],
+    tess: Tessellation,
+    d: Vec<f64>,
+    params: &DiffParams,
+    iteration: u32,
+) -> Result<(Vec<f64>, Level), DiffError> {
+    let level = tess.topology().max_level();
+    let mut saved = Saved::default();
+    let mut x = vec![Vec3::ZERO; tess.vertex_count()];
+    tess.forward(positions, directions, &to_f32(&d), &mut saved, &mut x);
+    let micro = TriMesh::new(x, tess.triangles().to_vec());
+    let renderer = Renderer::new(&micro);
+    let shell = ShellVariance::new(tess.topology());
+    let reparam = if params.reparam {
+        Some(reparam_of(&micro, params.lambda_disp, iteration)?)
+    } else {
+        None
+    };
+    Ok((d, Level { level, tess, renderer, shell, reparam }))
+}
+
+/// `A x` (identity without a reparameterization).
+fn to_differential(r: Option<&Reparam>, x: &[f64], k: usize) -> Vec<f64> {
+    match r {
+        Some(r) => {
+            let mut out = vec![0.0; x.len()];
+            r.to_differential(x, k, &mut out);
+            out
+        }
+        None => x.to_vec(),
+    }
+}
+
+/// `A⁻¹ u` (identity without a reparameterization).
+fn from_differential(
+    r: Option<&Reparam>,
+    u: &[f64],
+    k: usize,
+    iteration: u32,
+) -> Result<Vec<f64>, DiffError> {
+    let mut x = u.to_vec();
+    if let Some(r) = r {
+        r.from_differential(&mut x, k)
+            .map_err(|source| DiffError::Reparam { iteration, source })?;
+    }
+    Ok(x)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn options_are_checked() {
+        let d = DiffParams::default;
+        assert!(d().validate().is_ok());
+        for bad in [
+            DiffParams { iterations: 0, ..d() },
+            DiffParams { lr: f64::NAN, ..d() },
+            DiffParams { batch: 49, ..d() },
+            DiffParams { train_res: 8, ..d() },
+            DiffParams { final_iterations: 1600, ..d() },
+            DiffParams { milestones: vec![50, 50], ..d() },
+            DiffParams { lambda_disp: -1.0, ..d() },
+            DiffParams { decay_offsets: 0.0, ..d() },
+        ] {
+            assert!(matches!(bad.validate(), Err(DiffError::Parameter { .. })), "{bad:?}");
+        }
+    }
+
+    #[test]
+    fn views_come_in_seeded_passes() {
+        let mut a = ViewOrder::new(10, 3);
+        let mut b = ViewOrder::new(10, 3);
+        let first: Vec<usize> = (0..10).map(|_| a.take()).collect();
+        let mut sorted = first.clone();
+        sorted.sort_unstable();
+        assert_eq!(sorted, (0..10).collect::<Vec<_>>(), "each view once per pass");
+        assert_eq!(first, (0..10).map(|_| b.take()).collect::<Vec<_>>());
+        let second: Vec<usize> = (0..10).map(|_| a.take()).collect();
+        assert_ne!(first, second, "a new order per pass");
+    }
+
+    #[test]
+    fn projection_puts_a_point_of_the_line_back_on_it() {
+        let base = umesh_core::sample::icosphere(1);
+        let topo = MicroTopology::uniform(&base, 2).unwrap();
+        let n = vertex_normals(&base);
+        for id in [0u32, 17, 100] {
+            let x = topo.interpolate(id, &base.positions) + topo.interpolate(id, &n) * 0.03;
+            assert!((project(&topo, id, &base.positions, &n, x) - 0.03).abs() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn a_short_run_is_finite_deterministic_and_fits_a_micro_mesh() {
+        let original = {
+            let mut m = umesh_core::sample::noisy_sphere(12, 2);
+            umesh_core::Normalization::fit(&m).unwrap().apply(&mut m);
+            m
+        };
+        let staged = umesh_bake::build_staged(
+            &original,
+            &umesh_bake::StagedParams { ratio: 16.0, level: 1, ..Default::default() },
+            &|_, _, _| {},
+        )
+        .unwrap();
+        let params = DiffParams {
+            iterations: 40,
+            milestones: vec![5],
+            final_iterations: 5,
+            views: 8,
+            batch: 2,
+            train_res: 48,
+            ..Default::default()
+        };
+        let start = Start { base: &staged.micro.base, staged: Some(&staged.micro) };
+        let out = optimize(&original, &start, 1, &params, &|_, _, _| {}).unwrap();
+        assert_eq!(out.curve.len(), 40);
+        assert_eq!(out.micro.topology.max_level(), 1);
+        assert!(out.curve.iter().all(|p| p.l1.is_finite()));
+        // Same seed and threads: the same result.
+        let again = optimize(&original, &start, 1, &params, &|_, _, _| {}).unwrap();
+        assert_eq!(again.micro, out.micro);
+        assert_eq!(out.timings.per_iteration.len(), 2);
+    }
+}
