@@ -111,7 +111,7 @@ pub struct BuildArgs {
     #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u16).range(1..=4096))]
     batch: u16,
     /// diff: training image size (16–4096).
-    #[arg(long, default_value_t = 256, value_parser = clap::value_parser!(u32).range(16..=4096))]
+    #[arg(long, default_value_t = 512, value_parser = clap::value_parser!(u32).range(16..=4096))]
     train_res: u32,
     /// diff: λ of the base mesh's (I + λL).
     #[arg(long, default_value_t = 10.0, value_parser = parse_non_negative)]
@@ -120,7 +120,7 @@ pub struct BuildArgs {
     #[arg(long, default_value_t = 10.0, value_parser = parse_non_negative)]
     lambda_disp: f64,
     /// diff: learning rate of the offsets and displacements at the start.
-    #[arg(long, default_value_t = 1e-3, value_parser = parse_non_negative)]
+    #[arg(long, default_value_t = 2e-4, value_parser = parse_non_negative)]
     lr: f64,
     /// diff: seed of the view order.
     #[arg(long, default_value_t = 0)]

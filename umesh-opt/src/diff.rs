@@ -91,9 +91,10 @@ impl Default for DiffParams {
         Self {
             iterations: 1600,
             milestones: vec![50, 150, 400, 800],
-            // The paper's is 2e-3; on nefertiti (level 3, 200 iterations)
-            // 5e-4 / 1e-3 / 2e-3 gave 40.32 / 40.38 / 40.28 dB.
-            lr: 1e-3,
+            // The paper's is 2e-3. Measured on nefertiti (BENCHMARKS.md):
+            // short runs prefer 1e-3, the full schedule drifts less at 2e-4
+            // (42.26 against 41.58 dB at 1e-3, both at 512²).
+            lr: 2e-4,
             decay_offsets: 0.8,
             decay_displacements: 0.95,
             final_iterations: 200,
@@ -103,7 +104,8 @@ impl Default for DiffParams {
             iso_weight: 100.0,
             views: 48,
             batch: 4,
-            train_res: 256,
+            // The evaluation's resolution: 256² gave 0.4–0.5 dB less.
+            train_res: 512,
             seed: 0,
             init: Init::Staged,
             progressive: true,
