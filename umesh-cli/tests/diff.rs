@@ -63,7 +63,7 @@ fn diff_trains_and_stays_near_its_staged_start() {
         .arg(d.join("diff"))
         .args(common)
         .args(["--method", "diff", "--iterations", "120", "--train-res", "96", "--views", "16"])
-        .args(["--batch", "2"])
+        .args(["--batch", "2", "--lr", "1e-3"])
         .output()
         .unwrap();
     assert!(diff.status.success(), "{}", String::from_utf8_lossy(&diff.stderr));
