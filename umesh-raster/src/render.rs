@@ -173,7 +173,14 @@ struct PixelGrad {
     g_n: Vec3,
     b: [f32; 3],
     d_p: [Vec3; 3],
-    live: bool,
+    /// The triangle's corners (so the scatter reads records in order and
+    /// nothing else); all `u32::MAX` for a pixel without gradient.
+    tri: [u32; 3],
+}
+
+impl PixelGrad {
+    const DEAD: Self =
+        Self { g_n: Vec3::ZERO, b: [0.0; 3], d_p: [Vec3::ZERO; 3], tri: [u32::MAX; 3] };
 }
 
 /// Caller-owned buffers of [`Renderer::backward`], reused across calls:
@@ -543,17 +550,18 @@ impl Renderer {
         // Shading: one gradient record per pixel, in parallel.
         let k = params.albedo / std::f32::consts::PI;
         let frame = &saved.frame;
-        pixels.resize(w * h, PixelGrad::default());
+        pixels.resize(w * h, PixelGrad::DEAD);
         pixels.par_chunks_mut(w.max(1)).enumerate().for_each(|(y, row)| {
             for (x, out) in row.iter_mut().enumerate() {
                 let i = y * w + x;
                 let t = frame.triangle[i];
                 let gs = g_shaded[i];
                 *out = if t == EMPTY || gs == Vec3::ZERO {
-                    PixelGrad::default()
+                    PixelGrad::DEAD
                 } else {
                     let p = (x as f32 + 0.5, y as f32 + 0.5);
-                    self.shade_grad(t, frame.bary[i], p, gs, k, sh, saved).unwrap_or_default()
+                    self.shade_grad(t, frame.bary[i], p, gs, k, sh, saved)
+                        .unwrap_or(PixelGrad::DEAD)
                 };
             }
         });
@@ -566,16 +574,13 @@ impl Renderer {
             |(c, (dn, dp))| {
                 let lo = (c * chunk) as u32;
                 let hi = lo + dn.len() as u32;
-                for (i, pg) in pixels.iter().enumerate() {
-                    if !pg.live {
-                        continue;
-                    }
-                    let tri = self.triangles[frame.triangle[i] as usize];
+                for pg in pixels {
                     for j in 0..3 {
-                        let v = tri[j];
-                        if (lo..hi).contains(&v) {
-                            dn[(v - lo) as usize] += pg.g_n * pg.b[j];
-                            dp[(v - lo) as usize] += pg.d_p[j];
+                        // Dead records hold u32::MAX, outside every range.
+                        let v = pg.tri[j].wrapping_sub(lo);
+                        if v < hi - lo {
+                            dn[v as usize] += pg.g_n * pg.b[j];
+                            dp[v as usize] += pg.d_p[j];
                         }
                     }
                 }
@@ -842,6 +847,6 @@ impl Renderer {
             let g_w = -g_q[j] * lam[j] / (pv[j].w * pv[j].w);
             d_p[j] = Vec3::new(g_xy[j].0, g_xy[j].1, g_w);
         }
-        Some(PixelGrad { g_n, b, d_p, live: true })
+        Some(PixelGrad { g_n, b, d_p, tri })
     }
 }
