@@ -20,9 +20,10 @@ use umesh_opt::{BuildParams, BuildReport, Method, construct};
 pub enum MethodArg {
     /// Decimate, bake along directions, fit bounds, quantize.
     Staged,
-    /// Differentiable construction, experimental (not yet clearly better
-    /// than staged: BENCHMARKS.md): the staged result optimized end to end
-    /// through the differentiable renderer (Dou et al. 2024).
+    /// Differentiable construction, experimental (better than staged on
+    /// some meshes, worse on others: BENCHMARKS.md): the staged result
+    /// optimized end to end through the differentiable renderer (Dou et
+    /// al. 2024).
     Diff,
 }
 
@@ -101,11 +102,11 @@ pub struct BuildArgs {
     /// Output base name (default: the input's file stem).
     #[arg(long)]
     name: Option<String>,
-    /// diff: iterations in all.
-    #[arg(long, default_value_t = 1600, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
+    /// diff: iterations in all (the paper: 1600).
+    #[arg(long, default_value_t = 400, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
     iterations: u32,
-    /// diff: training views (a Fibonacci sphere).
-    #[arg(long, default_value_t = 48, value_parser = clap::value_parser!(u16).range(1..=4096))]
+    /// diff: training views (a Fibonacci sphere; the paper: 48).
+    #[arg(long, default_value_t = 192, value_parser = clap::value_parser!(u16).range(1..=4096))]
     views: u16,
     /// diff: views per iteration.
     #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u16).range(1..=4096))]
@@ -119,8 +120,9 @@ pub struct BuildArgs {
     /// diff: λ of the micro-mesh's (I + λL).
     #[arg(long, default_value_t = 10.0, value_parser = parse_non_negative)]
     lambda_disp: f64,
-    /// diff: learning rate of the offsets and displacements at the start.
-    #[arg(long, default_value_t = 2e-4, value_parser = parse_non_negative)]
+    /// diff: learning rate of the offsets and displacements at the start
+    /// (the paper: 2e-3).
+    #[arg(long, default_value_t = 1e-3, value_parser = parse_non_negative)]
     lr: f64,
     /// diff: seed of the view order.
     #[arg(long, default_value_t = 0)]
@@ -128,9 +130,12 @@ pub struct BuildArgs {
     /// diff: where the optimization starts.
     #[arg(long, value_enum, default_value_t = InitArg::Staged)]
     init: InitArg,
-    /// diff ablation: start at the final level (no progressive subdivision).
+    /// diff: the paper's progressive schedule — start at level 0 and raise
+    /// the level at iterations 50/150/400/800 of 1600 (scaled to
+    /// --iterations); by default the optimization starts at the final level
+    /// from the staged bake (measured better, BENCHMARKS.md).
     #[arg(long)]
-    no_progressive: bool,
+    progressive: bool,
     /// diff ablation: no reparameterization (λ = 0 and plain Adam).
     #[arg(long)]
     no_reparam: bool,
@@ -215,7 +220,7 @@ pub fn run(args: &BuildArgs) -> Result<()> {
     let defaults = umesh_opt::DiffParams::default();
     let diff = umesh_opt::DiffParams {
         iterations: args.iterations,
-        final_iterations: defaults.final_iterations.min(args.iterations / 8),
+        final_iterations: args.iterations / 8,
         views: usize::from(args.views),
         batch: usize::from(args.batch),
         train_res: args.train_res,
@@ -227,11 +232,10 @@ pub fn run(args: &BuildArgs) -> Result<()> {
             InitArg::Staged => umesh_opt::Init::Staged,
             InitArg::Zero => umesh_opt::Init::Zero,
         },
-        progressive: !args.no_progressive,
+        progressive: args.progressive,
         reparam: !args.no_reparam,
         shell_weight: if args.no_shell_loss { 0.0 } else { defaults.shell_weight },
         iso_weight: if args.no_iso_loss { 0.0 } else { defaults.iso_weight },
-        milestones: scaled_milestones(&defaults.milestones, defaults.iterations, args.iterations),
         ..defaults
     };
     let params = BuildParams {
@@ -338,20 +342,6 @@ pub fn run(args: &BuildArgs) -> Result<()> {
         r.timings.last().map_or(0.0, |t| t.seconds)
     );
     Ok(())
-}
-
-/// The paper's milestones (50/150/400/800 of 1600) scaled to another
-/// iteration count, kept strictly ascending.
-fn scaled_milestones(base: &[u32], of: u32, iterations: u32) -> Vec<u32> {
-    let mut out: Vec<u32> = Vec::new();
-    for &m in base {
-        let s = ((u64::from(m) * u64::from(iterations)) / u64::from(of.max(1))) as u32;
-        let s = s.max(out.last().map_or(1, |l| l + 1));
-        if s < iterations {
-            out.push(s);
-        }
-    }
-    out
 }
 
 /// Whether two paths name the same existing file.

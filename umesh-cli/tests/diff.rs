@@ -62,7 +62,8 @@ fn diff_trains_and_stays_near_its_staged_start() {
         .arg("-o")
         .arg(d.join("diff"))
         .args(common)
-        .args(["--method", "diff", "--iterations", "120", "--train-res", "96", "--views", "16"])
+        .args(["--method", "diff", "--progressive", "--iterations", "120", "--train-res", "96"])
+        .args(["--views", "16"])
         .args(["--batch", "2", "--lr", "1e-3"])
         .output()
         .unwrap();

@@ -52,7 +52,7 @@ pub struct DiffParams {
     /// Iterations in all.
     pub iterations: u32,
     /// Iterations at which the level rises by one (the first `level` are
-    /// used).
+    /// used), for a run of 1600 iterations; scaled to `iterations`.
     pub milestones: Vec<u32>,
     /// Learning rate of `Ō` and `D̄` at the start.
     pub lr: f64,
@@ -87,28 +87,31 @@ pub struct DiffParams {
 }
 
 impl Default for DiffParams {
+    /// Chosen by measurement on nefertiti (BENCHMARKS.md), not the paper's
+    /// schedule: from the staged bake, 400 iterations at the final level
+    /// with 192 views gave +0.25 dB over the staged start, where the
+    /// paper's progressive 1600 iterations ended 0.4 dB below it. The
+    /// paper's schedule is `progressive: true`, `iterations: 1600`,
+    /// `final_iterations: 200`, `views: 48`, `lr: 2e-3`.
     fn default() -> Self {
         Self {
-            iterations: 1600,
+            iterations: 400,
             milestones: vec![50, 150, 400, 800],
-            // The paper's is 2e-3. Measured on nefertiti (BENCHMARKS.md):
-            // short runs prefer 1e-3, the full schedule drifts less at 2e-4
-            // (42.26 against 41.58 dB at 1e-3, both at 512²).
-            lr: 2e-4,
+            lr: 1e-3,
             decay_offsets: 0.8,
             decay_displacements: 0.95,
-            final_iterations: 200,
+            final_iterations: 50,
             lambda_base: 10.0,
             lambda_disp: 10.0,
             shell_weight: 10.0,
             iso_weight: 100.0,
-            views: 48,
+            views: 192,
             batch: 4,
             // The evaluation's resolution: 256² gave 0.4–0.5 dB less.
             train_res: 512,
             seed: 0,
             init: Init::Staged,
-            progressive: true,
+            progressive: false,
             reparam: true,
         }
     }
@@ -356,11 +359,8 @@ pub fn optimize(
     // The schedule: milestones that raise the level.
     let first_level = if params.progressive { 0 } else { level };
     let milestones: Vec<u32> = if params.progressive {
-        params
-            .milestones
-            .iter()
-            .copied()
-            .filter(|&m| m < params.iterations)
+        scaled_milestones(&params.milestones, params.iterations)
+            .into_iter()
             .take(usize::from(level))
             .collect()
     } else {
@@ -636,6 +636,21 @@ fn new_level(
     Ok((d, Level { level, tess, renderer, shell, reparam }))
 }
 
+/// Milestones given for the paper's 1600 iterations, scaled to
+/// `iterations` and kept strictly ascending and inside the run.
+#[must_use]
+pub fn scaled_milestones(milestones: &[u32], iterations: u32) -> Vec<u32> {
+    let mut out: Vec<u32> = Vec::new();
+    for &m in milestones {
+        let s = ((u64::from(m) * u64::from(iterations)) / 1600) as u32;
+        let s = s.max(out.last().map_or(1, |l| l + 1));
+        if s < iterations {
+            out.push(s);
+        }
+    }
+    out
+}
+
 /// `A x` (identity without a reparameterization).
 fn to_differential(r: Option<&Reparam>, x: &[f64], k: usize) -> Vec<f64> {
     match r {
@@ -674,15 +689,24 @@ mod tests {
         for bad in [
             DiffParams { iterations: 0, ..d() },
             DiffParams { lr: f64::NAN, ..d() },
-            DiffParams { batch: 49, ..d() },
+            DiffParams { batch: 193, ..d() },
             DiffParams { train_res: 8, ..d() },
-            DiffParams { final_iterations: 1600, ..d() },
+            DiffParams { final_iterations: 400, ..d() },
             DiffParams { milestones: vec![50, 50], ..d() },
             DiffParams { lambda_disp: -1.0, ..d() },
             DiffParams { decay_offsets: 0.0, ..d() },
         ] {
             assert!(matches!(bad.validate(), Err(DiffError::Parameter { .. })), "{bad:?}");
         }
+    }
+
+    #[test]
+    fn milestones_scale_with_the_run() {
+        let m = [50, 150, 400, 800];
+        assert_eq!(scaled_milestones(&m, 1600), vec![50, 150, 400, 800]);
+        assert_eq!(scaled_milestones(&m, 400), vec![12, 37, 100, 200]);
+        assert_eq!(scaled_milestones(&m, 8), vec![1, 2, 3, 4]);
+        assert_eq!(scaled_milestones(&m, 3), vec![1, 2]);
     }
 
     #[test]
@@ -724,7 +748,8 @@ mod tests {
         .unwrap();
         let params = DiffParams {
             iterations: 40,
-            milestones: vec![5],
+            milestones: vec![200],
+            progressive: true,
             final_iterations: 5,
             views: 8,
             batch: 2,
