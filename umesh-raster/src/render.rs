@@ -98,6 +98,60 @@ pub fn l1_loss(image: &Image, reference: &Image, grad: &mut Vec<Vec3>) -> f64 {
     sum / n
 }
 
+/// `∂loss/∂image` at the forward pass's internal resolution: each output
+/// pixel's gradient spread over its 2 × 2 samples when supersampled.
+fn internal_gradient(saved: &RenderSaved, d_image: &[Vec3], g: &mut Vec<Vec3>) {
+    let (w, h) = (saved.width as usize, saved.height as usize);
+    g.clear();
+    if saved.params.supersample {
+        let out_w = saved.params.width as usize;
+        g.extend((0..w * h).map(|i| d_image[(i / w / 2) * out_w + (i % w) / 2] * 0.25));
+    } else {
+        g.extend_from_slice(d_image);
+    }
+}
+
+/// The backward pass of the antialiasing blends, in record order: the
+/// colour gradient `g_shaded` of the shaded image (before blending), and the
+/// edge-crossing gradients added to `d_proj` (`∂/∂(x, y, w)` per vertex).
+fn antialias_backward(
+    saved: &RenderSaved,
+    g: &[Vec3],
+    g_shaded: &mut Vec<Vec3>,
+    d_proj: &mut [Vec3],
+) {
+    g_shaded.clear();
+    g_shaded.extend_from_slice(g);
+    for r in &saved.records {
+        let (t, s) = (r.target as usize, r.source as usize);
+        let gt = g[t];
+        g_shaded[s] += gt * r.alpha;
+        g_shaded[t] -= gt * r.alpha;
+        if r.df_sign != 0.0 {
+            let d_alpha = gt.dot(saved.shaded[s] - saved.shaded[t]);
+            let d_f = d_alpha * r.df_sign;
+            let (pa, pb) = (saved.projected[r.a as usize], saved.projected[r.b as usize]);
+            let (au, av, bu, bv) =
+                if r.vertical { (pa.y, pa.x, pb.y, pb.x) } else { (pa.x, pa.y, pb.x, pb.y) };
+            let (du, dv) = (bu - au, bv - av);
+            let s_ = (r.centre - av) / dv;
+            // f = dir · (au + s·du − c), s = (centre − av) / dv.
+            let k = d_f * r.dir;
+            let d_au = k * (1.0 - s_);
+            let d_bu = k * s_;
+            let d_av = k * du * (s_ - 1.0) / dv;
+            let d_bv = -k * du * s_ / dv;
+            let (ga, gb) = if r.vertical {
+                (Vec3::new(d_av, d_au, 0.0), Vec3::new(d_bv, d_bu, 0.0))
+            } else {
+                (Vec3::new(d_au, d_av, 0.0), Vec3::new(d_bu, d_bv, 0.0))
+            };
+            d_proj[r.a as usize] += ga;
+            d_proj[r.b as usize] += gb;
+        }
+    }
+}
+
 fn sign(x: f32) -> f32 {
     if x > 0.0 {
         1.0
@@ -506,47 +560,12 @@ impl Renderer {
         let (w, h) = (saved.width as usize, saved.height as usize);
         let BackwardScratch { g, g_shaded, pixels, d_n, d_proj, d_s, g_face } = scratch;
         // Gradient at the internal resolution.
-        g.clear();
-        if params.supersample {
-            g.extend(
-                (0..w * h)
-                    .map(|i| d_image[(i / w / 2) * params.width as usize + (i % w) / 2] * 0.25),
-            );
-        } else {
-            g.extend_from_slice(d_image);
-        }
+        internal_gradient(saved, d_image, g);
         // Antialiasing: colour gradients and edge-crossing gradients, in
         // record order.
         d_proj.clear();
         d_proj.resize(nv, Vec3::ZERO);
-        g_shaded.clone_from(g);
-        for r in &saved.records {
-            let (t, s) = (r.target as usize, r.source as usize);
-            let gt = g[t];
-            g_shaded[s] += gt * r.alpha;
-            g_shaded[t] -= gt * r.alpha;
-            if r.df_sign != 0.0 {
-                let d_alpha = gt.dot(saved.shaded[s] - saved.shaded[t]);
-                let d_f = d_alpha * r.df_sign;
-                let (pa, pb) = (saved.projected[r.a as usize], saved.projected[r.b as usize]);
-                let (au, av, bu, bv) =
-                    if r.vertical { (pa.y, pa.x, pb.y, pb.x) } else { (pa.x, pa.y, pb.x, pb.y) };
-                let (du, dv) = (bu - au, bv - av);
-                let s_ = (r.centre - av) / dv;
-                let k = d_f * r.dir;
-                let d_au = k * (1.0 - s_);
-                let d_bu = k * s_;
-                let d_av = k * du * (s_ - 1.0) / dv;
-                let d_bv = -k * du * s_ / dv;
-                let (ga, gb) = if r.vertical {
-                    (Vec3::new(d_av, d_au, 0.0), Vec3::new(d_bv, d_bu, 0.0))
-                } else {
-                    (Vec3::new(d_au, d_av, 0.0), Vec3::new(d_bu, d_bv, 0.0))
-                };
-                d_proj[r.a as usize] += ga;
-                d_proj[r.b as usize] += gb;
-            }
-        }
+        antialias_backward(saved, g, g_shaded, d_proj);
         // Shading: one gradient record per pixel, in parallel.
         let k = params.albedo / std::f32::consts::PI;
         let frame = &saved.frame;
@@ -675,46 +694,13 @@ impl Renderer {
         assert_eq!(grad.len(), self.vertex_count);
         assert_eq!(d_image.len(), (params.width * params.height) as usize, "gradient image size");
         let (w, h) = (saved.width as usize, saved.height as usize);
-        // Gradient at the internal resolution.
-        let mut g: Vec<Vec3> = if params.supersample {
-            (0..w * h)
-                .map(|i| d_image[(i / w / 2) * params.width as usize + (i % w) / 2] * 0.25)
-                .collect()
-        } else {
-            d_image.to_vec()
-        };
-        // Antialiasing: colour gradients and edge-crossing gradients.
+        // Gradient at the internal resolution, then antialiasing.
+        let mut g = Vec::new();
+        internal_gradient(saved, d_image, &mut g);
         let mut d_proj = vec![Vec3::ZERO; self.vertex_count]; // (∂x, ∂y, ∂w)
-        let mut g_shaded = g.clone();
-        for r in &saved.records {
-            let (t, s) = (r.target as usize, r.source as usize);
-            let gt = g[t];
-            g_shaded[s] += gt * r.alpha;
-            g_shaded[t] -= gt * r.alpha;
-            if r.df_sign != 0.0 {
-                let d_alpha = gt.dot(saved.shaded[s] - saved.shaded[t]);
-                let d_f = d_alpha * r.df_sign;
-                let (pa, pb) = (saved.projected[r.a as usize], saved.projected[r.b as usize]);
-                let (au, av, bu, bv) =
-                    if r.vertical { (pa.y, pa.x, pb.y, pb.x) } else { (pa.x, pa.y, pb.x, pb.y) };
-                let (du, dv) = (bu - au, bv - av);
-                let s_ = (r.centre - av) / dv;
-                // f = dir · (au + s·du − c), s = (centre − av) / dv.
-                let k = d_f * r.dir;
-                let d_au = k * (1.0 - s_);
-                let d_bu = k * s_;
-                let d_av = k * du * (s_ - 1.0) / dv;
-                let d_bv = -k * du * s_ / dv;
-                let (ga, gb) = if r.vertical {
-                    (Vec3::new(d_av, d_au, 0.0), Vec3::new(d_bv, d_bu, 0.0))
-                } else {
-                    (Vec3::new(d_au, d_av, 0.0), Vec3::new(d_bu, d_bv, 0.0))
-                };
-                d_proj[r.a as usize] += ga;
-                d_proj[r.b as usize] += gb;
-            }
-        }
-        g.clear();
+        let mut g_shaded = Vec::new();
+        antialias_backward(saved, &g, &mut g_shaded, &mut d_proj);
+        drop(g);
         // Shading: per-band accumulators of ∂N (vertex normals) and ∂(x, y, w).
         let bands = rayon::current_num_threads().max(1);
         let rows_per = h.div_ceil(bands);
