@@ -146,31 +146,26 @@ pub struct GeometryError {
     pub percentiles: Vec<(u32, f64)>,
 }
 
-fn percentile_map<S: serde::Serializer>(p: &[(u32, f64)], s: S) -> Result<S::Ok, S::Error> {
-    use serde::ser::SerializeMap;
-    let mut m = s.serialize_map(Some(p.len()))?;
-    for (q, v) in p {
-        m.serialize_entry(&format!("p{q}"), v)?;
+/// A PSNR in JSON: a number, or the string `"inf"` for identical images.
+struct Psnr(f64);
+
+impl Serialize for Psnr {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        if self.0.is_finite() { s.serialize_f64(self.0) } else { s.serialize_str("inf") }
     }
-    m.end()
 }
 
-/// A PSNR in JSON: a number, or `"inf"` for identical images.
-fn psnr_json(x: f64) -> serde_json_free::Psnr {
-    serde_json_free::Psnr(x)
-}
+/// Percentiles as `{"p1": …, "p10": …}`.
+struct Percentiles<'a>(&'a [(u32, f64)]);
 
-/// Serialization helpers that need no JSON library.
-mod serde_json_free {
-    use serde::Serialize;
-
-    /// A PSNR: a number, or the string `"inf"`.
-    pub struct Psnr(pub f64);
-
-    impl Serialize for Psnr {
-        fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-            if self.0.is_finite() { s.serialize_f64(self.0) } else { s.serialize_str("inf") }
+impl Serialize for Percentiles<'_> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeMap;
+        let mut m = s.serialize_map(Some(self.0.len()))?;
+        for (q, v) in self.0 {
+            m.serialize_entry(&format!("p{q}"), v)?;
         }
+        m.end()
     }
 }
 
@@ -212,12 +207,12 @@ pub struct Evaluation {
 impl Serialize for Evaluation {
     fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
         use serde::ser::SerializeMap;
-        let column = |k: fn(&(f64, f64)) -> f64| -> Vec<serde_json_free::Psnr> {
-            self.per_view.iter().map(|v| psnr_json(k(v))).collect()
+        let column = |k: fn(&(f64, f64)) -> f64| -> Vec<Psnr> {
+            self.per_view.iter().map(|v| Psnr(k(v))).collect()
         };
         let mut m = s.serialize_map(Some(14))?;
-        m.serialize_entry("psnr", &psnr_json(self.psnr))?;
-        m.serialize_entry("psnr_masked", &psnr_json(self.psnr_masked))?;
+        m.serialize_entry("psnr", &Psnr(self.psnr))?;
+        m.serialize_entry("psnr_masked", &Psnr(self.psnr_masked))?;
         m.serialize_entry("per_view_psnr", &column(|v| v.0))?;
         m.serialize_entry("per_view_psnr_masked", &column(|v| v.1))?;
         m.serialize_entry("shell_volume", &self.shell_volume)?;
@@ -231,15 +226,6 @@ impl Serialize for Evaluation {
         m.serialize_entry("micro_faces", &self.micro_faces)?;
         m.serialize_entry("level_histogram", &self.level_histogram)?;
         m.end()
-    }
-}
-
-/// Percentiles as `{"p1": …, "p10": …}`.
-struct Percentiles<'a>(&'a [(u32, f64)]);
-
-impl Serialize for Percentiles<'_> {
-    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        percentile_map(self.0, s)
     }
 }
 
@@ -527,16 +513,19 @@ mod tests {
         }
     }
 
-    #[test]
-    fn evaluations_serialize_to_the_documented_keys() {
+    /// A small sphere and its micro-mesh at level 0 with zero
+    /// displacement: the same surface.
+    fn flat_sphere() -> (TriMesh, MicroMesh) {
         let base = sample::noisy_sphere(4, 2);
         let topo = MicroTopology::uniform(&base, 0).unwrap();
-        let m = MicroMesh::fit(
-            base.clone(),
-            vertex_normals(&base),
-            topo,
-            &vec![0.0; base.vertex_count()],
-        );
+        let zero = vec![0.0; base.vertex_count()];
+        let m = MicroMesh::fit(base.clone(), vertex_normals(&base), topo, &zero);
+        (base, m)
+    }
+
+    #[test]
+    fn evaluations_serialize_to_the_documented_keys() {
+        let (base, m) = flat_sphere();
         let params = EvalParams { views: 2, resolution: 32, ..Default::default() };
         let e = evaluate(&base, &m, &params, &|_, _, _| {}).unwrap();
         let v = serde_json::to_value(&e).unwrap();
@@ -569,14 +558,7 @@ mod tests {
 
     #[test]
     fn bad_options_are_errors() {
-        let base = sample::noisy_sphere(4, 2);
-        let topo = MicroTopology::uniform(&base, 0).unwrap();
-        let m = MicroMesh::fit(
-            base.clone(),
-            vertex_normals(&base),
-            topo,
-            &vec![0.0; base.vertex_count()],
-        );
+        let (base, m) = flat_sphere();
         let run = |p: EvalParams| evaluate(&base, &m, &p, &|_, _, _| {}).err();
         let d = EvalParams::default;
         assert_eq!(
