@@ -31,7 +31,7 @@ use std::time::{Duration, Instant};
 use umesh_core::{
     Camera, MicroMesh, MicroTopology, Progress, SplitMix64, TriMesh, camera, vertex_normals,
 };
-use umesh_laplace::{Form, Reparam, ReparamParams};
+use umesh_laplace::{Form, Reparam, ReparamParams, SolveScratch};
 use umesh_raster::{BackwardScratch, Image, RenderParams, RenderSaved, Renderer, Sh9, l1_loss};
 use umesh_subdiv::{Saved, Tessellation, init_new_displacements};
 
@@ -436,6 +436,9 @@ pub fn optimize(
     let mut g_d: Vec<f32> = Vec::new();
     let mut g_o64: Vec<f64> = vec![0.0; 3 * nb];
     let mut g_d64: Vec<f64> = Vec::new();
+    let (mut g_obar, mut g_dbar, mut o_flat) = (Vec::new(), Vec::new(), Vec::new());
+    let mut d32: Vec<f32> = Vec::new();
+    let mut solve_scratch = SolveScratch::default();
     let mut curve = Vec::with_capacity(params.iterations as usize);
     let mut level_time: Vec<(u8, Duration, u32)> = Vec::new();
     let mut positions: Vec<Vec3> = v_base.clone();
@@ -496,11 +499,11 @@ pub fn optimize(
 
         // Solves: O = A₁⁻¹ Ō, D = A₂⁻¹ D̄.
         let t = Instant::now();
-        let o_flat = from_differential(reparam_base.as_ref(), &o_bar, 3, it)?;
+        solve_into(reparam_base.as_ref(), &o_bar, 3, &mut o_flat, &mut solve_scratch, it)?;
         for (o, c) in offsets.iter_mut().zip(o_flat.chunks_exact(3)) {
             *o = DVec3::new(c[0], c[1], c[2]);
         }
-        d = from_differential(lvl.reparam.as_ref(), &d_bar, 1, it)?;
+        solve_into(lvl.reparam.as_ref(), &d_bar, 1, &mut d, &mut solve_scratch, it)?;
         timings.solves += t.elapsed().as_secs_f64();
 
         // Tessellate.
@@ -508,7 +511,8 @@ pub fn optimize(
         for ((p, v), o) in positions.iter_mut().zip(&v_base).zip(&offsets) {
             *p = *v + o.as_vec3();
         }
-        let d32 = to_f32(&d);
+        d32.clear();
+        d32.extend(d.iter().map(|&x| x as f32));
         let n = lvl.tess.vertex_count();
         micro_pos.resize(n, Vec3::ZERO);
         lvl.tess.forward(&positions, &directions, &d32, &mut saved, &mut micro_pos);
@@ -567,8 +571,8 @@ pub fn optimize(
 
         // Pull back through the solves (A symmetric) and step.
         let t = Instant::now();
-        let g_obar = from_differential(reparam_base.as_ref(), &g_o64, 3, it)?;
-        let g_dbar = from_differential(lvl.reparam.as_ref(), &g_d64, 1, it)?;
+        solve_into(reparam_base.as_ref(), &g_o64, 3, &mut g_obar, &mut solve_scratch, it)?;
+        solve_into(lvl.reparam.as_ref(), &g_d64, 1, &mut g_dbar, &mut solve_scratch, it)?;
         timings.solves += t.elapsed().as_secs_f64();
         let t = Instant::now();
         if !frozen {
@@ -601,11 +605,18 @@ pub fn optimize(
         level_time.iter().map(|(l, dur, k)| (*l, dur.as_secs_f64() / f64::from(*k))).collect();
 
     // The last parameters, fitted and quantized.
-    let o_flat = from_differential(reparam_base.as_ref(), &o_bar, 3, params.iterations)?;
+    solve_into(
+        reparam_base.as_ref(),
+        &o_bar,
+        3,
+        &mut o_flat,
+        &mut solve_scratch,
+        params.iterations,
+    )?;
     for (p, (v, c)) in positions.iter_mut().zip(v_base.iter().zip(o_flat.chunks_exact(3))) {
         *p = *v + DVec3::new(c[0], c[1], c[2]).as_vec3();
     }
-    d = from_differential(lvl.reparam.as_ref(), &d_bar, 1, params.iterations)?;
+    solve_into(lvl.reparam.as_ref(), &d_bar, 1, &mut d, &mut solve_scratch, params.iterations)?;
     let offset_base = TriMesh::new(positions, base.triangles.clone());
     let micro = MicroMesh::fit(offset_base, directions, lvl.tess.topology().clone(), &to_f32(&d));
     Ok(DiffOutcome { micro, curve, timings })
@@ -663,19 +674,23 @@ fn to_differential(r: Option<&Reparam>, x: &[f64], k: usize) -> Vec<f64> {
     }
 }
 
-/// `A⁻¹ u` (identity without a reparameterization).
-fn from_differential(
+/// `out = A⁻¹ u` (identity without a reparameterization), in reused
+/// buffers: after the first iteration at a level, no allocation.
+fn solve_into(
     r: Option<&Reparam>,
     u: &[f64],
     k: usize,
+    out: &mut Vec<f64>,
+    scratch: &mut SolveScratch,
     iteration: u32,
-) -> Result<Vec<f64>, DiffError> {
-    let mut x = u.to_vec();
+) -> Result<(), DiffError> {
+    out.clear();
+    out.extend_from_slice(u);
     if let Some(r) = r {
-        r.from_differential(&mut x, k)
+        r.from_differential_with(out, k, scratch)
             .map_err(|source| DiffError::Reparam { iteration, source })?;
     }
-    Ok(x)
+    Ok(())
 }
 
 #[cfg(test)]
