@@ -36,12 +36,6 @@ pub enum InitArg {
     Zero,
 }
 
-/// A finite number ≥ 0.
-fn parse_non_negative(s: &str) -> Result<f64, String> {
-    let r: f64 = s.parse().map_err(|_| format!("'{s}' is not a number"))?;
-    if r.is_finite() && r >= 0.0 { Ok(r) } else { Err(format!("{s} is not a finite number ≥ 0")) }
-}
-
 /// `.bary` value layouts.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Serialize)]
 #[serde(rename_all = "lowercase")]
@@ -52,16 +46,31 @@ pub enum LayoutArg {
     Bird,
 }
 
+/// A finite number (parsed as `T`) that `ok` accepts; `what` names the
+/// range in the error.
+fn parse_finite<T: std::str::FromStr + Copy + Into<f64>>(
+    s: &str,
+    ok: fn(f64) -> bool,
+    what: &str,
+) -> Result<T, String> {
+    let r: T = s.parse().map_err(|_| format!("'{s}' is not a number"))?;
+    let x: f64 = r.into();
+    if x.is_finite() && ok(x) { Ok(r) } else { Err(format!("{s} is not a finite number {what}")) }
+}
+
 /// A finite number ≥ 1.
 fn parse_ratio(s: &str) -> Result<f32, String> {
-    let r: f32 = s.parse().map_err(|_| format!("'{s}' is not a number"))?;
-    if r.is_finite() && r >= 1.0 { Ok(r) } else { Err(format!("{s} is not a finite number ≥ 1")) }
+    parse_finite(s, |r| r >= 1.0, "≥ 1")
 }
 
 /// A finite number > 0.
 fn parse_positive(s: &str) -> Result<f32, String> {
-    let r: f32 = s.parse().map_err(|_| format!("'{s}' is not a number"))?;
-    if r.is_finite() && r > 0.0 { Ok(r) } else { Err(format!("{s} is not a finite number > 0")) }
+    parse_finite(s, |r| r > 0.0, "> 0")
+}
+
+/// A finite number ≥ 0.
+fn parse_non_negative(s: &str) -> Result<f64, String> {
+    parse_finite(s, |r| r >= 0.0, "≥ 0")
 }
 
 /// Arguments of `umesh build`.

@@ -150,12 +150,7 @@ pub(crate) fn ensure_faces(
     if mesh.face_count() > 0 {
         return Ok(());
     }
-    anyhow::bail!(
-        "{}: no usable face is left after cleanup ({} with bad indices, {} with non-finite corners, {} degenerate, {} duplicate faces dropped)",
-        input_name(input),
-        report.out_of_range_faces,
-        report.non_finite_faces,
-        report.degenerate_faces,
-        report.duplicate_faces
-    )
+    // The same message as a build's (`BuildError::NoFaces`).
+    let why = umesh_opt::BuildError::NoFaces(report.clone());
+    anyhow::bail!("{}: {why}", input_name(input))
 }
