@@ -239,7 +239,7 @@ impl Components {
                 continue;
             }
             // Drop what is left of it, then decimate it alone.
-            out.retain_chunks(|t| self.of_vertex[t[0] as usize] != c as u32);
+            retain_triangles(out, |t| self.of_vertex[t[0] as usize] != c as u32);
             let target = ((faces as f64 / f64::from(ratio)).round() as usize).max(floor);
             let (mine, _) = simplify(mesh, &self.indices[c], target, options)?;
             let mut mine_seen = std::collections::HashSet::new();
@@ -276,21 +276,15 @@ fn sorted(t: &[u32]) -> [u32; 3] {
 }
 
 /// `retain` over the triangles of a flat index list.
-trait RetainChunks {
-    fn retain_chunks(&mut self, keep: impl FnMut(&[u32]) -> bool);
-}
-
-impl RetainChunks for Vec<u32> {
-    fn retain_chunks(&mut self, mut keep: impl FnMut(&[u32]) -> bool) {
-        let mut w = 0;
-        for r in (0..self.len() / 3).map(|t| 3 * t) {
-            if keep(&self[r..r + 3]) {
-                self.copy_within(r..r + 3, w);
-                w += 3;
-            }
+fn retain_triangles(indices: &mut Vec<u32>, mut keep: impl FnMut(&[u32]) -> bool) {
+    let mut w = 0;
+    for r in (0..indices.len() / 3).map(|t| 3 * t) {
+        if keep(&indices[r..r + 3]) {
+            indices.copy_within(r..r + 3, w);
+            w += 3;
         }
-        self.truncate(w);
     }
+    indices.truncate(w);
 }
 
 #[cfg(test)]

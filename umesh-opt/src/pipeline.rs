@@ -251,11 +251,11 @@ pub fn construct(
     if mesh.face_count() == 0 {
         return Err(BuildError::NoFaces(clean));
     }
-    let diagonal = mesh.bounding_box().map_or(0.0, |b| b.diagonal());
+    let unit = Normalization::fit(&mesh).ok_or(BuildError::NoExtent)?;
+    let diagonal = 1.0 / unit.scale;
     if diagonal > BuildParams::MAX_DIAGONAL {
         return Err(BuildError::TooLarge { diagonal });
     }
-    let unit = Normalization::fit(&mesh).ok_or(BuildError::NoExtent)?;
     unit.apply(&mut mesh);
     timings.push(Timing { stage: "clean", seconds: start.elapsed().as_secs_f64() });
 
