@@ -9,7 +9,8 @@
 //! linearly (not renormalized) across faces (docs/conventions.md). A micro-vertex
 //! at `p = lerp(V)` with direction `n = lerp(N)` takes the nearest hit of
 //! the line `p + s·n` within `|s|·|n| ≤ bound_factor · ℓ` (ℓ the mean edge
-//! length of its base face); with no hit it takes the projection of the
+//! length of its base face) on a face of the original that faces along `n`
+//! (as micromesh-tools filters its hits); with no hit it takes the projection of the
 //! surface's closest point onto the line, clamped to the same bound. `|d|`
 //! never exceeds `2 · bound_factor · ℓ`, even where interpolated directions
 //! nearly cancel.
@@ -40,7 +41,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 use umesh_core::micro::MAX_LEVEL;
 use umesh_core::{LevelError, MicroMesh, MicroTopology, Progress, TriMesh, vertex_normals};
-use umesh_query::{Scratch, Surface};
+use umesh_query::{Facing, Scratch, Surface};
 
 /// What can go wrong in staged construction.
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -265,7 +266,11 @@ pub fn bake(
             // would blow up the bounds of every neighbouring base vertex:
             // |d| is limited to twice the bound there.
             let bound = bound_factor * len / dl.max(0.5);
-            *slot = match surface.nearest_along(p, dir, bound) {
+            // Only the side of the surface that faces along the direction:
+            // on thin parts (fingers, ears, claws) the nearest hit is often
+            // the back of the part, which folds the micro-mesh through it.
+            let hit = surface.nearest_along_with(p, dir, bound, Facing::Along);
+            *slot = match hit {
                 Some(hit) => hit.s,
                 None => {
                     fallbacks.fetch_add(1, Ordering::Relaxed);

@@ -57,6 +57,18 @@ pub struct ClosestPoint {
     pub face: u32,
 }
 
+/// Which faces a line query may hit.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Facing {
+    /// Every face, from either side.
+    Any,
+    /// Only faces whose normal (counter-clockwise winding) points along the
+    /// query direction, `n·dir ≥ 0`, whichever way along the line the hit
+    /// lies: the side of the surface that a micro-vertex displaced along an
+    /// outward direction belongs to, not the back of a thin part beside it.
+    Along,
+}
+
 /// Traversal state of [`Surface::closest_point`], owned by the caller and
 /// reused across queries (one per thread).
 #[derive(Clone, Debug, Default)]
@@ -116,6 +128,19 @@ impl Surface {
     /// (both directions). Ties between `+s` and `−s` go to `+s`.
     #[must_use]
     pub fn nearest_along(&self, origin: Vec3, dir: Vec3, max_s: f32) -> Option<LineHit> {
+        self.nearest_along_with(origin, dir, max_s, Facing::Any)
+    }
+
+    /// [`nearest_along`](Self::nearest_along), keeping only the faces that
+    /// `facing` accepts.
+    #[must_use]
+    pub fn nearest_along_with(
+        &self,
+        origin: Vec3,
+        dir: Vec3,
+        max_s: f32,
+        facing: Facing,
+    ) -> Option<LineHit> {
         if self.corners.is_empty()
             || max_s.is_nan()
             || max_s <= 0.0
@@ -130,7 +155,13 @@ impl Surface {
             let limit = best.map_or(max_s, |b| b.s.abs());
             let ray = Ray::new(Vec3A::from(origin), Vec3A::from(dir * sign), 0.0, limit);
             let mut hit = RayHit::none();
-            if self.bvh.ray_traverse(ray, &mut hit, |r, id| intersect(&self.corners[id], r))
+            // Möller–Trumbore's determinant is −(ray direction)·(e1 × e2):
+            // with the ray along −dir its sign flips.
+            let keep = match facing {
+                Facing::Any => 0.0,
+                Facing::Along => -sign,
+            };
+            if self.bvh.ray_traverse(ray, &mut hit, |r, id| intersect(&self.corners[id], r, keep))
                 && hit.t <= limit
             {
                 best =
@@ -197,13 +228,16 @@ impl Surface {
 /// barycentric tests, so that a line through an edge or vertex of a closed
 /// mesh is not missed by both triangles (obvhs' `RtTriangle::intersect`
 /// rejects `−0.0` weights and so misses exact edge hits).
-fn intersect(t: &[Vec3; 3], ray: &Ray) -> f32 {
+///
+/// `keep_sign` non-zero keeps only triangles whose determinant has its sign
+/// (the determinant is `−d·(e1 × e2)`).
+fn intersect(t: &[Vec3; 3], ray: &Ray, keep_sign: f32) -> f32 {
     const EPS: f32 = 1e-6;
     let (o, d) = (Vec3::from(ray.origin), Vec3::from(ray.direction));
     let (e1, e2) = (t[1] - t[0], t[2] - t[0]);
     let pv = d.cross(e2);
     let det = e1.dot(pv);
-    if det == 0.0 || !det.is_finite() {
+    if det == 0.0 || !det.is_finite() || det * keep_sign < 0.0 {
         return f32::INFINITY;
     }
     let inv = 1.0 / det;
@@ -297,6 +331,29 @@ mod tests {
             let on_face = closest_on_triangle(p, a0, b0, c0).distance_squared(p);
             assert!((on_face - brute).abs() < 1e-6, "face {} vs {face}", c.face);
         }
+    }
+
+    #[test]
+    fn facing_along_skips_the_back_of_a_thin_part() {
+        // A thin closed slab, the unit cube flattened to 0 ≤ z ≤ 0.02 with
+        // outward normals. From just above the bottom, along +z: the
+        // nearest hit is the bottom (behind, 0.001 away), which faces −z;
+        // the top (0.019 ahead) faces +z.
+        let mut slab = umesh_core::zoo::cube();
+        for p in &mut slab.positions {
+            p.z *= 0.02;
+        }
+        let s = Surface::new(&slab);
+        let p = Vec3::new(0.3, 0.4, 0.001);
+        let any = s.nearest_along(p, Vec3::Z, 1.0).unwrap();
+        assert!((any.s + 0.001).abs() < 1e-6, "{any:?}");
+        let along = s.nearest_along_with(p, Vec3::Z, 1.0, Facing::Along).unwrap();
+        assert!((along.s - 0.019).abs() < 1e-6, "{along:?}");
+        let down = s.nearest_along_with(p, -Vec3::Z, 1.0, Facing::Along).unwrap();
+        assert!((down.s - 0.001).abs() < 1e-6, "{down:?}");
+        // Along +x the side x = 0 (0.3 behind) faces −x; x = 1 is too far.
+        assert!(s.nearest_along(p, Vec3::X, 0.5).is_some());
+        assert!(s.nearest_along_with(p, Vec3::X, 0.5, Facing::Along).is_none());
     }
 
     #[test]
