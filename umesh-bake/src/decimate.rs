@@ -1,9 +1,15 @@
 //! The base mesh: QEM decimation with meshoptimizer (Garland & Heckbert
 //! 1997; Kapoulkine's meshoptimizer simplifier) to 1/ratio of the faces,
-//! with its `Regularize` option (more even triangles, which suits micro-mesh
-//! base meshes) and `LockBorder` (the input's boundaries are kept), then
+//! with its `RegularizeLight` option (more even triangles, which suits
+//! micro-mesh base meshes) and `LockBorder` (the input's boundaries are kept), then
 //! checked and, where meshopt left them, non-manifold edges and vertices
 //! repaired.
+//!
+//! Kept vertices move to the position that minimizes their quadric
+//! (meshopt's `simplifyWithUpdate`), not stay on an input vertex: a base
+//! mesh off the surface, between its bumps, is what displacement along
+//! normals reconstructs best (measured in BENCHMARKS.md: +0.4 to +1.0 dB of
+//! PSNR on the dev meshes against vertices kept in place).
 //!
 //! Every connected component of the input keeps faces: meshopt decimates
 //! globally and may collapse a small component to nothing (ten tiny
@@ -12,6 +18,7 @@
 //! when it is too small for that, unless the caller allows dropping it.
 
 use crate::BakeError;
+use glam::Vec3;
 use umesh_core::{CleanupParams, DisjointSets, TriMesh, cleanup, make_manifold, validate};
 
 /// Options of [`decimate`].
@@ -79,35 +86,39 @@ pub fn decimate(
     let target_faces =
         ((faces as f64 / f64::from(ratio)).round() as usize).max(MIN_COMPONENT_FACES).min(faces);
     let indices: Vec<u32> = mesh.triangles.iter().flatten().copied().collect();
+    let positions: Vec<[f32; 3]> = mesh.positions.iter().map(|p| p.to_array()).collect();
     let components = Components::new(mesh);
     use meshopt::SimplifyOptions as O;
     // meshopt can leave a few non-manifold edges (3 at 1M → 15.7k faces,
     // measured); a slightly different target count or regularization
     // usually avoids them, and that is better than cutting holes to repair.
+    // `RegularizeLight`, not `Regularize`: with positions updated, the
+    // stronger regularization trades too much geometry for shape (−1.6 dB
+    // on armadillo, −1.5 dB on ogre, measured in BENCHMARKS.md).
     let attempts = [
-        (O::Regularize | O::LockBorder, 1.0f32),
-        (O::Regularize | O::LockBorder, 1.03),
-        (O::Regularize | O::LockBorder, 0.97),
-        (O::RegularizeLight | O::LockBorder, 1.0),
+        (O::RegularizeLight | O::LockBorder, 1.0f32),
+        (O::RegularizeLight | O::LockBorder, 1.03),
+        (O::RegularizeLight | O::LockBorder, 0.97),
         (O::LockBorder, 1.0),
     ];
     let mut best: Option<(TriMesh, f32, usize, usize, usize)> = None;
     for (options, factor) in attempts {
         let target = ((target_faces as f32 * factor) as usize).clamp(1, faces);
         let allow = params.allow_dropped_components;
-        let (mut out, mut error) = simplify(mesh, &indices, target, options)?;
+        let mut s = simplify(&positions, &indices, target, options)?;
         let (mut restored, mut dropped, added) =
-            components.restore(mesh, &mut out, ratio, options, allow)?;
+            components.restore(&positions, &mut s, ratio, options, allow)?;
         if added > 0 && target > added {
             // Restored components cost faces: take them from the global
             // budget so that the base still lands near the target.
-            let (o, e) = simplify(mesh, &indices, target - added, options)?;
-            (out, error) = (o, e);
-            (restored, dropped, _) = components.restore(mesh, &mut out, ratio, options, allow)?;
+            s = simplify(&positions, &indices, target - added, options)?;
+            (restored, dropped, _) =
+                components.restore(&positions, &mut s, ratio, options, allow)?;
         }
+        let error = s.error;
         let mut base = TriMesh::new(
-            mesh.positions.clone(),
-            out.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).collect(),
+            s.positions.into_iter().map(Vec3::from).collect(),
+            s.indices.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).collect(),
         );
         cleanup(&mut base, &CleanupParams::default());
         let bad = validate(&base).non_manifold_edges.len();
@@ -146,26 +157,50 @@ pub fn decimate(
     Ok((base, r))
 }
 
-/// meshopt's simplification of the triangles `indices` (over `mesh`'s
-/// positions) to at most `target` faces; the indices unchanged when they
-/// already have no more.
+/// What [`simplify`] returns.
+struct Simplified {
+    /// The kept triangles, flattened.
+    indices: Vec<u32>,
+    /// meshopt's error, relative to the mesh extent.
+    error: f32,
+    /// Every vertex's position, moved or not.
+    positions: Vec<[f32; 3]>,
+}
+
+/// meshopt's simplification of the triangles `indices` over `positions`
+/// to at most `target` faces, moving kept vertices to their quadrics'
+/// minima. The input unchanged when it already has no more faces.
 fn simplify(
-    mesh: &TriMesh,
+    positions: &[[f32; 3]],
     indices: &[u32],
     target: usize,
     options: meshopt::SimplifyOptions,
-) -> Result<(Vec<u32>, f32), BakeError> {
+) -> Result<Simplified, BakeError> {
+    let mut moved = positions.to_vec();
     // meshopt asserts `target_index_count <= index_count` (an abort, not a
     // panic): never ask it for more than there is.
     if 3 * target >= indices.len() {
-        return Ok((indices.to_vec(), 0.0));
+        return Ok(Simplified { indices: indices.to_vec(), error: 0.0, positions: moved });
     }
-    let bytes: &[u8] = bytemuck::cast_slice(&mesh.positions);
-    let adapter = meshopt::VertexDataAdapter::new(bytes, 12, 0)
-        .map_err(|e| BakeError::VertexData { reason: format!("{e:?}") })?;
+    if let Some(&i) = indices.iter().find(|&&i| i as usize >= positions.len()) {
+        return Err(BakeError::VertexData { reason: format!("index {i} out of range") });
+    }
+    let mut out = indices.to_vec();
     let mut error = 0.0f32;
-    let out = meshopt::simplify(indices, &adapter, 3 * target, 1.0, options, Some(&mut error));
-    Ok((out, error))
+    let n = meshopt::simplify_with_update(
+        &mut out,
+        &mut moved,
+        &mut [],
+        &[],
+        0,
+        None,
+        3 * target,
+        1.0,
+        options,
+        Some(&mut error),
+    );
+    out.truncate(n);
+    Ok(Simplified { indices: out, error, positions: moved })
 }
 
 /// The connected components of the input (through shared vertices).
@@ -174,6 +209,8 @@ struct Components {
     of_vertex: Vec<u32>,
     /// Face indices of every component, flattened.
     indices: Vec<Vec<u32>>,
+    /// The vertices of every component, ascending.
+    vertices: Vec<Vec<u32>>,
     count: usize,
 }
 
@@ -201,18 +238,25 @@ impl Components {
             indices[c as usize].extend_from_slice(t);
         }
         let count = indices.len();
-        Self { of_vertex, indices, count }
+        let mut vertices = vec![Vec::new(); count];
+        for (v, &c) in of_vertex.iter().enumerate() {
+            if c != u32::MAX {
+                vertices[c as usize].push(v as u32);
+            }
+        }
+        Self { of_vertex, indices, vertices, count }
     }
 
     /// Gives every component that has fewer than its minimum of faces in
-    /// `out` (raw decimated indices) its own decimation, appended to `out`;
+    /// `out` (raw decimation output) its own decimation, appended to
+    /// `out.indices`, its vertices' positions written into `out.positions`;
     /// returns the (restored, dropped) counts and the faces this added. With
     /// `allow_drop`, nothing is restored and the collapsed components are
     /// counted as dropped.
     fn restore(
         &self,
-        mesh: &TriMesh,
-        out: &mut Vec<u32>,
+        positions: &[[f32; 3]],
+        out: &mut Simplified,
         ratio: f32,
         options: meshopt::SimplifyOptions,
         allow_drop: bool,
@@ -220,14 +264,14 @@ impl Components {
         // Count what cleanup will keep: distinct, non-degenerate faces.
         let mut kept = vec![0usize; self.count];
         let mut seen = std::collections::HashSet::new();
-        for t in out.chunks_exact(3) {
+        for t in out.indices.chunks_exact(3) {
             let c = self.of_vertex[t[0] as usize];
-            if c != u32::MAX && proper(mesh, t) && seen.insert(sorted(t)) {
+            if c != u32::MAX && proper(&out.positions, t) && seen.insert(sorted(t)) {
                 kept[c as usize] += 1;
             }
         }
         let (mut restored, mut dropped) = (0, 0);
-        let before = out.len() / 3;
+        let before = out.indices.len() / 3;
         for (c, &k) in kept.iter().enumerate() {
             let faces = self.indices[c].len() / 3;
             let floor = faces.min(MIN_COMPONENT_FACES);
@@ -238,32 +282,44 @@ impl Components {
                 dropped += usize::from(k == 0);
                 continue;
             }
-            // Drop what is left of it, then decimate it alone.
-            retain_triangles(out, |t| self.of_vertex[t[0] as usize] != c as u32);
+            // Drop what is left of it, then decimate it alone, over its own
+            // vertices (renumbered: the cost stays that of the component).
+            retain_triangles(&mut out.indices, |t| self.of_vertex[t[0] as usize] != c as u32);
             let target = ((faces as f64 / f64::from(ratio)).round() as usize).max(floor);
-            let (mine, _) = simplify(mesh, &self.indices[c], target, options)?;
+            let vertices = &self.vertices[c];
+            let local = |v: u32| vertices.binary_search(&v).map_or(u32::MAX, |i| i as u32);
+            let own: Vec<[f32; 3]> = vertices.iter().map(|&v| positions[v as usize]).collect();
+            let own_indices: Vec<u32> = self.indices[c].iter().map(|&v| local(v)).collect();
+            let mine = simplify(&own, &own_indices, target, options)?;
             let mut mine_seen = std::collections::HashSet::new();
             let distinct = mine
+                .indices
                 .chunks_exact(3)
-                .filter(|t| proper(mesh, t) && mine_seen.insert(sorted(t)))
+                .filter(|t| proper(&mine.positions, t) && mine_seen.insert(sorted(t)))
                 .count();
             if distinct >= floor {
-                out.extend_from_slice(&mine);
+                out.indices.extend(mine.indices.iter().map(|&i| vertices[i as usize]));
+                for (&v, p) in vertices.iter().zip(&mine.positions) {
+                    out.positions[v as usize] = *p;
+                }
             } else {
-                out.extend_from_slice(&self.indices[c]);
+                out.indices.extend_from_slice(&self.indices[c]);
+                for &v in vertices {
+                    out.positions[v as usize] = positions[v as usize];
+                }
             }
             restored += 1;
         }
-        Ok((restored, dropped, (out.len() / 3).saturating_sub(before)))
+        Ok((restored, dropped, (out.indices.len() / 3).saturating_sub(before)))
     }
 }
 
 /// Whether triangle `t` has three distinct corners and a non-zero area.
-fn proper(mesh: &TriMesh, t: &[u32]) -> bool {
+fn proper(positions: &[[f32; 3]], t: &[u32]) -> bool {
     if t[0] == t[1] || t[1] == t[2] || t[0] == t[2] {
         return false;
     }
-    let [a, b, c] = [t[0], t[1], t[2]].map(|i| mesh.positions[i as usize].as_dvec3());
+    let [a, b, c] = [t[0], t[1], t[2]].map(|i| Vec3::from(positions[i as usize]).as_dvec3());
     (b - a).cross(c - a) != umesh_core::DVec3::ZERO
 }
 
@@ -306,6 +362,14 @@ mod tests {
         );
         let v = validate(&base);
         assert!(v.is_watertight() && v.is_manifold() && v.genus == Some(0), "{v:?}");
+        // Kept vertices sit at their quadrics' minima, not on input
+        // vertices: on a sphere, where tangent planes meet, outside it.
+        let sphere = sample::icosphere(24);
+        let (base, _) = decimate(&sphere, &ratio(32.0)).unwrap();
+        let on_input = base.positions.iter().filter(|p| sphere.positions.contains(p)).count();
+        assert!(on_input < base.vertex_count() / 2, "{on_input} of {}", base.vertex_count());
+        let outside = base.positions.iter().filter(|p| p.length() > 1.0 + 1e-4).count();
+        assert!(outside > base.vertex_count() / 2, "{outside} of {}", base.vertex_count());
     }
 
     #[test]
