@@ -12,7 +12,7 @@ use clap::{Args, ValueEnum};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use umesh_io::bary::Layout;
-use umesh_io::{MicromeshOptions, Overwrite};
+use umesh_io::{BaryValues, MicromeshOptions, Overwrite};
 use umesh_opt::{BuildParams, BuildReport, Method, construct};
 
 /// Construction methods.
@@ -44,6 +44,17 @@ pub enum LayoutArg {
     Umajor,
     /// NVIDIA's bird curve.
     Bird,
+}
+
+/// `.bary` value encodings.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ValuesArg {
+    /// eR11_unorm_packed_align32: dense 11-bit values (what micromesh-tools
+    /// writes; the smallest uncompressed file).
+    Packed,
+    /// eR11_unorm_pack16: one value per u16.
+    Pack16,
 }
 
 /// A finite number (parsed as `T`) that `ok` accepts; `what` names the
@@ -91,10 +102,18 @@ pub struct BuildArgs {
     /// Subdivision level of every base face (0–5).
     #[arg(long, short, default_value_t = 4, value_parser = clap::value_parser!(u8).range(0..=5))]
     level: u8,
-    /// Fold the direction bounds into positions and directions (what
-    /// micromesh-tools expects).
+    /// Keep the direction bounds as a directionBounds accessor instead of
+    /// folding them into positions and directions (the default: value 0 is
+    /// POSITION, value 1 is POSITION + direction, which every reader,
+    /// micromesh-tools included, reads right).
     #[arg(long)]
+    unfolded_bounds: bool,
+    /// Accepted for older scripts: folded bounds are now the default.
+    #[arg(long, hide = true, conflicts_with = "unfolded_bounds")]
     fold_bounds: bool,
+    /// Value encoding of the .bary.
+    #[arg(long, value_enum, default_value_t = ValuesArg::Packed)]
+    bary_values: ValuesArg,
     /// Write one .glb instead of .gltf + .bin.
     #[arg(long)]
     glb: bool,
@@ -195,6 +214,7 @@ struct Sizes {
 struct OutputOptions {
     name: String,
     layout: LayoutArg,
+    bary_values: ValuesArg,
     glb: bool,
 }
 
@@ -255,7 +275,7 @@ pub fn run(args: &BuildArgs) -> Result<()> {
         ratio: args.ratio,
         level: args.level,
         bound: args.bound,
-        fold_bounds: args.fold_bounds,
+        fold_bounds: !args.unfolded_bounds,
         allow_dropped_components: args.allow_dropped_components,
         diff,
     };
@@ -304,7 +324,14 @@ pub fn run(args: &BuildArgs) -> Result<()> {
         &staging.0,
         &name,
         &built.micro,
-        MicromeshOptions { glb: args.glb, layout },
+        MicromeshOptions {
+            glb: args.glb,
+            layout,
+            values: match args.bary_values {
+                ValuesArg::Packed => BaryValues::PackedAlign32,
+                ValuesArg::Pack16 => BaryValues::Pack16,
+            },
+        },
         Overwrite::Yes,
     )?;
     let tess_name = format!("{name}.tess.glb");
@@ -315,7 +342,12 @@ pub fn run(args: &BuildArgs) -> Result<()> {
             .as_ref()
             .map_or(umesh_core::sample::SAMPLE_NAME.to_string(), |p| relative_to(&args.output, p)),
         build: &built.report,
-        output: OutputOptions { name: name.clone(), layout: args.layout, glb: args.glb },
+        output: OutputOptions {
+            name: name.clone(),
+            layout: args.layout,
+            bary_values: args.bary_values,
+            glb: args.glb,
+        },
         sizes_bytes: Sizes { bary: written.bary_bytes, base: written.base_bytes },
         files: finals.iter().filter(|f| *f != "report.json").cloned().collect(),
     };

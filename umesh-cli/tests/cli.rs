@@ -192,17 +192,36 @@ fn build_writes_every_output_and_refuses_to_overwrite() {
     let again = umesh().arg("build").arg(&input).arg("-o").arg(&dir).output().unwrap();
     assert_eq!(again.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&again.stderr).contains("already exists"));
-    // Folded bounds and GLB output.
+    // Unfolded bounds, pack16 values and GLB output: the same micro-mesh.
     let run = umesh()
         .arg("build")
         .arg(&input)
-        .args(["--ratio", "8", "--level", "1", "--fold-bounds", "--glb", "--force", "-o"])
+        .args(["--ratio", "8", "--level", "3", "--unfolded-bounds", "--bary-values", "pack16"])
+        .args(["--glb", "--force", "-o"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(run.status.success());
+    let unfolded = umesh_io::read_micromesh(dir.join("build_in.glb")).unwrap();
+    assert!(!unfolded.is_folded());
+    let bary_bytes = || std::fs::metadata(dir.join("build_in.bary")).unwrap().len();
+    let pack16 = bary_bytes();
+    let run = umesh()
+        .arg("build")
+        .arg(&input)
+        .args(["--ratio", "8", "--level", "3", "--glb", "--force", "-o"])
         .arg(&dir)
         .output()
         .unwrap();
     assert!(run.status.success());
     let folded = umesh_io::read_micromesh(dir.join("build_in.glb")).unwrap();
     assert!(folded.is_folded());
+    for (a, b) in folded.positions().iter().zip(unfolded.positions()) {
+        assert!(a.distance(b) < 1e-5, "{a} vs {b}");
+    }
+    // Packed values: 11 bits instead of 16, each triangle padded to 32 bits
+    // (64 bytes instead of 90 for the 45 values of a level-3 triangle).
+    assert!(bary_bytes() * 4 < pack16 * 3, "{} vs {pack16}", bary_bytes());
 }
 
 #[test]

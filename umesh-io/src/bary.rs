@@ -376,31 +376,66 @@ pub fn read_bary(bytes: &[u8], path: &Path) -> Result<Bary> {
     Ok(bary)
 }
 
-/// Writes a `.bary` with one group of uncompressed `eR11_unorm_pack16`
-/// values (bias 0, scale 1), one triangle per face with `levels[f]` and the
-/// UNORM11 codes `face_values(f)` (already in `layout` order), and TriangleMinMaxs.
+/// The UNORM11 encodings a `.bary` can be written in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum BaryValues {
+    /// `eR11_unorm_packed_align32`: a dense 11-bit stream, every triangle
+    /// starting on a 32-bit boundary (what micromesh-tools writes; 11/16 of
+    /// the size of pack16 for the same values).
+    #[default]
+    PackedAlign32,
+    /// `eR11_unorm_pack16`: 11 bits in the low bits of a u16.
+    Pack16,
+}
+
+/// Writes a `.bary` with one group of uncompressed UNORM11 values in
+/// `values`' encoding (bias 0, scale 1), one triangle per face with
+/// `levels[f]` and the UNORM11 codes `face_values(f)` (already in `layout`
+/// order), and TriangleMinMaxs (`eR11_unorm_pack16`, as the format asks
+/// for packed values too).
 pub fn encode_bary(
     levels: &[u8],
     layout: Layout,
+    values: BaryValues,
     face_values: impl Fn(usize) -> Vec<u16>,
 ) -> Vec<u8> {
-    let mut values: Vec<u16> = Vec::new();
+    let mut bytes: Vec<u8> = Vec::new();
     let mut triangles = Vec::with_capacity(levels.len());
     let mut minmax: Vec<u16> = Vec::with_capacity(2 * levels.len());
     for (f, &l) in levels.iter().enumerate() {
         let v = face_values(f);
         debug_assert_eq!(v.len(), vertices_per_face(l));
-        triangles.push((values.len() as u32, u16::from(l)));
         minmax.push(v.iter().copied().min().unwrap_or(0));
         minmax.push(v.iter().copied().max().unwrap_or(0));
-        values.extend(v);
+        match values {
+            BaryValues::Pack16 => {
+                triangles.push(((bytes.len() / 2) as u32, u16::from(l)));
+                bytes.extend(v.iter().flat_map(|x| (x & 0x7ff).to_le_bytes()));
+            }
+            BaryValues::PackedAlign32 => {
+                // Offsets of packed formats count bytes.
+                triangles.push((bytes.len() as u32, u16::from(l)));
+                let mut words = vec![0u32; (11 * v.len()).div_ceil(32)];
+                for (i, &x) in v.iter().enumerate() {
+                    let (bit, x) = (11 * i, u32::from(x & 0x7ff));
+                    words[bit / 32] |= x << (bit % 32);
+                    if bit % 32 > 21 {
+                        words[bit / 32 + 1] |= x >> (32 - bit % 32);
+                    }
+                }
+                bytes.extend(words.iter().flat_map(|w| w.to_le_bytes()));
+            }
+        }
     }
-    let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+    let (format, value_size) = match values {
+        BaryValues::Pack16 => (ValueFormat::R11UnormPack16, 2),
+        BaryValues::PackedAlign32 => (ValueFormat::R11UnormPackedAlign32, 1),
+    };
     RawBary {
-        format: ValueFormat::R11UnormPack16,
+        format,
         layout,
         value_bytes: &bytes,
-        value_size: 2,
+        value_size,
         triangles: &triangles,
         bias: 0.0,
         scale: 1.0,
@@ -506,7 +541,7 @@ mod tests {
 
     #[test]
     fn header_bytes_are_golden() {
-        let b = encode_bary(&[1, 0], Layout::UMajor, |f| {
+        let b = encode_bary(&[1, 0], Layout::UMajor, BaryValues::Pack16, |f| {
             if f == 0 { vec![1, 2, 3, 4, 5, 6] } else { vec![7, 8, 9] }
         });
         assert_eq!(&b[..16], &BARY_MAGIC);
@@ -569,9 +604,40 @@ mod tests {
         }
     }
 
+    /// Both encodings round-trip every code at every level, and packed
+    /// triangles start on 32-bit boundaries with 11 bits per value.
+    #[test]
+    fn both_encodings_round_trip() {
+        let levels = [0u8, 1, 2, 3, 4, 5, 3];
+        let codes = |f: usize| -> Vec<u16> {
+            let n = vertices_per_face(levels[f]);
+            (0..n).map(|i| ((i * 977 + f * 131) % 2048) as u16).collect()
+        };
+        let mut sizes = Vec::new();
+        for values in [BaryValues::Pack16, BaryValues::PackedAlign32] {
+            let b = encode_bary(&levels, Layout::UMajor, values, codes);
+            let r = read_bary(&b, Path::new("t.bary")).unwrap();
+            for (f, t) in r.triangles.iter().enumerate() {
+                if values == BaryValues::PackedAlign32 {
+                    assert_eq!(t.values_offset % 4, 0);
+                }
+                let got = r.triangle_values(0, f).unwrap();
+                let want: Vec<f32> = codes(f).iter().map(|&c| f32::from(c) / 2047.0).collect();
+                assert_eq!(got, want, "{values:?} face {f}");
+            }
+            sizes.push(r.values.len());
+        }
+        let packed: usize =
+            levels.iter().map(|&l| (11 * vertices_per_face(l)).div_ceil(32) * 4).sum();
+        assert_eq!(
+            sizes,
+            [2 * levels.iter().map(|&l| vertices_per_face(l)).sum::<usize>(), packed]
+        );
+    }
+
     #[test]
     fn corrupt_files_are_errors() {
-        let good = encode_bary(&[2], Layout::BirdCurve, |_| (0..15).collect());
+        let good = encode_bary(&[2], Layout::BirdCurve, BaryValues::Pack16, |_| (0..15).collect());
         assert!(read_bary(&good, Path::new("x")).is_ok());
         for cut in [10, 40, 100, good.len() - 1] {
             let mut b = good[..cut].to_vec();

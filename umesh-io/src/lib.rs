@@ -39,6 +39,7 @@ mod micromesh;
 mod obj;
 mod ply;
 
+pub use bary::BaryValues;
 pub use error::{Error, Location, Result};
 pub use image::{EnvironmentMap, read_environment, srgb8, write_png};
 pub use micromesh::{

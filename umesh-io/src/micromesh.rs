@@ -6,7 +6,7 @@
 //! Reading accepts what other tools write (bounds folded or not, any group,
 //! u-major or bird curve, the value formats of [`crate::bary`]).
 
-use crate::bary::{Layout, encode_bary, read_bary};
+use crate::bary::{BaryValues, Layout, encode_bary, read_bary};
 use crate::gltf_io::write_glb_container;
 use crate::{Error, Location, Overwrite, Result, write_atomic};
 use glam::Vec3;
@@ -20,6 +20,8 @@ pub struct MicromeshOptions {
     pub glb: bool,
     /// Value layout in the `.bary`.
     pub layout: Layout,
+    /// Value encoding in the `.bary`.
+    pub values: BaryValues,
 }
 
 /// The files written and their sizes.
@@ -79,7 +81,7 @@ pub fn write_micromesh(
                 .all(|((n, b), s)| (*n * b.abs().max(s.abs()) * 2.0).is_finite()),
     )?;
     let codes = micro.unorm11();
-    let bary = encode_bary(micro.topology.levels(), options.layout, |f| {
+    let bary = encode_bary(micro.topology.levels(), options.layout, options.values, |f| {
         face_codes(micro, &codes, options.layout, f)
     });
     let base = &micro.base;

@@ -1,11 +1,11 @@
 //! Micro-mesh files: `.bary` + glTF round trips over random levels, layouts,
-//! value patterns and folded/unfolded bounds; the tessellation of a written
+//! value encodings, value patterns and folded/unfolded bounds; the tessellation of a written
 //! file equals the in-memory micro-mesh within half a quantization step.
 
 use proptest::prelude::*;
 use umesh_core::{MicroMesh, MicroTopology, sample, vertex_normals};
 use umesh_io::bary::Layout;
-use umesh_io::{MicromeshOptions, Overwrite, read_micromesh, write_micromesh};
+use umesh_io::{BaryValues, MicromeshOptions, Overwrite, read_micromesh, write_micromesh};
 use umesh_subdiv::repair_levels;
 
 fn micro(raw: &[u8], seed: u32) -> MicroMesh {
@@ -23,15 +23,16 @@ proptest! {
     #![proptest_config(ProptestConfig::with_cases(24))]
 
     #[test]
-    fn write_read_is_the_identity(raw in prop::collection::vec(0u8..4, 1..30), seed in 0u32..1000, bird in any::<bool>(), glb in any::<bool>(), fold in any::<bool>()) {
+    fn write_read_is_the_identity(raw in prop::collection::vec(0u8..4, 1..30), seed in 0u32..1000, bird in any::<bool>(), glb in any::<bool>(), fold in any::<bool>(), pack16 in any::<bool>()) {
         let mut m = micro(&raw, seed);
         if fold {
             m.fold_bounds();
         }
-        let dir = std::env::temp_dir().join(format!("umesh-mm-{}-{seed}-{bird}-{glb}-{fold}", std::process::id()));
+        let dir = std::env::temp_dir().join(format!("umesh-mm-{}-{seed}-{bird}-{glb}-{fold}-{pack16}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let layout = if bird { Layout::BirdCurve } else { Layout::UMajor };
-        let w = write_micromesh(&dir, "m", &m, MicromeshOptions { glb, layout }, Overwrite::Yes).unwrap();
+        let values = if pack16 { BaryValues::Pack16 } else { BaryValues::PackedAlign32 };
+        let w = write_micromesh(&dir, "m", &m, MicromeshOptions { glb, layout, values }, Overwrite::Yes).unwrap();
         let back = read_micromesh(dir.join(if glb { "m.glb" } else { "m.gltf" })).unwrap();
         prop_assert_eq!(back.topology.levels(), m.topology.levels());
         prop_assert_eq!(&back.base, &m.base);

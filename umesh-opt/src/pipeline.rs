@@ -52,7 +52,7 @@ impl Default for BuildParams {
             ratio: 64.0,
             level: 4,
             bound: 0.5,
-            fold_bounds: false,
+            fold_bounds: true,
             allow_dropped_components: false,
             diff: DiffParams::default(),
         }
