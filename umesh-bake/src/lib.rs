@@ -5,8 +5,9 @@
 //! mode of `umesh build` and the in-tree baseline of every quality claim,
 //! and the differentiable optimizer starts from its output.
 //!
-//! Directions are the base mesh's area-weighted vertex normals, interpolated
-//! linearly (not renormalized) across faces (docs/conventions.md). A micro-vertex
+//! Directions are the base mesh's maximum-visibility directions (or its
+//! area-weighted vertex normals), interpolated linearly (not renormalized)
+//! across faces (docs/conventions.md). A micro-vertex
 //! at `p = lerp(V)` with direction `n = lerp(N)` takes the nearest hit of
 //! the line `p + s·n` within `|s|·|n| ≤ bound_factor · ℓ` (ℓ the mean edge
 //! length of its base face) on a face of the original that faces along `n`
@@ -32,8 +33,10 @@
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::missing_panics_doc)]
 
 mod decimate;
+mod directions;
 
 pub use decimate::{DecimateParams, DecimateReport, decimate};
+pub use directions::max_visibility_directions;
 
 use glam::Vec3;
 use rayon::prelude::*;
@@ -97,6 +100,20 @@ pub enum BakeError {
     Levels(#[from] LevelError),
 }
 
+/// How base vertices get their displacement directions.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Directions {
+    /// The direction that every incident face sees best (the centre of the
+    /// smallest cap of their normals; [`max_visibility_directions`]):
+    /// fewer folded prismoids and a thinner shell (+0.2 to +1.6 dB on the
+    /// dev meshes against `Normals`, BENCHMARKS.md).
+    #[default]
+    MaxVisibility,
+    /// Area-weighted vertex normals.
+    Normals,
+}
+
 /// Options of [`build_staged`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct StagedParams {
@@ -108,6 +125,8 @@ pub struct StagedParams {
     pub levels: Option<Vec<u8>>,
     /// Search distance along a direction, in mean base edge lengths.
     pub bound_factor: f32,
+    /// Displacement directions of the base vertices.
+    pub directions: Directions,
     /// Let decimation drop components it collapses.
     pub allow_dropped_components: bool,
 }
@@ -119,6 +138,7 @@ impl Default for StagedParams {
             level: 4,
             levels: None,
             bound_factor: 0.5,
+            directions: Directions::MaxVisibility,
             allow_dropped_components: false,
         }
     }
@@ -193,7 +213,10 @@ pub fn build_staged(
         None => vec![params.level; base.face_count()],
     };
     let topology = MicroTopology::new(&base, levels)?;
-    let directions = vertex_normals(&base);
+    let directions = match params.directions {
+        Directions::MaxVisibility => max_visibility_directions(&base),
+        Directions::Normals => vertex_normals(&base),
+    };
     timings.push(("topology", t.elapsed()));
 
     let t = Instant::now();

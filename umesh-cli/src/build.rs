@@ -13,7 +13,7 @@ use serde::Serialize;
 use std::path::{Path, PathBuf};
 use umesh_io::bary::Layout;
 use umesh_io::{BaryValues, MicromeshOptions, Overwrite};
-use umesh_opt::{BuildParams, BuildReport, Method, construct};
+use umesh_opt::{BuildParams, BuildReport, Directions, Method, construct};
 
 /// Construction methods.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -44,6 +44,16 @@ pub enum LayoutArg {
     Umajor,
     /// NVIDIA's bird curve.
     Bird,
+}
+
+/// Displacement directions.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum DirectionsArg {
+    /// The direction every incident face sees best (fewer folded
+    /// prismoids, a thinner shell).
+    MaxVisibility,
+    /// Area-weighted vertex normals.
+    Normals,
 }
 
 /// `.bary` value encodings.
@@ -123,6 +133,9 @@ pub struct BuildArgs {
     /// Search distance along a direction, in mean base edge lengths (> 0).
     #[arg(long, default_value_t = 0.5, value_parser = parse_positive)]
     bound: f32,
+    /// Displacement directions of the base vertices.
+    #[arg(long, value_enum, default_value_t = DirectionsArg::MaxVisibility)]
+    directions: DirectionsArg,
     /// Let decimation drop connected components it collapses (by default
     /// every component keeps faces, even past the face budget).
     #[arg(long)]
@@ -275,6 +288,10 @@ pub fn run(args: &BuildArgs) -> Result<()> {
         ratio: args.ratio,
         level: args.level,
         bound: args.bound,
+        directions: match args.directions {
+            DirectionsArg::MaxVisibility => Directions::MaxVisibility,
+            DirectionsArg::Normals => Directions::Normals,
+        },
         fold_bounds: !args.unfolded_bounds,
         allow_dropped_components: args.allow_dropped_components,
         diff,

@@ -42,3 +42,4 @@ pub use pipeline::{
     BuildError, BuildParams, BuildReport, Built, Method, OptimizationReport, construct,
 };
 pub use schedule::Schedule;
+pub use umesh_bake::Directions;

@@ -7,7 +7,7 @@
 use crate::diff::{CurvePoint, DiffError, DiffParams, DiffTimings, Init, Start, optimize};
 use serde::Serialize;
 use std::time::Instant;
-use umesh_bake::{BakeError, StagedParams, build_staged};
+use umesh_bake::{BakeError, Directions, StagedParams, build_staged};
 use umesh_core::{
     CleanupParams, CleanupReport, MicroMesh, Normalization, Progress, TriMesh, cleanup,
 };
@@ -36,6 +36,8 @@ pub struct BuildParams {
     pub level: u8,
     /// Search distance along a direction, in mean base edge lengths (> 0).
     pub bound: f32,
+    /// Displacement directions of the staged bake.
+    pub directions: Directions,
     /// Fold the direction bounds into positions and directions.
     pub fold_bounds: bool,
     /// Let decimation drop components it collapses (by default every
@@ -52,6 +54,7 @@ impl Default for BuildParams {
             ratio: 64.0,
             level: 4,
             bound: 0.5,
+            directions: Directions::MaxVisibility,
             fold_bounds: true,
             allow_dropped_components: false,
             diff: DiffParams::default(),
@@ -71,6 +74,7 @@ impl BuildParams {
             level: self.level,
             levels: None,
             bound_factor: self.bound,
+            directions: self.directions,
             allow_dropped_components: self.allow_dropped_components,
         }
     }
