@@ -60,6 +60,36 @@ pub struct DecimateReport {
     /// Components that have no face in the base mesh (only when dropping is
     /// allowed).
     pub components_dropped: usize,
+    /// Whether boundaries had to be freed to meet the budget (locked, the
+    /// base stayed more than 3 % above it): boundary vertices then moved
+    /// along their boundary and the smallest holes closed.
+    pub boundaries_freed: bool,
+    /// Boundary loops (holes and open borders) of the input.
+    pub input_boundary_loops: usize,
+    /// Boundary loops of the base mesh.
+    pub boundary_loops: usize,
+}
+
+/// One decimation result, before manifold repair.
+struct Candidate {
+    base: TriMesh,
+    error: f32,
+    restored: usize,
+    dropped: usize,
+    /// Faces more than 3 % above the target.
+    over: bool,
+    non_manifold: usize,
+    /// Made with boundaries free to move.
+    freed: bool,
+}
+
+impl Candidate {
+    /// Within the budget first (or, above it, fewer faces), then fewer
+    /// non-manifold edges.
+    fn better_than(&self, other: &Self) -> bool {
+        let key = |c: &Self| (c.over, if c.over { c.base.face_count() } else { 0 }, c.non_manifold);
+        key(self) < key(other)
+    }
 }
 
 /// Smallest face count a component keeps (a tetrahedron), or all its faces
@@ -95,41 +125,62 @@ pub fn decimate(
     // `RegularizeLight`, not `Regularize`: with positions updated, the
     // stronger regularization trades too much geometry for shape (−1.6 dB
     // on armadillo, −1.5 dB on ogre, measured in BENCHMARKS.md).
-    let attempts = [
-        (O::RegularizeLight | O::LockBorder, 1.0f32),
-        (O::RegularizeLight | O::LockBorder, 1.03),
-        (O::RegularizeLight | O::LockBorder, 0.97),
-        (O::LockBorder, 1.0),
-    ];
-    let mut best: Option<(TriMesh, f32, usize, usize, usize)> = None;
-    for (options, factor) in attempts {
-        let target = ((target_faces as f32 * factor) as usize).clamp(1, faces);
-        let allow = params.allow_dropped_components;
-        let mut s = simplify(&positions, &indices, target, options)?;
-        let (mut restored, mut dropped, added) =
-            components.restore(&positions, &mut s, ratio, options, allow)?;
-        if added > 0 && target > added {
-            // Restored components cost faces: take them from the global
-            // budget so that the base still lands near the target.
-            s = simplify(&positions, &indices, target - added, options)?;
-            (restored, dropped, _) =
+    //
+    // Boundaries are locked first (an open scan keeps its outline exactly);
+    // where the locked boundary vertices keep the base above the budget (a
+    // range scan with hundreds of small holes stops at several times the
+    // target), the boundaries are freed: meshopt then collapses along them
+    // and closes the smallest holes, and the budget is met.
+    let allow = params.allow_dropped_components;
+    let mut best: Option<Candidate> = None;
+    for lock in [O::LockBorder, O::None] {
+        let attempts = [
+            (O::RegularizeLight | lock, 1.0f32),
+            (O::RegularizeLight | lock, 1.03),
+            (O::RegularizeLight | lock, 0.97),
+            (lock, 1.0),
+        ];
+        for (options, factor) in attempts {
+            let target = ((target_faces as f32 * factor) as usize).clamp(1, faces);
+            let mut s = simplify(&positions, &indices, target, options)?;
+            let (mut restored, mut dropped, added) =
                 components.restore(&positions, &mut s, ratio, options, allow)?;
+            if added > 0 && target > added {
+                // Restored components cost faces: take them from the global
+                // budget so that the base still lands near the target.
+                s = simplify(&positions, &indices, target - added, options)?;
+                (restored, dropped, _) =
+                    components.restore(&positions, &mut s, ratio, options, allow)?;
+            }
+            let error = s.error;
+            let mut base = TriMesh::new(
+                s.positions.into_iter().map(Vec3::from).collect(),
+                s.indices.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).collect(),
+            );
+            cleanup(&mut base, &CleanupParams::default());
+            let c = Candidate {
+                over: base.face_count() * 100 > target_faces * 103,
+                non_manifold: validate(&base).non_manifold_edges.len(),
+                base,
+                error,
+                restored,
+                dropped,
+                freed: lock == O::None,
+            };
+            let done = c.non_manifold == 0;
+            if best.as_ref().is_none_or(|b| c.better_than(b)) {
+                best = Some(c);
+            }
+            if done {
+                break;
+            }
         }
-        let error = s.error;
-        let mut base = TriMesh::new(
-            s.positions.into_iter().map(Vec3::from).collect(),
-            s.indices.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).collect(),
-        );
-        cleanup(&mut base, &CleanupParams::default());
-        let bad = validate(&base).non_manifold_edges.len();
-        if best.as_ref().is_none_or(|b| bad < b.2) {
-            best = Some((base, error, bad, restored, dropped));
-        }
-        if bad == 0 {
+        if best.as_ref().is_some_and(|b| !b.over) {
             break;
         }
     }
-    let (mut base, error, _, restored, dropped) = best.ok_or(BakeError::EmptyBase)?;
+    let Candidate { mut base, error, restored, dropped, freed, .. } =
+        best.ok_or(BakeError::EmptyBase)?;
     let (non_manifold_faces_dropped, vertices_split) = make_manifold(&mut base);
     // No welding now: it would merge the copies of split vertices again.
     cleanup(&mut base, &CleanupParams { weld: false, ..CleanupParams::default() });
@@ -153,6 +204,9 @@ pub fn decimate(
         components: components.count,
         components_restored: restored,
         components_dropped: dropped,
+        boundaries_freed: freed,
+        input_boundary_loops: validate(mesh).boundary_loops,
+        boundary_loops: report.boundary_loops,
     };
     Ok((base, r))
 }
@@ -384,6 +438,36 @@ mod tests {
         assert!(after.is_manifold());
         assert!(matches!(decimate(&mesh, &ratio(0.5)), Err(BakeError::Ratio { .. })));
         assert!(matches!(decimate(&mesh, &ratio(f32::NAN)), Err(BakeError::Ratio { .. })));
+    }
+
+    /// A range scan's worth of holes: a fine sphere with `1/every` of its
+    /// faces removed at random.
+    fn holed_sphere(every: usize) -> TriMesh {
+        let mut mesh = sample::icosphere(64);
+        let mut rng = umesh_core::SplitMix64::new(7);
+        mesh.triangles.retain(|_| rng.below(every) != 0);
+        cleanup(&mut mesh, &CleanupParams::default());
+        mesh
+    }
+
+    #[test]
+    fn holed_meshes_reach_the_face_budget() {
+        // 1 face in 1000 or in 200 removed: 79 and 413 holes. Locked, the
+        // second stopped at 2102 faces for a target of 1273 (measured).
+        for (every, freed) in [(1000, false), (200, true)] {
+            let mesh = holed_sphere(every);
+            let (base, r) = decimate(&mesh, &ratio(64.0)).unwrap();
+            let n = base.face_count();
+            assert!(n * 100 <= r.target_faces * 103 && n * 100 >= r.target_faces * 97, "{r:?}");
+            assert_eq!(r.boundaries_freed, freed, "{r:?}");
+            assert_eq!(r.input_boundary_loops, validate(&mesh).boundary_loops);
+            assert!(validate(&base).is_manifold());
+        }
+        // 1 in 40: 1757 holes, more than the budget can close; the report
+        // says so instead of hiding it.
+        let (base, r) = decimate(&holed_sphere(40), &ratio(64.0)).unwrap();
+        assert!(r.boundaries_freed && base.face_count() > r.target_faces, "{r:?}");
+        assert!(r.boundary_loops < r.input_boundary_loops / 10, "{r:?}");
     }
 
     #[test]

@@ -165,6 +165,12 @@ pub struct Counts {
     pub components_restored: usize,
     /// Components without a face in the base mesh.
     pub components_dropped: usize,
+    /// Boundary loops (holes and open borders) of the cleaned input.
+    pub input_boundary_loops: usize,
+    /// Boundary loops of the base mesh.
+    pub base_boundary_loops: usize,
+    /// Whether decimation freed the boundaries to meet the face budget.
+    pub boundaries_freed: bool,
 }
 
 /// What cleanup changed in the input.
@@ -305,10 +311,31 @@ pub fn construct(
             d.components_dropped, d.components
         ));
     }
-    if d.faces * 2 < d.target_faces || d.faces > d.target_faces * 3 / 2 {
+    if d.faces * 100 > d.target_faces * 103 {
+        let freed = if d.boundaries_freed {
+            "even with boundaries free to move and small holes closed"
+        } else {
+            "with boundaries locked"
+        };
         warnings.push(format!(
-            "the base mesh has {} faces for a target of {}",
-            d.faces, d.target_faces
+            "the base mesh has {} faces, {:.0} % above the target of {}: decimation stopped {freed}; the input has {} boundary loops (holes and open borders), the base {}, and every loop keeps at least three vertices",
+            d.faces,
+            100.0 * (d.faces as f64 / d.target_faces as f64 - 1.0),
+            d.target_faces,
+            d.input_boundary_loops,
+            d.boundary_loops
+        ));
+    } else if d.faces * 100 < d.target_faces * 97 {
+        warnings.push(format!(
+            "the base mesh has {} faces, {:.0} % below the target of {} (faces repaired away or merged by cleanup)",
+            d.faces,
+            100.0 * (1.0 - d.faces as f64 / d.target_faces as f64),
+            d.target_faces
+        ));
+    } else if d.boundaries_freed {
+        warnings.push(format!(
+            "boundaries were freed to reach the target of {} faces: with them locked the base stayed more than 3 % above it; {} of the input's {} boundary loops remain (the smallest holes closed)",
+            d.target_faces, d.boundary_loops, d.input_boundary_loops
         ));
     }
     if inverted_prismoids > 0 {
@@ -332,6 +359,9 @@ pub fn construct(
             vertices_split: d.vertices_split,
             components_restored: d.components_restored,
             components_dropped: d.components_dropped,
+            input_boundary_loops: d.input_boundary_loops,
+            base_boundary_loops: d.boundary_loops,
+            boundaries_freed: d.boundaries_freed,
         },
         cleanup: CleanupCounts {
             vertices_welded: clean.vertices_welded,
