@@ -14,7 +14,11 @@
 //! (as micromesh-tools filters its hits); with no hit it takes the projection of the
 //! surface's closest point onto the line, clamped to the same bound. `|d|`
 //! never exceeds `2 · bound_factor · ℓ`, even where interpolated directions
-//! nearly cancel.
+//! nearly cancel. After the bounds are fitted, every micro-vertex is cast
+//! once more along its line in the file's model, `lerp(bottom) +
+//! t · lerp(top − bottom)` ([`rebake_on_shell_lines`]): quantizing the
+//! first hit onto that line would move it off the surface wherever the
+//! bounds vary across a face.
 //!
 //! # Example
 //!
@@ -183,6 +187,7 @@ pub struct Staged {
 /// and cleaned).
 ///
 /// Progress stages: `"decimate"`, `"bvh"`, `"bake"` (micro-vertices).
+/// Timings: `decimate`, `topology`, `bvh`, `bake`, `quantize`, `rebake`.
 ///
 /// # Errors
 /// Bad parameters (checked before any work), an empty base mesh, or
@@ -231,9 +236,60 @@ pub fn build_staged(
     timings.push(("bake", t.elapsed()));
 
     let t = Instant::now();
-    let micro = MicroMesh::fit(base, directions, topology, &d);
+    let mut micro = MicroMesh::fit(base, directions, topology, &d);
     timings.push(("quantize", t.elapsed()));
+
+    // Fitting the bounds puts every micro-vertex on a line of the file's
+    // model; cast it onto the surface again along that line (+0.2 to
+    // +1.4 dB, BENCHMARKS.md).
+    let t = Instant::now();
+    rebake_on_shell_lines(&mut micro, &surface);
+    timings.push(("rebake", t.elapsed()));
     Ok(Staged { micro, decimation, fallbacks, timings })
+}
+
+/// Casts every micro-vertex again, along the line it has in the file's
+/// model (`lerp(bottom) + t · lerp(thickness)`, not the baking model's
+/// `lerp(p) + s · lerp(n)`, which differs where the bounds vary across a
+/// face): from its quantized position, within half the shell either way, on
+/// faces that face along the line; its value becomes the hit's, clamped to
+/// the shell and quantized. Returns how many micro-vertices were hit.
+pub fn rebake_on_shell_lines(micro: &mut MicroMesh, surface: &Surface) -> usize {
+    let (bottom, thick) = micro.shell_vectors();
+    let topology = &micro.topology;
+    let hits = AtomicU64::new(0);
+    let max = f32::from(umesh_core::shell::UNORM11_MAX);
+    micro.values.par_iter_mut().enumerate().for_each(|(id, t)| {
+        let id32 = id as u32;
+        let o = topology.interpolate(id32, &bottom);
+        let s = topology.interpolate(id32, &thick);
+        if let Some(hit) = surface.nearest_along_with(o + s * *t, s, 0.5, Facing::Along) {
+            *t = ((*t + hit.s).clamp(0.0, 1.0) * max).round() / max;
+            hits.fetch_add(1, Ordering::Relaxed);
+        }
+    });
+    hits.load(Ordering::Relaxed) as usize
+}
+
+/// [`rebake_on_shell_lines`] onto `onto` (any triangle mesh: the
+/// differentiable method recasts its result onto its own unquantized
+/// micro-mesh). Returns how many micro-vertices were hit.
+pub fn rebake_onto(micro: &mut MicroMesh, onto: &TriMesh) -> usize {
+    rebake_on_shell_lines(micro, &Surface::new(onto))
+}
+
+/// [`bake`] onto `onto` (any triangle mesh) with micro-vertices on the
+/// lines `lerp(p) + s · lerp(directions)`: how another micro-mesh's
+/// surface is expressed on new lines without moving it.
+#[must_use]
+pub fn bake_onto(
+    base: &TriMesh,
+    directions: &[Vec3],
+    topology: &MicroTopology,
+    onto: &TriMesh,
+    bound_factor: f32,
+) -> Vec<f32> {
+    bake(base, directions, topology, &Surface::new(onto), bound_factor, &|_, _, _| {}).0
 }
 
 /// Displacement of every micro-vertex (see the crate docs); returns the
@@ -342,6 +398,33 @@ mod tests {
         let diag = input.bounding_box().unwrap().diagonal() as f32;
         assert!(worst < 0.01 * diag, "worst distance {worst}");
         assert!(out.fallbacks < tess.vertex_count() / 20, "{} fallbacks", out.fallbacks);
+    }
+
+    /// A shell whose bounds vary across faces: after the second cast every
+    /// micro-vertex of a sphere lies on it within a quantization step,
+    /// where the first cast, quantized onto the file's lines, did not.
+    #[test]
+    fn the_second_cast_puts_micro_vertices_back_on_the_surface() {
+        let input = sample::noisy_sphere(32, 5);
+        let params = StagedParams { ratio: 32.0, level: 3, ..Default::default() };
+        let out = build_staged(&input, &params, &|_, _, _| {}).unwrap();
+        let surface = Surface::new(&input);
+        let worst = |m: &MicroMesh| {
+            let mut scratch = Scratch::default();
+            m.positions()
+                .iter()
+                .map(|p| surface.closest_point(*p, &mut scratch).unwrap().distance_squared.sqrt())
+                .fold(0.0f32, f32::max)
+        };
+        // The first cast alone, quantized onto the file's lines.
+        let m = &out.micro;
+        let (d, _) =
+            bake(&m.base, &m.directions, &m.topology, &surface, params.bound_factor, &|_, _, _| {});
+        let first = MicroMesh::fit(m.base.clone(), m.directions.clone(), m.topology.clone(), &d);
+        let step = m.scale.iter().fold(0.0f32, |a, s| a.max(*s)) / 2047.0;
+        let (after, before) = (worst(m), worst(&first));
+        assert!(after < before / 2.0, "{after} vs {before}");
+        assert!(after < step, "{after} (step {step})");
     }
 
     #[test]

@@ -82,7 +82,8 @@ impl MicroMesh {
     }
 
     /// The bottom (`value 0`) and thickness vectors of every base vertex.
-    fn shell_vectors(&self) -> (Vec<Vec3>, Vec<Vec3>) {
+    #[must_use]
+    pub fn shell_vectors(&self) -> (Vec<Vec3>, Vec<Vec3>) {
         let bottom = self
             .base
             .positions
