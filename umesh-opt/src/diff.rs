@@ -28,6 +28,7 @@ use crate::optim::{Adam, Optimizer, UniformAdam};
 use glam::{DVec3, Vec3};
 use serde::Serialize;
 use std::time::{Duration, Instant};
+use umesh_bake::Directions;
 use umesh_core::{
     Camera, MicroMesh, MicroTopology, Progress, SplitMix64, TriMesh, camera, vertex_normals,
 };
@@ -253,6 +254,11 @@ pub struct DiffOutcome {
     pub timings: DiffTimings,
 }
 
+/// Search bound (in mean base edge lengths) when the staged micro-mesh is
+/// recast onto the optimizer's lines: its surface is within a fraction of
+/// that of every line.
+const STAGED_BOUND: f32 = 0.5;
+
 /// A start for [`optimize`]: the base mesh, and where displacements begin.
 pub struct Start<'a> {
     /// The (normalized) base mesh.
@@ -260,6 +266,18 @@ pub struct Start<'a> {
     /// A micro-mesh on `base` whose positions give the starting
     /// displacements (the staged bake), or `None` for zero.
     pub staged: Option<&'a MicroMesh>,
+    /// How directions are computed: at the start without a staged
+    /// micro-mesh (with one, its directions are kept, so that no
+    /// micro-vertex moves), and at every milestone from the offset base.
+    pub directions: Directions,
+}
+
+/// Directions of `mesh`'s vertices of the kind `kind`.
+fn directions_of(mesh: &TriMesh, kind: Directions) -> Vec<Vec3> {
+    match kind {
+        Directions::MaxVisibility => umesh_bake::max_visibility_directions(mesh),
+        Directions::Normals => vertex_normals(mesh),
+    }
 }
 
 /// Views in a seeded order: a fresh permutation per pass over the set.
@@ -372,14 +390,25 @@ pub fn optimize(
     // Parameters at the first level.
     let v_base: Vec<Vec3> = base.positions.clone();
     let mut offsets = vec![DVec3::ZERO; nb]; // O
-    let mut directions = vertex_normals(base);
-    let top = start.staged.map(|m| (m.topology.clone(), m.positions()));
-    // The staged bake's detail per micro-vertex: its displacement (on the
-    // staged lines) minus the mean of its parents'.
-    let staged_detail: Option<Vec<f32>> = top.as_ref().map(|(topo, x)| {
-        let d: Vec<f64> = (0..topo.vertex_count() as u32)
-            .map(|id| project(topo, id, &v_base, &directions, x[id as usize]))
-            .collect();
+    // The staged bake's own directions: projecting its micro-vertices onto
+    // other lines would move them off the surface before the first step
+    // (−1.3 dB on nefertiti with maximum-visibility staged directions).
+    let mut directions = match start.staged {
+        Some(m) if m.directions.len() == nb => m.directions.clone(),
+        _ => directions_of(base, start.directions),
+    };
+    // The staged micro-mesh expressed on these lines: each of its
+    // micro-vertices cast along its line onto its surface (projecting the
+    // dequantized positions would move them: the file's lines, between
+    // the shell's bottom and top, are not these).
+    let top: Option<(&MicroTopology, Vec<f64>)> = start.staged.map(|m| {
+        let onto = m.tessellate();
+        let d = umesh_bake::bake_onto(base, &directions, &m.topology, &onto, STAGED_BOUND);
+        (&m.topology, d.into_iter().map(f64::from).collect())
+    });
+    // The staged bake's detail per micro-vertex: its displacement minus
+    // the mean of its parents'.
+    let staged_detail: Option<Vec<f32>> = top.as_ref().map(|(topo, d)| {
         (0..topo.vertex_count() as u32)
             .map(|id| match topo.parents(id) {
                 Some([a, b]) => (d[id as usize] - 0.5 * (d[a as usize] + d[b as usize])) as f32,
@@ -390,14 +419,11 @@ pub fn optimize(
     let t = Instant::now();
     let (mut d, mut lvl) = {
         let tess = Tessellation::uniform(base, first_level)?;
-        let topo = tess.topology();
         let d: Vec<f64> = match &top {
             // Level-major ids: the first level's vertices are a prefix of the
             // staged topology's when it is at least as fine.
-            Some((staged_topo, x)) if staged_topo.max_level() >= first_level => {
-                (0..tess.vertex_count() as u32)
-                    .map(|id| project(topo, id, &v_base, &directions, x[id as usize]))
-                    .collect()
+            Some((staged_topo, d)) if staged_topo.max_level() >= first_level => {
+                d[..tess.vertex_count()].to_vec()
             }
             _ => vec![0.0; tess.vertex_count()],
         };
@@ -454,7 +480,7 @@ pub fn optimize(
             micro_pos.resize(lvl.tess.vertex_count(), Vec3::ZERO);
             lvl.tess.forward(&positions, &directions, &d32, &mut saved, &mut micro_pos);
             let offset_base = TriMesh::new(positions.clone(), base.triangles.clone());
-            directions = vertex_normals(&offset_base);
+            directions = directions_of(&offset_base, start.directions);
             let tess = Tessellation::uniform(base, lvl.level + 1)?;
             let topo = tess.topology();
             let n_old = micro_pos.len();
@@ -618,7 +644,13 @@ pub fn optimize(
     }
     solve_into(lvl.reparam.as_ref(), &d_bar, 1, &mut d, &mut solve_scratch, params.iterations)?;
     let offset_base = TriMesh::new(positions, base.triangles.clone());
-    let micro = MicroMesh::fit(offset_base, directions, lvl.tess.topology().clone(), &to_f32(&d));
+    let d32 = to_f32(&d);
+    let mut micro = MicroMesh::fit(offset_base, directions, lvl.tess.topology().clone(), &d32);
+    // Quantizing moves every micro-vertex onto its line of the file's model;
+    // cast it along that line onto the optimized surface instead.
+    let mut exact = vec![Vec3::ZERO; lvl.tess.vertex_count()];
+    lvl.tess.forward(&micro.base.positions, &micro.directions, &d32, &mut saved, &mut exact);
+    umesh_bake::rebake_onto(&mut micro, &TriMesh::new(exact, lvl.tess.triangles().to_vec()));
     Ok(DiffOutcome { micro, curve, timings })
 }
 
@@ -771,7 +803,11 @@ mod tests {
             train_res: 48,
             ..Default::default()
         };
-        let start = Start { base: &staged.micro.base, staged: Some(&staged.micro) };
+        let start = Start {
+            base: &staged.micro.base,
+            staged: Some(&staged.micro),
+            directions: Directions::MaxVisibility,
+        };
         let out = optimize(&original, &start, 1, &params, &|_, _, _| {}).unwrap();
         assert_eq!(out.curve.len(), 40);
         assert_eq!(out.micro.topology.max_level(), 1);
@@ -780,5 +816,70 @@ mod tests {
         let again = optimize(&original, &start, 1, &params, &|_, _, _| {}).unwrap();
         assert_eq!(again.micro, out.micro);
         assert_eq!(out.timings.per_iteration.len(), 2);
+    }
+
+    /// Started from the staged bake at its level, a step too small to move
+    /// anything gives back the staged surface: re-expressing the bake on
+    /// the optimizer's lines and quantizing the result onto the file's
+    /// lines move no micro-vertex off it (projections did, by 5e-5 of the
+    /// diagonal here: five quantization steps).
+    #[test]
+    fn a_null_step_from_the_staged_bake_keeps_every_micro_vertex() {
+        let original = {
+            let mut m = umesh_core::sample::noisy_sphere(12, 2);
+            umesh_core::Normalization::fit(&m).unwrap().apply(&mut m);
+            m
+        };
+        for directions in [Directions::MaxVisibility, Directions::Normals] {
+            let staged = umesh_bake::build_staged(
+                &original,
+                &umesh_bake::StagedParams {
+                    ratio: 16.0,
+                    level: 2,
+                    directions,
+                    ..Default::default()
+                },
+                &|_, _, _| {},
+            )
+            .unwrap();
+            let params = DiffParams {
+                iterations: 2,
+                final_iterations: 1,
+                lr: 1e-12,
+                views: 2,
+                batch: 1,
+                train_res: 32,
+                ..Default::default()
+            };
+            let start = Start { base: &staged.micro.base, staged: Some(&staged.micro), directions };
+            let out = optimize(&original, &start, 2, &params, &|_, _, _| {}).unwrap();
+            // Every output micro-vertex on the staged micro-mesh's surface
+            // (it may slide along it: the lines differ).
+            let staged_surface = umesh_query::Surface::new(&staged.micro.tessellate());
+            let mut scratch = umesh_query::Scratch::default();
+            let dist: Vec<f32> = out
+                .micro
+                .positions()
+                .iter()
+                .map(|p| staged_surface.closest_point(*p, &mut scratch).unwrap())
+                .map(|c| c.distance_squared.sqrt())
+                .collect();
+            // Both are quantized, each within half a UNORM11 step of its
+            // bounds (refitted bounds can be a little wider).
+            let m = &staged.micro;
+            let step = m
+                .scale
+                .iter()
+                .zip(&m.directions)
+                .map(|(s, d)| s.abs() * d.length() / 2047.0)
+                .fold(0.0, f32::max);
+            // Resampling a piecewise-linear surface at slid points leaves a
+            // second-order residue: the median within one step, 90 % within
+            // five.
+            let mut q = dist.clone();
+            q.sort_by(f32::total_cmp);
+            let (median, p90) = (q[q.len() / 2], q[q.len() * 9 / 10]);
+            assert!(median < step && p90 < 5.0 * step, "{directions:?}: {median}, {p90} ({step})");
+        }
     }
 }

@@ -280,6 +280,7 @@ pub fn construct(
             let start = Start {
                 base: &staged.micro.base,
                 staged: (params.diff.init == Init::Staged).then_some(&staged.micro),
+                directions: params.directions,
             };
             let out = optimize(&mesh, &start, params.level, &params.diff, progress)
                 .map_err(BuildError::Diff)?;

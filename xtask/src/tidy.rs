@@ -43,7 +43,15 @@ pub const ALLOWED_EDGES: &[(&str, &[&str])] = &[
     ("umesh-eval", &["umesh-core", "umesh-raster", "umesh-query"]),
     (
         "umesh-opt",
-        &["umesh-core", "umesh-subdiv", "umesh-laplace", "umesh-raster", "umesh-bake", "umesh-lod"],
+        &[
+            "umesh-core",
+            "umesh-subdiv",
+            "umesh-laplace",
+            "umesh-raster",
+            "umesh-query",
+            "umesh-bake",
+            "umesh-lod",
+        ],
     ),
     ("umesh-io", &["umesh-core", "umesh-subdiv"]),
     ("umesh-cli", LIBRARIES),
