@@ -73,6 +73,8 @@ pub struct DecimateReport {
 /// One decimation result, before manifold repair.
 struct Candidate {
     base: TriMesh,
+    /// The input component of every base vertex position.
+    part_at: std::collections::HashMap<[u32; 3], u32>,
     error: f32,
     restored: usize,
     dropped: usize,
@@ -105,6 +107,28 @@ pub fn decimate(
     mesh: &TriMesh,
     params: &DecimateParams,
 ) -> Result<(TriMesh, DecimateReport), BakeError> {
+    decimate_parts(mesh, params).map(|(base, _, report)| (base, report))
+}
+
+/// Which connected component ("part") of the input every face of the input
+/// and of the base mesh belongs to; the labels are the same on both sides.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Parts {
+    /// The part of every input face.
+    pub input: Vec<u32>,
+    /// The part of every base face.
+    pub base: Vec<u32>,
+}
+
+/// [`decimate`], also returning the [`Parts`] (decimation keeps the
+/// input's components apart, so every base face stands for one).
+///
+/// # Errors
+/// As [`decimate`].
+pub fn decimate_parts(
+    mesh: &TriMesh,
+    params: &DecimateParams,
+) -> Result<(TriMesh, Parts, DecimateReport), BakeError> {
     let ratio = params.ratio;
     if !(ratio >= 1.0 && ratio.is_finite()) {
         return Err(BakeError::Ratio { ratio });
@@ -153,6 +177,15 @@ pub fn decimate(
                     components.restore(&positions, &mut s, ratio, options, allow)?;
             }
             let error = s.error;
+            // The input component of every kept vertex, by position: cleanup
+            // renumbers vertices but copies positions bit for bit.
+            let part_at: std::collections::HashMap<[u32; 3], u32> = s
+                .indices
+                .iter()
+                .map(|&v| {
+                    (s.positions[v as usize].map(f32::to_bits), components.of_vertex[v as usize])
+                })
+                .collect();
             let mut base = TriMesh::new(
                 s.positions.into_iter().map(Vec3::from).collect(),
                 s.indices.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).collect(),
@@ -162,6 +195,7 @@ pub fn decimate(
                 over: base.face_count() * 100 > target_faces * 103,
                 non_manifold: validate(&base).non_manifold_edges.len(),
                 base,
+                part_at,
                 error,
                 restored,
                 dropped,
@@ -179,7 +213,7 @@ pub fn decimate(
             break;
         }
     }
-    let Candidate { mut base, error, restored, dropped, freed, .. } =
+    let Candidate { mut base, part_at, error, restored, dropped, freed, .. } =
         best.ok_or(BakeError::EmptyBase)?;
     let (non_manifold_faces_dropped, vertices_split) = make_manifold(&mut base);
     // No welding now: it would merge the copies of split vertices again.
@@ -208,7 +242,22 @@ pub fn decimate(
         input_boundary_loops: validate(mesh).boundary_loops,
         boundary_loops: report.boundary_loops,
     };
-    Ok((base, r))
+    let parts = Parts {
+        input: mesh
+            .triangles
+            .iter()
+            .map(|t| components.of_vertex.get(t[0] as usize).copied().unwrap_or(u32::MAX))
+            .collect(),
+        base: base
+            .triangles
+            .iter()
+            .map(|t| {
+                let at = base.positions[t[0] as usize].to_array().map(f32::to_bits);
+                part_at.get(&at).copied().unwrap_or(u32::MAX)
+            })
+            .collect(),
+    };
+    Ok((base, parts, r))
 }
 
 /// What [`simplify`] returns.
@@ -502,7 +551,23 @@ mod tests {
     fn every_component_keeps_faces_unless_dropping_is_allowed() {
         let mesh = spheres();
         for r in [64.0, 1e6] {
-            let (base, rep) = decimate(&mesh, &ratio(r)).unwrap();
+            let (base, parts, rep) = decimate_parts(&mesh, &ratio(r)).unwrap();
+            let labels: std::collections::HashSet<u32> = parts.base.iter().copied().collect();
+            assert_eq!(labels.len(), 11, "ratio {r}");
+            assert_eq!(parts.base.len(), base.face_count());
+            assert!(labels.iter().all(|l| parts.input.contains(l)));
+            // Every base face of a part lies near that part's input faces
+            // (at 1e6 the big sphere is a tetrahedron, far inside itself).
+            for (t, &l) in base.triangles.iter().zip(&parts.base).filter(|_| r == 64.0) {
+                let c = t.map(|i| base.positions[i as usize]).iter().sum::<Vec3>() / 3.0;
+                let near = mesh
+                    .triangles
+                    .iter()
+                    .zip(&parts.input)
+                    .filter(|&(_, &k)| k == l)
+                    .any(|(u, _)| mesh.positions[u[0] as usize].distance(c) < 0.3);
+                assert!(near, "ratio {r}: a base face of part {l} is far from it");
+            }
             let v = validate(&base);
             assert_eq!(v.components, 11, "ratio {r}: {rep:?}");
             assert!(v.is_watertight(), "ratio {r}");

@@ -39,7 +39,7 @@
 mod decimate;
 mod directions;
 
-pub use decimate::{DecimateParams, DecimateReport, decimate};
+pub use decimate::{DecimateParams, DecimateReport, Parts, decimate, decimate_parts};
 pub use directions::max_visibility_directions;
 
 use glam::Vec3;
@@ -205,7 +205,7 @@ pub fn build_staged(
         ratio: params.ratio,
         allow_dropped_components: params.allow_dropped_components,
     };
-    let (base, decimation) = decimate(input, &decimate_params)?;
+    let (base, parts, decimation) = decimate_parts(input, &decimate_params)?;
     progress("decimate", 1, 1);
     timings.push(("decimate", t.elapsed()));
 
@@ -226,13 +226,21 @@ pub fn build_staged(
 
     let t = Instant::now();
     progress("bvh", 0, 1);
-    let surface = Surface::new(input);
+    let surface = Surface::with_groups(input, &parts.input);
+    let groups = parts.base;
     progress("bvh", 1, 1);
     timings.push(("bvh", t.elapsed()));
 
     let t = Instant::now();
-    let (d, fallbacks) =
-        bake(&base, &directions, &topology, &surface, params.bound_factor, progress);
+    let (d, fallbacks) = bake_in(
+        &base,
+        &directions,
+        &topology,
+        &surface,
+        Some(&groups),
+        params.bound_factor,
+        progress,
+    );
     timings.push(("bake", t.elapsed()));
 
     let t = Instant::now();
@@ -243,7 +251,7 @@ pub fn build_staged(
     // model; cast it onto the surface again along that line (+0.2 to
     // +1.4 dB, BENCHMARKS.md).
     let t = Instant::now();
-    rebake_on_shell_lines(&mut micro, &surface);
+    rebake_in(&mut micro, &surface, Some(&groups));
     timings.push(("rebake", t.elapsed()));
     Ok(Staged { micro, decimation, fallbacks, timings })
 }
@@ -255,6 +263,19 @@ pub fn build_staged(
 /// faces that face along the line; its value becomes the hit's, clamped to
 /// the shell and quantized. Returns how many micro-vertices were hit.
 pub fn rebake_on_shell_lines(micro: &mut MicroMesh, surface: &Surface) -> usize {
+    rebake_in(micro, surface, None)
+}
+
+/// The group of micro-vertex `id` (its base face's), `None` without groups.
+fn group_of_vertex(topology: &MicroTopology, groups: Option<&[u32]>, id: u32) -> Option<u32> {
+    let g = groups?;
+    let f = topology.origin(id).face;
+    g.get(f as usize).copied().filter(|&g| g != u32::MAX)
+}
+
+/// [`rebake_on_shell_lines`], each micro-vertex cast only onto the faces of
+/// its base face's group.
+fn rebake_in(micro: &mut MicroMesh, surface: &Surface, groups: Option<&[u32]>) -> usize {
     let (bottom, thick) = micro.shell_vectors();
     let topology = &micro.topology;
     let hits = AtomicU64::new(0);
@@ -263,7 +284,8 @@ pub fn rebake_on_shell_lines(micro: &mut MicroMesh, surface: &Surface) -> usize 
         let id32 = id as u32;
         let o = topology.interpolate(id32, &bottom);
         let s = topology.interpolate(id32, &thick);
-        if let Some(hit) = surface.nearest_along_with(o + s * *t, s, 0.5, Facing::Along) {
+        let group = group_of_vertex(topology, groups, id32);
+        if let Some(hit) = surface.nearest_along_with(o + s * *t, s, 0.5, Facing::Along, group) {
             *t = ((*t + hit.s).clamp(0.0, 1.0) * max).round() / max;
             hits.fetch_add(1, Ordering::Relaxed);
         }
@@ -300,6 +322,22 @@ pub fn bake(
     directions: &[Vec3],
     topology: &MicroTopology,
     surface: &Surface,
+    bound_factor: f32,
+    progress: Progress<'_>,
+) -> (Vec<f32>, usize) {
+    bake_in(base, directions, topology, surface, None, bound_factor, progress)
+}
+
+/// [`bake`], each micro-vertex cast only onto the faces of its base face's
+/// group (`groups[f]` per base face, for a surface built with groups): a
+/// part's micro-mesh lands on that part, not on another part beside or
+/// through it (an eyeball in its socket, a belt on a body).
+fn bake_in(
+    base: &TriMesh,
+    directions: &[Vec3],
+    topology: &MicroTopology,
+    surface: &Surface,
+    groups: Option<&[u32]>,
     bound_factor: f32,
     progress: Progress<'_>,
 ) -> (Vec<f32>, usize) {
@@ -348,12 +386,13 @@ pub fn bake(
             // Only the side of the surface that faces along the direction:
             // on thin parts (fingers, ears, claws) the nearest hit is often
             // the back of the part, which folds the micro-mesh through it.
-            let hit = surface.nearest_along_with(p, dir, bound, Facing::Along);
+            let group = group_of_vertex(topology, groups, id);
+            let hit = surface.nearest_along_with(p, dir, bound, Facing::Along, group);
             *slot = match hit {
                 Some(hit) => hit.s,
                 None => {
                     fallbacks.fetch_add(1, Ordering::Relaxed);
-                    match surface.closest_point(p, scratch) {
+                    match surface.closest_point_in(p, scratch, group) {
                         // Projected onto the line and kept within the same
                         // bound: where interpolated directions nearly cancel
                         // the projection would otherwise explode the shell.
@@ -425,6 +464,45 @@ mod tests {
         let (after, before) = (worst(m), worst(&first));
         assert!(after < before / 2.0, "{after} vs {before}");
         assert!(after < step, "{after} (step {step})");
+    }
+
+    /// The connected component (through shared vertices) of every face.
+    fn face_components(mesh: &TriMesh) -> Vec<u32> {
+        let mut sets = umesh_core::DisjointSets::new(mesh.vertex_count());
+        for t in &mesh.triangles {
+            sets.union(t[0], t[1]);
+            sets.union(t[1], t[2]);
+        }
+        mesh.triangles.iter().map(|t| sets.find(t[0])).collect()
+    }
+    /// Two nested spheres 0.5 % apart, as separate components: each part's
+    /// micro-mesh lands on its own sphere, where the nearest facing hit of
+    /// the outer part's chords is often the inner sphere.
+    #[test]
+    fn each_component_bakes_onto_itself() {
+        let mut mesh = sample::icosphere(32);
+        let n = mesh.vertex_count() as u32;
+        let inner = sample::icosphere(32);
+        mesh.positions.extend(inner.positions.iter().map(|p| *p * 0.995));
+        mesh.triangles.extend(inner.triangles.iter().map(|t| t.map(|i| i + n)));
+        let params = StagedParams { ratio: 64.0, level: 3, ..Default::default() };
+        let out = build_staged(&mesh, &params, &|_, _, _| {}).unwrap();
+        let m = &out.micro;
+        let groups = face_components(&m.base);
+        let x = m.positions();
+        let group = |id: u32| groups[m.topology.origin(id).face as usize];
+        let ids = 0..m.topology.vertex_count() as u32;
+        // Each base component's micro-vertices: all on one sphere, and the
+        // two components on different spheres.
+        let mut target = std::collections::HashMap::new();
+        for id in ids.clone() {
+            let r = x[id as usize].length();
+            let want = if (r - 1.0).abs() < (r - 0.995).abs() { 1.0f32 } else { 0.995 };
+            let t = *target.entry(group(id)).or_insert(want);
+            assert!((r - t).abs() < 1e-3, "micro-vertex {id}: radius {r}, its part's is {t}");
+        }
+        assert_eq!(target.len(), 2);
+        assert_ne!(target.values().next(), target.values().nth(1));
     }
 
     #[test]

@@ -83,6 +83,10 @@ pub struct Surface {
     corners: Vec<[Vec3; 3]>,
     /// The mesh face of every BVH primitive.
     faces: Vec<u32>,
+    /// The group of every BVH primitive (empty: no groups).
+    groups: Vec<u32>,
+    /// The group of every mesh face (empty: no groups).
+    face_groups: Vec<u32>,
 }
 
 impl Surface {
@@ -115,7 +119,36 @@ impl Surface {
         let order = &bvh.primitive_indices;
         let corners = order.iter().map(|&i| corners[i as usize]).collect();
         let faces = order.iter().map(|&i| faces[i as usize]).collect();
-        Self { bvh, corners, faces }
+        Self { bvh, corners, faces, groups: Vec::new(), face_groups: Vec::new() }
+    }
+
+    /// [`new`](Self::new), with a group id per face of `mesh` (its
+    /// connected component, say) that queries can be restricted to.
+    ///
+    /// # Panics
+    /// When `groups` does not have one entry per face.
+    #[must_use]
+    pub fn with_groups(mesh: &TriMesh, groups: &[u32]) -> Self {
+        assert_eq!(groups.len(), mesh.face_count(), "one group per face");
+        let mut s = Self::new(mesh);
+        s.groups = s.faces.iter().map(|&f| groups[f as usize]).collect();
+        s.face_groups = groups.to_vec();
+        s
+    }
+
+    /// The group of mesh face `face` (`u32::MAX` without groups).
+    #[must_use]
+    pub fn group_of(&self, face: u32) -> u32 {
+        self.face_groups.get(face as usize).copied().unwrap_or(u32::MAX)
+    }
+
+    /// Whether BVH primitive `k` may be hit by a query restricted to
+    /// `group`.
+    fn in_group(&self, k: usize, group: Option<u32>) -> bool {
+        match (group, self.groups.get(k)) {
+            (Some(g), Some(&h)) => g == h,
+            _ => true,
+        }
     }
 
     /// Triangles in the BVH.
@@ -128,11 +161,12 @@ impl Surface {
     /// (both directions). Ties between `+s` and `−s` go to `+s`.
     #[must_use]
     pub fn nearest_along(&self, origin: Vec3, dir: Vec3, max_s: f32) -> Option<LineHit> {
-        self.nearest_along_with(origin, dir, max_s, Facing::Any)
+        self.nearest_along_with(origin, dir, max_s, Facing::Any, None)
     }
 
     /// [`nearest_along`](Self::nearest_along), keeping only the faces that
-    /// `facing` accepts.
+    /// `facing` accepts and, with `Some(group)` on a surface built
+    /// [`with_groups`](Self::with_groups), that are in `group`.
     #[must_use]
     pub fn nearest_along_with(
         &self,
@@ -140,6 +174,7 @@ impl Surface {
         dir: Vec3,
         max_s: f32,
         facing: Facing,
+        group: Option<u32>,
     ) -> Option<LineHit> {
         if self.corners.is_empty()
             || max_s.is_nan()
@@ -161,9 +196,14 @@ impl Surface {
                 Facing::Any => 0.0,
                 Facing::Along => -sign,
             };
-            if self.bvh.ray_traverse(ray, &mut hit, |r, id| intersect(&self.corners[id], r, keep))
-                && hit.t <= limit
-            {
+            let test = |r: &Ray, id: usize| {
+                if self.in_group(id, group) {
+                    intersect(&self.corners[id], r, keep)
+                } else {
+                    f32::INFINITY
+                }
+            };
+            if self.bvh.ray_traverse(ray, &mut hit, test) && hit.t <= limit {
                 best =
                     Some(LineHit { s: sign * hit.t, face: self.faces[hit.primitive_id as usize] });
             }
@@ -175,6 +215,19 @@ impl Surface {
     /// surface or a non-finite `p`.
     #[must_use]
     pub fn closest_point(&self, p: Vec3, scratch: &mut Scratch) -> Option<ClosestPoint> {
+        self.closest_point_in(p, scratch, None)
+    }
+
+    /// [`closest_point`](Self::closest_point) among the faces of `group`
+    /// (all faces with `None`, or on a surface without groups); `None` also
+    /// when the group has no face.
+    #[must_use]
+    pub fn closest_point_in(
+        &self,
+        p: Vec3,
+        scratch: &mut Scratch,
+        group: Option<u32>,
+    ) -> Option<ClosestPoint> {
         let nodes = &self.bvh.nodes;
         if nodes.is_empty() || self.corners.is_empty() || !p.is_finite() {
             return None;
@@ -196,6 +249,9 @@ impl Surface {
             let n = &nodes[i as usize];
             if n.prim_count > 0 {
                 for k in n.first_index..n.first_index + n.prim_count {
+                    if !self.in_group(k as usize, group) {
+                        continue;
+                    }
                     let [a, b, c] = self.corners[k as usize];
                     let q = closest_on_triangle(p, a, b, c);
                     let dq = q.distance_squared(p);
@@ -347,13 +403,38 @@ mod tests {
         let p = Vec3::new(0.3, 0.4, 0.001);
         let any = s.nearest_along(p, Vec3::Z, 1.0).unwrap();
         assert!((any.s + 0.001).abs() < 1e-6, "{any:?}");
-        let along = s.nearest_along_with(p, Vec3::Z, 1.0, Facing::Along).unwrap();
+        let along = s.nearest_along_with(p, Vec3::Z, 1.0, Facing::Along, None).unwrap();
         assert!((along.s - 0.019).abs() < 1e-6, "{along:?}");
-        let down = s.nearest_along_with(p, -Vec3::Z, 1.0, Facing::Along).unwrap();
+        let down = s.nearest_along_with(p, -Vec3::Z, 1.0, Facing::Along, None).unwrap();
         assert!((down.s - 0.001).abs() < 1e-6, "{down:?}");
         // Along +x the side x = 0 (0.3 behind) faces −x; x = 1 is too far.
         assert!(s.nearest_along(p, Vec3::X, 0.5).is_some());
-        assert!(s.nearest_along_with(p, Vec3::X, 0.5, Facing::Along).is_none());
+        assert!(s.nearest_along_with(p, Vec3::X, 0.5, Facing::Along, None).is_none());
+    }
+
+    #[test]
+    fn queries_stay_in_their_group() {
+        // Two concentric spheres, radius 1 (group 0) and 2 (group 1).
+        let mut m = icosphere(8);
+        let n = m.vertex_count() as u32;
+        let outer = icosphere(8);
+        m.positions.extend(outer.positions.iter().map(|p| *p * 2.0));
+        m.triangles.extend(outer.triangles.iter().map(|t| t.map(|i| i + n)));
+        let groups: Vec<u32> =
+            (0..m.face_count()).map(|f| u32::from(f >= outer.face_count())).collect();
+        let s = Surface::with_groups(&m, &groups);
+        let o = Vec3::new(0.0, 0.0, 1.4);
+        let near = |g| s.nearest_along_with(o, Vec3::Z, 1.0, Facing::Any, g).unwrap().s;
+        assert!((near(None) + 0.4).abs() < 0.02 && (near(Some(0)) + 0.4).abs() < 0.02);
+        assert!((near(Some(1)) - 0.6).abs() < 0.02);
+        let mut scratch = Scratch::default();
+        let far = Vec3::new(0.0, 3.0, 0.0);
+        let c = s.closest_point_in(far, &mut scratch, Some(0)).unwrap();
+        assert!((c.point.length() - 1.0).abs() < 0.02 && s.group_of(c.face) == 0);
+        let c = s.closest_point(far, &mut scratch).unwrap();
+        assert!((c.point.length() - 2.0).abs() < 0.02 && s.group_of(c.face) == 1);
+        assert!(s.closest_point_in(far, &mut scratch, Some(7)).is_none());
+        assert_eq!(Surface::new(&m).group_of(0), u32::MAX);
     }
 
     #[test]
