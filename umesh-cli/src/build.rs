@@ -165,6 +165,16 @@ pub struct BuildArgs {
     /// (the paper: 2e-3).
     #[arg(long, default_value_t = 1e-3, value_parser = parse_non_negative)]
     lr: f64,
+    /// diff: the base offsets' learning rate as a multiple of --lr (0 keeps
+    /// the staged base mesh in place).
+    #[arg(long, default_value_t = 1.0, value_parser = parse_non_negative)]
+    offsets_lr_scale: f64,
+    /// diff: weight of the isotropy loss of the offset base mesh.
+    #[arg(long, default_value_t = 100.0, value_parser = parse_non_negative)]
+    iso_weight: f64,
+    /// diff: weight of the shell-variance loss.
+    #[arg(long, default_value_t = 10.0, value_parser = parse_non_negative)]
+    shell_weight: f64,
     /// diff: seed of the view order.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -276,8 +286,9 @@ pub fn run(args: &BuildArgs) -> Result<()> {
         },
         progressive: args.progressive,
         reparam: !args.no_reparam,
-        shell_weight: if args.no_shell_loss { 0.0 } else { defaults.shell_weight },
-        iso_weight: if args.no_iso_loss { 0.0 } else { defaults.iso_weight },
+        offsets_lr_scale: args.offsets_lr_scale,
+        shell_weight: if args.no_shell_loss { 0.0 } else { args.shell_weight },
+        iso_weight: if args.no_iso_loss { 0.0 } else { args.iso_weight },
         ..defaults
     };
     let params = BuildParams {

@@ -55,8 +55,11 @@ pub struct DiffParams {
     /// Iterations at which the level rises by one (the first `level` are
     /// used), for a run of 1600 iterations; scaled to `iterations`.
     pub milestones: Vec<u32>,
-    /// Learning rate of `Ō` and `D̄` at the start.
+    /// Learning rate of `D̄` at the start.
     pub lr: f64,
+    /// `Ō`'s learning rate at the start, as a multiple of `lr` (0 keeps the
+    /// base mesh where the staged construction put it).
+    pub offsets_lr_scale: f64,
     /// Multiplier of `Ō`'s rate at each milestone.
     pub decay_offsets: f64,
     /// Multiplier of `D̄`'s rate at each milestone.
@@ -99,6 +102,7 @@ impl Default for DiffParams {
             iterations: 400,
             milestones: vec![50, 150, 400, 800],
             lr: 1e-3,
+            offsets_lr_scale: 1.0,
             decay_offsets: 0.8,
             decay_displacements: 0.95,
             final_iterations: 50,
@@ -179,6 +183,7 @@ impl DiffParams {
             ("lambda_disp", self.lambda_disp),
             ("shell_weight", self.shell_weight),
             ("iso_weight", self.iso_weight),
+            ("offsets_lr_scale", self.offsets_lr_scale),
         ] {
             if !(v >= 0.0 && v.is_finite()) {
                 return bad(name, v, "a finite number ≥ 0");
@@ -314,6 +319,161 @@ struct Level {
     reparam: Option<Reparam>,
 }
 
+/// What the objective needs besides the parameters and the level.
+struct Objective<'a> {
+    v_base: &'a [Vec3],
+    triangles: &'a [[u32; 3]],
+    cameras: &'a [Camera],
+    references: &'a [Image],
+    sh: &'a Sh9,
+    render: &'a RenderParams,
+    shell_weight: f64,
+    iso_weight: f64,
+}
+
+/// The objective's buffers, reused across iterations; after
+/// [`Objective::evaluate`], the state and gradients of that evaluation.
+#[derive(Default)]
+struct Work {
+    /// `O = A₁⁻¹ Ō`, flat and per vertex.
+    o_flat: Vec<f64>,
+    offsets: Vec<DVec3>,
+    /// `D = A₂⁻¹ D̄`, and as `f32`.
+    d: Vec<f64>,
+    d32: Vec<f32>,
+    /// `V + O`.
+    positions: Vec<Vec3>,
+    micro_pos: Vec<Vec3>,
+    saved: Saved,
+    rsaved: RenderSaved,
+    scratch: BackwardScratch,
+    img: Image,
+    d_img: Vec<Vec3>,
+    g_view: Vec<Vec3>,
+    g_micro: Vec<Vec3>,
+    g_offsets: Vec<Vec3>,
+    g_d: Vec<f32>,
+    g_o64: Vec<f64>,
+    g_d64: Vec<f64>,
+    /// The gradients with respect to `Ō` and `D̄`.
+    g_obar: Vec<f64>,
+    g_dbar: Vec<f64>,
+    solve_scratch: SolveScratch,
+}
+
+/// The loss terms of one evaluation, unweighted (the gradients carry the
+/// weights).
+struct Terms {
+    l1: f64,
+    shell: f64,
+    iso: f64,
+}
+
+impl Objective<'_> {
+    /// The loss at `(Ō, D̄)` over the views `batch` (the mean L1 plus the
+    /// weighted regularizers) and its gradient with respect to `Ō` and `D̄`
+    /// into `w.g_obar` and `w.g_dbar`: solves, tessellation, renders and
+    /// their backward, the tessellation's backward, the regularizers, and
+    /// the pull-back through the solves (`A` is symmetric).
+    #[allow(clippy::too_many_arguments)]
+    fn evaluate(
+        &self,
+        lvl: &Level,
+        reparam_base: Option<&Reparam>,
+        directions: &[Vec3],
+        (o_bar, d_bar): (&[f64], &[f64]),
+        batch: &[usize],
+        w: &mut Work,
+        timings: &mut DiffTimings,
+        it: u32,
+    ) -> Result<Terms, DiffError> {
+        let nb = self.v_base.len();
+        // Solves: O = A₁⁻¹ Ō, D = A₂⁻¹ D̄.
+        let t = Instant::now();
+        solve_into(reparam_base, o_bar, 3, &mut w.o_flat, &mut w.solve_scratch, it)?;
+        w.offsets.clear();
+        w.offsets.extend(w.o_flat.chunks_exact(3).map(|c| DVec3::new(c[0], c[1], c[2])));
+        solve_into(lvl.reparam.as_ref(), d_bar, 1, &mut w.d, &mut w.solve_scratch, it)?;
+        timings.solves += t.elapsed().as_secs_f64();
+
+        // Tessellate.
+        let t = Instant::now();
+        w.positions.clear();
+        w.positions.extend(self.v_base.iter().zip(&w.offsets).map(|(v, o)| *v + o.as_vec3()));
+        w.d32.clear();
+        w.d32.extend(w.d.iter().map(|&x| x as f32));
+        let n = lvl.tess.vertex_count();
+        w.micro_pos.resize(n, Vec3::ZERO);
+        lvl.tess.forward(&w.positions, directions, &w.d32, &mut w.saved, &mut w.micro_pos);
+        timings.tessellation += t.elapsed().as_secs_f64();
+
+        // Render the batch: L1 and its gradient with respect to V^ℓ.
+        w.g_micro.clear();
+        w.g_micro.resize(n, Vec3::ZERO);
+        w.g_view.resize(n, Vec3::ZERO);
+        let mut l1 = 0.0;
+        for &v in batch {
+            let t = Instant::now();
+            let (cam, reference) = (&self.cameras[v], &self.references[v]);
+            lvl.renderer.forward(
+                &w.micro_pos,
+                cam,
+                self.sh,
+                self.render,
+                &mut w.rsaved,
+                &mut w.img,
+            );
+            l1 += l1_loss(&w.img, reference, &mut w.d_img);
+            timings.render_forward += t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            // The backward's only failure is a mismatched state, which this
+            // loop cannot produce; treat it as a non-finite gradient.
+            lvl.renderer
+                .backward(&w.rsaved, &w.d_img, &mut w.scratch, &mut w.g_view)
+                .map_err(|_| DiffError::NonFinite { iteration: it, term: "gradient" })?;
+            for (a, b) in w.g_micro.iter_mut().zip(&w.g_view) {
+                *a += *b;
+            }
+            timings.render_backward += t.elapsed().as_secs_f64();
+        }
+        let inv_batch = 1.0 / batch.len().max(1) as f32;
+        for g in &mut w.g_micro {
+            *g *= inv_batch;
+        }
+        l1 /= batch.len().max(1) as f64;
+
+        // Backward through the tessellation, then the regularizers.
+        let t = Instant::now();
+        w.g_d.resize(n, 0.0);
+        w.g_offsets.resize(nb, Vec3::ZERO);
+        lvl.tess.backward(&w.saved, &w.g_micro, &mut w.g_offsets, &mut w.g_d);
+        timings.tessellation += t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let shell = lvl.shell.loss_and_grad(&w.d32, self.shell_weight, &mut w.g_d);
+        let iso = isotropy_loss(&w.positions, self.triangles, self.iso_weight, &mut w.g_offsets);
+        for (term, x) in [("l1", l1), ("shell", shell), ("iso", iso)] {
+            if !x.is_finite() {
+                return Err(DiffError::NonFinite { iteration: it, term });
+            }
+        }
+        w.g_o64.clear();
+        w.g_o64.extend(w.g_offsets.iter().flat_map(|v| v.as_dvec3().to_array()));
+        w.g_d64.clear();
+        w.g_d64.extend(w.g_d.iter().map(|&x| f64::from(x)));
+        if w.g_o64.iter().chain(&w.g_d64).any(|g| !g.is_finite()) {
+            return Err(DiffError::NonFinite { iteration: it, term: "gradient" });
+        }
+        timings.optimizer += t.elapsed().as_secs_f64();
+
+        // Pull back through the solves (A symmetric).
+        let t = Instant::now();
+        solve_into(reparam_base, &w.g_o64, 3, &mut w.g_obar, &mut w.solve_scratch, it)?;
+        solve_into(lvl.reparam.as_ref(), &w.g_d64, 1, &mut w.g_dbar, &mut w.solve_scratch, it)?;
+        timings.solves += t.elapsed().as_secs_f64();
+        Ok(Terms { l1, shell, iso })
+    }
+}
+
 fn reparam_of(mesh: &TriMesh, lambda: f64, iteration: u32) -> Result<Reparam, DiffError> {
     let params = ReparamParams { form: Form::Lambda(lambda), ..Default::default() };
     Reparam::new(mesh, &params).map_err(|source| DiffError::Reparam { iteration, source })
@@ -321,16 +481,6 @@ fn reparam_of(mesh: &TriMesh, lambda: f64, iteration: u32) -> Result<Reparam, Di
 
 fn to_f32(x: &[f64]) -> Vec<f32> {
     x.iter().map(|&v| v as f32).collect()
-}
-
-/// Displacement of the point `x` on the line `lerp(p) + lerp(n)·d` of
-/// micro-vertex `id`: the projection, so that the vertex does not move
-/// more than its distance to the line.
-fn project(topo: &MicroTopology, id: u32, p: &[Vec3], n: &[Vec3], x: Vec3) -> f64 {
-    let o = topo.interpolate(id, p);
-    let dir = topo.interpolate(id, n);
-    let len2 = f64::from(dir.length_squared());
-    if len2 > 0.0 { f64::from((x - o).dot(dir)) / len2 } else { 0.0 }
 }
 
 /// Optimizes the micro-mesh of `original` (normalized, cleaned) from
@@ -389,7 +539,6 @@ pub fn optimize(
 
     // Parameters at the first level.
     let v_base: Vec<Vec3> = base.positions.clone();
-    let mut offsets = vec![DVec3::ZERO; nb]; // O
     // The staged bake's own directions: projecting its micro-vertices onto
     // other lines would move them off the surface before the first step
     // (−1.3 dB on nefertiti with maximum-visibility staged directions).
@@ -417,7 +566,7 @@ pub fn optimize(
             .collect()
     });
     let t = Instant::now();
-    let (mut d, mut lvl) = {
+    let (d, mut lvl) = {
         let tess = Tessellation::uniform(base, first_level)?;
         let d: Vec<f64> = match &top {
             // Level-major ids: the first level's vertices are a prefix of the
@@ -436,7 +585,7 @@ pub fn optimize(
     // Differential coordinates and optimizers.
     let mut o_bar: Vec<f64> = vec![0.0; 3 * nb];
     let mut d_bar: Vec<f64> = to_differential(lvl.reparam.as_ref(), &d, 1);
-    let mut lr_o = params.lr;
+    let mut lr_o = params.lr * params.offsets_lr_scale;
     let mut lr_d = params.lr;
     let make_opt = |len: usize, lr: f64| -> Box<dyn Optimizer + Send> {
         if params.reparam {
@@ -450,24 +599,20 @@ pub fn optimize(
 
     // Buffers.
     let mut views = ViewOrder::new(params.views, params.seed);
-    let mut saved = Saved::default();
-    let mut micro_pos: Vec<Vec3> = Vec::new();
-    let mut rsaved = RenderSaved::default();
-    let mut scratch = BackwardScratch::default();
-    let mut img = Image::default();
-    let mut d_img = Vec::new();
-    let mut g_view: Vec<Vec3> = Vec::new();
-    let mut g_micro: Vec<Vec3> = Vec::new();
-    let mut g_offsets = vec![Vec3::ZERO; nb];
-    let mut g_d: Vec<f32> = Vec::new();
-    let mut g_o64: Vec<f64> = vec![0.0; 3 * nb];
-    let mut g_d64: Vec<f64> = Vec::new();
-    let (mut g_obar, mut g_dbar, mut o_flat) = (Vec::new(), Vec::new(), Vec::new());
-    let mut d32: Vec<f32> = Vec::new();
-    let mut solve_scratch = SolveScratch::default();
+    let mut w = Work { d, positions: v_base.clone(), ..Work::default() };
+    w.offsets = vec![DVec3::ZERO; nb];
+    let objective = Objective {
+        v_base: &v_base,
+        triangles: &base.triangles,
+        cameras: &cameras,
+        references: &references,
+        sh: &sh,
+        render: &render,
+        shell_weight: params.shell_weight,
+        iso_weight: params.iso_weight,
+    };
     let mut curve = Vec::with_capacity(params.iterations as usize);
     let mut level_time: Vec<(u8, Duration, u32)> = Vec::new();
-    let mut positions: Vec<Vec3> = v_base.clone();
 
     progress("optimize", 0, u64::from(params.iterations));
     for it in 0..params.iterations {
@@ -475,19 +620,19 @@ pub fn optimize(
         // Milestone: raise the level.
         if milestones.contains(&it) {
             let t = Instant::now();
-            // Where every micro-vertex is now, on the current lines.
-            let d32 = to_f32(&d);
-            micro_pos.resize(lvl.tess.vertex_count(), Vec3::ZERO);
-            lvl.tess.forward(&positions, &directions, &d32, &mut saved, &mut micro_pos);
-            let offset_base = TriMesh::new(positions.clone(), base.triangles.clone());
+            // The micro-mesh now, expressed on the new directions' lines by
+            // casting them onto it (projection would move its vertices).
+            let d32 = to_f32(&w.d);
+            let mut now = vec![Vec3::ZERO; lvl.tess.vertex_count()];
+            lvl.tess.forward(&w.positions, &directions, &d32, &mut w.saved, &mut now);
+            let surface = TriMesh::new(now, lvl.tess.triangles().to_vec());
+            let offset_base = TriMesh::new(w.positions.clone(), base.triangles.clone());
             directions = directions_of(&offset_base, start.directions);
             let tess = Tessellation::uniform(base, lvl.level + 1)?;
             let topo = tess.topology();
-            let n_old = micro_pos.len();
-            let mut d_new = vec![0f32; tess.vertex_count()];
-            for id in 0..n_old {
-                d_new[id] = project(topo, id as u32, &positions, &directions, micro_pos[id]) as f32;
-            }
+            let n_old = lvl.tess.vertex_count();
+            let mut d_new =
+                umesh_bake::bake_onto(&offset_base, &directions, topo, &surface, STAGED_BOUND);
             // New micro-vertices: the mean of their two parents (the paper),
             // plus, started from the staged bake, the bake's detail at that
             // vertex (its displacement minus its parents' mean there).
@@ -500,14 +645,14 @@ pub fn optimize(
                 }
             }
             let d64: Vec<f64> = d_new.iter().map(|&x| f64::from(x)).collect();
-            (d, lvl) = new_level(&positions, &directions, tess, d64, params, it)?;
+            (w.d, lvl) = new_level(&w.positions, &directions, tess, d64, params, it)?;
             if let Some(r) = reparam_base.as_mut() {
-                r.refactor(&positions)
+                r.refactor(&w.positions)
                     .map_err(|source| DiffError::Reparam { iteration: it, source })?;
             }
-            let o_flat: Vec<f64> = offsets.iter().flat_map(|o| o.to_array()).collect();
+            let o_flat: Vec<f64> = w.offsets.iter().flat_map(|o| o.to_array()).collect();
             o_bar = to_differential(reparam_base.as_ref(), &o_flat, 3);
-            d_bar = to_differential(lvl.reparam.as_ref(), &d, 1);
+            d_bar = to_differential(lvl.reparam.as_ref(), &w.d, 1);
             lr_o *= params.decay_offsets;
             lr_d *= params.decay_displacements;
             opt_o = make_opt(3 * nb, lr_o);
@@ -523,88 +668,22 @@ pub fn optimize(
         };
         opt_d.set_lr(lr_d_now);
 
-        // Solves: O = A₁⁻¹ Ō, D = A₂⁻¹ D̄.
+        let batch: Vec<usize> = (0..params.batch).map(|_| views.take()).collect();
+        let Terms { l1, shell, iso } = objective.evaluate(
+            &lvl,
+            reparam_base.as_ref(),
+            &directions,
+            (&o_bar, &d_bar),
+            &batch,
+            &mut w,
+            &mut timings,
+            it,
+        )?;
         let t = Instant::now();
-        solve_into(reparam_base.as_ref(), &o_bar, 3, &mut o_flat, &mut solve_scratch, it)?;
-        for (o, c) in offsets.iter_mut().zip(o_flat.chunks_exact(3)) {
-            *o = DVec3::new(c[0], c[1], c[2]);
+        if !frozen && lr_o > 0.0 {
+            opt_o.step(&mut o_bar, &w.g_obar);
         }
-        solve_into(lvl.reparam.as_ref(), &d_bar, 1, &mut d, &mut solve_scratch, it)?;
-        timings.solves += t.elapsed().as_secs_f64();
-
-        // Tessellate.
-        let t = Instant::now();
-        for ((p, v), o) in positions.iter_mut().zip(&v_base).zip(&offsets) {
-            *p = *v + o.as_vec3();
-        }
-        d32.clear();
-        d32.extend(d.iter().map(|&x| x as f32));
-        let n = lvl.tess.vertex_count();
-        micro_pos.resize(n, Vec3::ZERO);
-        lvl.tess.forward(&positions, &directions, &d32, &mut saved, &mut micro_pos);
-        timings.tessellation += t.elapsed().as_secs_f64();
-
-        // Render the batch: L1 and its gradient with respect to V^ℓ.
-        g_micro.clear();
-        g_micro.resize(n, Vec3::ZERO);
-        g_view.resize(n, Vec3::ZERO);
-        let mut l1 = 0.0;
-        for _ in 0..params.batch {
-            let v = views.take();
-            let t = Instant::now();
-            lvl.renderer.forward(&micro_pos, &cameras[v], &sh, &render, &mut rsaved, &mut img);
-            l1 += l1_loss(&img, &references[v], &mut d_img);
-            timings.render_forward += t.elapsed().as_secs_f64();
-            let t = Instant::now();
-            // The backward's only failure is a mismatched state, which this
-            // loop cannot produce; treat it as a non-finite gradient.
-            lvl.renderer
-                .backward(&rsaved, &d_img, &mut scratch, &mut g_view)
-                .map_err(|_| DiffError::NonFinite { iteration: it, term: "gradient" })?;
-            for (a, b) in g_micro.iter_mut().zip(&g_view) {
-                *a += *b;
-            }
-            timings.render_backward += t.elapsed().as_secs_f64();
-        }
-        let inv_batch = 1.0 / params.batch as f32;
-        for g in &mut g_micro {
-            *g *= inv_batch;
-        }
-        l1 /= params.batch as f64;
-
-        // Backward through the tessellation, then the regularizers.
-        let t = Instant::now();
-        g_d.resize(n, 0.0);
-        lvl.tess.backward(&saved, &g_micro, &mut g_offsets, &mut g_d);
-        timings.tessellation += t.elapsed().as_secs_f64();
-        let t = Instant::now();
-        let shell = lvl.shell.loss_and_grad(&d32, params.shell_weight, &mut g_d);
-        let iso = isotropy_loss(&positions, &base.triangles, params.iso_weight, &mut g_offsets);
-        for (term, x) in [("l1", l1), ("shell", shell), ("iso", iso)] {
-            if !x.is_finite() {
-                return Err(DiffError::NonFinite { iteration: it, term });
-            }
-        }
-        for (g, v) in g_o64.chunks_exact_mut(3).zip(&g_offsets) {
-            g.copy_from_slice(&v.as_dvec3().to_array());
-        }
-        g_d64.clear();
-        g_d64.extend(g_d.iter().map(|&x| f64::from(x)));
-        if g_o64.iter().chain(&g_d64).any(|g| !g.is_finite()) {
-            return Err(DiffError::NonFinite { iteration: it, term: "gradient" });
-        }
-        timings.optimizer += t.elapsed().as_secs_f64();
-
-        // Pull back through the solves (A symmetric) and step.
-        let t = Instant::now();
-        solve_into(reparam_base.as_ref(), &g_o64, 3, &mut g_obar, &mut solve_scratch, it)?;
-        solve_into(lvl.reparam.as_ref(), &g_d64, 1, &mut g_dbar, &mut solve_scratch, it)?;
-        timings.solves += t.elapsed().as_secs_f64();
-        let t = Instant::now();
-        if !frozen {
-            opt_o.step(&mut o_bar, &g_obar);
-        }
-        opt_d.step(&mut d_bar, &g_dbar);
+        opt_d.step(&mut d_bar, &w.g_dbar);
         timings.optimizer += t.elapsed().as_secs_f64();
 
         curve.push(CurvePoint {
@@ -631,25 +710,26 @@ pub fn optimize(
         level_time.iter().map(|(l, dur, k)| (*l, dur.as_secs_f64() / f64::from(*k))).collect();
 
     // The last parameters, fitted and quantized.
+    let w = &mut w;
     solve_into(
         reparam_base.as_ref(),
         &o_bar,
         3,
-        &mut o_flat,
-        &mut solve_scratch,
+        &mut w.o_flat,
+        &mut w.solve_scratch,
         params.iterations,
     )?;
-    for (p, (v, c)) in positions.iter_mut().zip(v_base.iter().zip(o_flat.chunks_exact(3))) {
+    for (p, (v, c)) in w.positions.iter_mut().zip(v_base.iter().zip(w.o_flat.chunks_exact(3))) {
         *p = *v + DVec3::new(c[0], c[1], c[2]).as_vec3();
     }
-    solve_into(lvl.reparam.as_ref(), &d_bar, 1, &mut d, &mut solve_scratch, params.iterations)?;
-    let offset_base = TriMesh::new(positions, base.triangles.clone());
-    let d32 = to_f32(&d);
+    solve_into(lvl.reparam.as_ref(), &d_bar, 1, &mut w.d, &mut w.solve_scratch, params.iterations)?;
+    let offset_base = TriMesh::new(w.positions.clone(), base.triangles.clone());
+    let d32 = to_f32(&w.d);
     let mut micro = MicroMesh::fit(offset_base, directions, lvl.tess.topology().clone(), &d32);
     // Quantizing moves every micro-vertex onto its line of the file's model;
     // cast it along that line onto the optimized surface instead.
     let mut exact = vec![Vec3::ZERO; lvl.tess.vertex_count()];
-    lvl.tess.forward(&micro.base.positions, &micro.directions, &d32, &mut saved, &mut exact);
+    lvl.tess.forward(&micro.base.positions, &micro.directions, &d32, &mut w.saved, &mut exact);
     umesh_bake::rebake_onto(&mut micro, &TriMesh::new(exact, lvl.tess.triangles().to_vec()));
     Ok(DiffOutcome { micro, curve, timings })
 }
@@ -770,17 +850,6 @@ mod tests {
     }
 
     #[test]
-    fn projection_puts_a_point_of_the_line_back_on_it() {
-        let base = umesh_core::sample::icosphere(1);
-        let topo = MicroTopology::uniform(&base, 2).unwrap();
-        let n = vertex_normals(&base);
-        for id in [0u32, 17, 100] {
-            let x = topo.interpolate(id, &base.positions) + topo.interpolate(id, &n) * 0.03;
-            assert!((project(&topo, id, &base.positions, &n, x) - 0.03).abs() < 1e-6);
-        }
-    }
-
-    #[test]
     fn a_short_run_is_finite_deterministic_and_fits_a_micro_mesh() {
         let original = {
             let mut m = umesh_core::sample::noisy_sphere(12, 2);
@@ -816,6 +885,117 @@ mod tests {
         let again = optimize(&original, &start, 1, &params, &|_, _, _| {}).unwrap();
         assert_eq!(again.micro, out.micro);
         assert_eq!(out.timings.per_iteration.len(), 2);
+    }
+
+    /// The gradient of the whole objective — solves, tessellation, renders,
+    /// L1, regularizers, pull-back — against central differences of the
+    /// objective along random directions of `(Ō, D̄)`.
+    #[test]
+    fn the_whole_chain_matches_finite_differences() {
+        let original = {
+            let mut m = umesh_core::sample::noisy_sphere(12, 2);
+            umesh_core::Normalization::fit(&m).unwrap().apply(&mut m);
+            m
+        };
+        let staged = umesh_bake::build_staged(
+            &original,
+            &umesh_bake::StagedParams { ratio: 16.0, level: 1, ..Default::default() },
+            &|_, _, _| {},
+        )
+        .unwrap();
+        let params = DiffParams { views: 2, train_res: 48, ..Default::default() };
+        let base = &staged.micro.base;
+        let nb = base.vertex_count();
+        let sh = Sh9::default_environment();
+        let render = RenderParams { width: 48, height: 48, ..Default::default() };
+        let cameras = camera::training_views(2, camera::DEFAULT_FOV);
+        let references: Vec<Image> = {
+            let r = Renderer::new(&original);
+            cameras
+                .iter()
+                .map(|c| {
+                    let mut img = Image::default();
+                    r.forward(
+                        &original.positions,
+                        c,
+                        &sh,
+                        &render,
+                        &mut RenderSaved::default(),
+                        &mut img,
+                    );
+                    img
+                })
+                .collect()
+        };
+        let directions = staged.micro.directions.clone();
+        let onto = staged.micro.tessellate();
+        let topo = &staged.micro.topology;
+        let d0: Vec<f64> = umesh_bake::bake_onto(base, &directions, topo, &onto, STAGED_BOUND)
+            .into_iter()
+            .map(f64::from)
+            .collect();
+        let tess = Tessellation::uniform(base, 1).unwrap();
+        let (d, lvl) = new_level(&base.positions, &directions, tess, d0, &params, 0).unwrap();
+        let reparam_base = reparam_of(base, params.lambda_base, 0).unwrap();
+        let objective = Objective {
+            v_base: &base.positions,
+            triangles: &base.triangles,
+            cameras: &cameras,
+            references: &references,
+            sh: &sh,
+            render: &render,
+            shell_weight: params.shell_weight,
+            iso_weight: params.iso_weight,
+        };
+        let o0 = vec![0.0; 3 * nb];
+        let d_bar0 = to_differential(lvl.reparam.as_ref(), &d, 1);
+        let mut w = Work::default();
+        let mut timings = DiffTimings::default();
+        let mut eval = |o: &[f64], db: &[f64], w: &mut Work| {
+            let t = objective
+                .evaluate(
+                    &lvl,
+                    Some(&reparam_base),
+                    &directions,
+                    (o, db),
+                    &[0, 1],
+                    w,
+                    &mut timings,
+                    0,
+                )
+                .unwrap();
+            // The terms come unweighted, the gradients weighted.
+            t.l1 + params.shell_weight * t.shell + params.iso_weight * t.iso
+        };
+        eval(&o0, &d_bar0, &mut w);
+        let (g_o, g_d) = (w.g_obar.clone(), w.g_dbar.clone());
+        let mut rng = SplitMix64::new(3);
+        for (what, scale_o, scale_d) in
+            [("offsets", 1.0, 0.0), ("displacements", 0.0, 1.0), ("both", 1.0, 1.0)]
+        {
+            let del_o: Vec<f64> = (0..o0.len()).map(|_| scale_o * (rng.unit() - 0.5)).collect();
+            let del_d: Vec<f64> = (0..d_bar0.len()).map(|_| scale_d * (rng.unit() - 0.5)).collect();
+            let an: f64 =
+                g_o.iter().zip(&del_o).chain(g_d.iter().zip(&del_d)).map(|(g, d)| g * d).sum();
+            let shifted = |h: f64| -> (Vec<f64>, Vec<f64>) {
+                let o = o0.iter().zip(&del_o).map(|(x, d)| x + h * d).collect();
+                let db = d_bar0.iter().zip(&del_d).map(|(x, d)| x + h * d).collect();
+                (o, db)
+            };
+            let mut probe = |h: f64| {
+                let (o, db) = shifted(h);
+                eval(&o, &db, &mut w)
+            };
+            // Steps of 1e-4 and 1e-5: larger ones change pixel coverage,
+            // smaller ones drown in f32 rounding (measured: 2–4 % off here).
+            for h in [1e-4, 1e-5] {
+                let fd = (probe(h) - probe(-h)) / (2.0 * h);
+                assert!(
+                    (fd - an).abs() <= 0.08 * fd.abs().max(an.abs()),
+                    "{what}, step {h}: finite difference {fd} vs analytic {an}"
+                );
+            }
+        }
     }
 
     /// Started from the staged bake at its level, a step too small to move
