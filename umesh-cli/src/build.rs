@@ -13,7 +13,7 @@ use serde::Serialize;
 use std::path::{Path, PathBuf};
 use umesh_io::bary::Layout;
 use umesh_io::{BaryValues, MicromeshOptions, Overwrite};
-use umesh_opt::{BuildParams, BuildReport, Directions, Method, construct};
+use umesh_opt::{BuildParams, BuildReport, Directions, Method, construct_with};
 
 /// Construction methods.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -196,9 +196,23 @@ pub struct BuildArgs {
     /// diff ablation: no isotropy loss.
     #[arg(long)]
     no_iso_loss: bool,
+    /// diff: save the optimizer's state every N iterations into
+    /// OUTPUT/.umesh-checkpoint.json (removed when the build completes).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
+    checkpoint_every: Option<u32>,
+    /// diff: continue from DIR/.umesh-checkpoint.json, left by a run with
+    /// the same input and options (--checkpoint-every included or not) that
+    /// was stopped; ends with the same files as a run that never stopped.
+    #[arg(long, value_name = "DIR")]
+    resume: Option<PathBuf>,
     /// Replace existing outputs.
     #[arg(long)]
     force: bool,
+}
+
+/// The checkpoint file of a build into `dir`.
+fn checkpoint_path(dir: &Path) -> PathBuf {
+    dir.join(".umesh-checkpoint.json")
 }
 
 fn stem(path: &Path) -> String {
@@ -332,9 +346,38 @@ pub fn run(args: &BuildArgs) -> Result<()> {
         bail!("the input would be overwritten by an output of the same name");
     }
 
+    if (args.checkpoint_every.is_some() || args.resume.is_some()) && params.method != Method::Diff {
+        bail!("--checkpoint-every and --resume are options of --method diff");
+    }
+    let resume: Option<umesh_opt::Checkpoint> = match &args.resume {
+        Some(dir) => {
+            let path = checkpoint_path(dir);
+            let bytes = std::fs::read(&path)
+                .with_context(|| format!("{}: cannot read the checkpoint", path.display()))?;
+            Some(
+                serde_json::from_slice(&bytes)
+                    .with_context(|| format!("{}: not a umesh checkpoint", path.display()))?,
+            )
+        }
+        None => None,
+    };
+    let checkpoint = checkpoint_path(&args.output);
+    let save = |c: &umesh_opt::Checkpoint| -> Result<(), String> {
+        std::fs::create_dir_all(&args.output).map_err(|e| e.to_string())?;
+        crate::watch_temporaries(&args.output);
+        let text = serde_json::to_vec(c).map_err(|e| e.to_string())?;
+        umesh_io::write_atomic(&checkpoint, Overwrite::Yes, |w| w.write_all(&text))
+            .map_err(|e| e.to_string())
+    };
+    let hooks = umesh_opt::Hooks {
+        checkpoint_every: args.checkpoint_every.unwrap_or(0),
+        save: args.checkpoint_every.is_some().then_some(&save as &dyn Fn(&_) -> _),
+        resume: resume.as_ref(),
+    };
+
     let mesh = crate::read_input(args.input.as_deref())?;
     let bar = crate::progress::Bar::new();
-    let built = construct(mesh, &params, &|s, d, t| bar.update(s, d, t))
+    let built = construct_with(mesh, &params, &|s, d, t| bar.update(s, d, t), &hooks)
         .with_context(|| crate::input_name(args.input.as_deref()))?;
     bar.finish();
     for w in &built.report.warnings {
@@ -400,6 +443,13 @@ pub fn run(args: &BuildArgs) -> Result<()> {
         moved.push(to);
     }
     drop(staging);
+    // The run is complete: its checkpoint (and the one resumed from) is done.
+    if args.checkpoint_every.is_some() {
+        let _ = std::fs::remove_file(&checkpoint);
+    }
+    if let Some(dir) = &args.resume {
+        let _ = std::fs::remove_file(checkpoint_path(dir));
+    }
     spinner.finish();
     let r = &built.report;
     println!(

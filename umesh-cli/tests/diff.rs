@@ -126,3 +126,57 @@ fn bad_optimizer_options_are_usage_errors() {
     assert!(String::from_utf8_lossy(&run.stderr).contains("batch"));
     assert!(!d.join("y").exists());
 }
+
+/// A diff build killed after its first checkpoint and resumed with
+/// `--resume` writes the same files, byte for byte, as one that ran
+/// through; the checkpoint is gone afterwards.
+#[test]
+fn a_killed_build_resumes_to_the_same_files() {
+    let d = scratch().join("resume");
+    std::fs::create_dir_all(&d).unwrap();
+    let input = d.join("sphere.ply");
+    umesh_io::write_mesh(
+        &input,
+        &umesh_core::sample::noisy_sphere(16, 3),
+        umesh_io::Overwrite::Yes,
+    )
+    .unwrap();
+    let args = |out: &PathBuf| {
+        let mut c = umesh();
+        c.arg("build").arg(&input).arg("-o").arg(out);
+        c.args(["--ratio", "16", "--level", "2", "--method", "diff", "--iterations", "400"]);
+        c.args(["--train-res", "48", "--views", "8", "--batch", "1", "--checkpoint-every", "5"]);
+        c
+    };
+    let (full, cut) = (d.join("full"), d.join("cut"));
+    let run = args(&full).output().unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    assert!(!full.join(".umesh-checkpoint.json").exists());
+
+    let mut child = args(&cut).stderr(std::process::Stdio::null()).spawn().unwrap();
+    let checkpoint = cut.join(".umesh-checkpoint.json");
+    let t = std::time::Instant::now();
+    while !checkpoint.exists() && t.elapsed().as_secs() < 60 {
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    child.kill().unwrap();
+    let _ = child.wait();
+    assert!(checkpoint.exists(), "no checkpoint within 60 s");
+    assert!(!cut.join("sphere.bary").exists(), "the run ended before it was killed");
+    let kept = d.join("kept");
+    std::fs::create_dir_all(&kept).unwrap();
+    std::fs::copy(&checkpoint, kept.join(".umesh-checkpoint.json")).unwrap();
+
+    let run = args(&cut).arg("--resume").arg(&cut).output().unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    for f in ["sphere.gltf", "sphere.bin", "sphere.bary", "sphere.tess.glb"] {
+        let (a, b) = (std::fs::read(full.join(f)).unwrap(), std::fs::read(cut.join(f)).unwrap());
+        assert!(a == b, "{f} differs after resuming");
+    }
+    assert!(!checkpoint.exists());
+    // A checkpoint of other options is refused, naming why.
+    let run = args(&d.join("other")).args(["--seed", "9", "--resume"]).arg(&kept).output().unwrap();
+    assert_eq!(run.status.code(), Some(1));
+    let e = String::from_utf8_lossy(&run.stderr);
+    assert!(e.contains("does not belong to this run") && e.contains("other options"), "{e}");
+}

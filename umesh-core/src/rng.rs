@@ -17,6 +17,14 @@ impl SplitMix64 {
     }
 
     /// The next 64 random bits.
+    /// The current state: `SplitMix64::new(g.state())` continues `g`'s
+    /// sequence exactly (checkpoints).
+    #[must_use]
+    pub fn state(&self) -> u64 {
+        self.0
+    }
+
+    /// The next 64 random bits.
     pub fn next_u64(&mut self) -> u64 {
         self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
         let mut z = self.0;

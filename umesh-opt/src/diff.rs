@@ -24,9 +24,10 @@
 //! results.
 
 use crate::losses::{ShellVariance, isotropy_loss};
+use crate::optim::OptimizerState;
 use crate::optim::{Adam, Optimizer, UniformAdam};
 use glam::{DVec3, Vec3};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
 use umesh_bake::Directions;
 use umesh_core::{
@@ -155,6 +156,17 @@ pub enum DiffError {
     /// The level assignment was refused.
     #[error("levels: {0}")]
     Levels(#[from] umesh_core::LevelError),
+    /// A checkpoint does not belong to this run.
+    #[error("the checkpoint does not belong to this run: {0}")]
+    Resume(String),
+    /// Saving a checkpoint failed.
+    #[error("saving the checkpoint of iteration {iteration}: {message}")]
+    Checkpoint {
+        /// The iteration.
+        iteration: u32,
+        /// What went wrong.
+        message: String,
+    },
 }
 
 impl DiffParams {
@@ -209,7 +221,7 @@ impl DiffParams {
 }
 
 /// One point of the loss curves.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CurvePoint {
     /// Iteration.
     pub iteration: u32,
@@ -257,6 +269,76 @@ pub struct DiffOutcome {
     pub curve: Vec<CurvePoint>,
     /// Stage times.
     pub timings: DiffTimings,
+}
+
+/// The state of a run at the start of an iteration: a run resumed from it
+/// (same inputs, options and thread count) ends with the same micro-mesh
+/// as one that never stopped.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Checkpoint {
+    /// Format version ([`Checkpoint::VERSION`]).
+    pub version: u32,
+    /// The run's options and target level (a resume must use the same).
+    pub options: String,
+    /// Base vertices of the run (a resume must have the same base).
+    pub base_vertices: usize,
+    /// The iteration to run next.
+    pub iteration: u32,
+    /// The current level.
+    pub level: u8,
+    /// `Ō`, flat.
+    pub o_bar: Vec<f64>,
+    /// `D̄`.
+    pub d_bar: Vec<f64>,
+    /// `Ō`'s optimizer.
+    pub optimizer_offsets: OptimizerState,
+    /// `D̄`'s optimizer.
+    pub optimizer_displacements: OptimizerState,
+    /// Learning rates (after milestone decays).
+    pub lr_offsets: f64,
+    /// Learning rate of `D̄`.
+    pub lr_displacements: f64,
+    /// The view order's generator state, permutation and position.
+    pub view_rng: u64,
+    /// The current permutation of the views.
+    pub view_order: Vec<usize>,
+    /// The next entry of the permutation.
+    pub view_next: usize,
+    /// The current directions.
+    pub directions: Vec<[f32; 3]>,
+    /// The base positions and displacements the current level's Laplacians
+    /// were built from.
+    pub level_positions: Vec<[f32; 3]>,
+    /// See `level_positions`.
+    pub level_d: Vec<f64>,
+    /// The last evaluation's base offsets (a milestone re-expresses them).
+    pub offsets: Vec<[f64; 3]>,
+    /// The last evaluation's base positions.
+    pub positions: Vec<[f32; 3]>,
+    /// The last evaluation's displacements.
+    pub d: Vec<f64>,
+    /// The loss curves so far.
+    pub curve: Vec<CurvePoint>,
+}
+
+impl Checkpoint {
+    /// The format written by this version.
+    pub const VERSION: u32 = 1;
+}
+
+/// Where a run's checkpoints go: `Err` stops the run with its message.
+pub type SaveCheckpoint<'a> = &'a dyn Fn(&Checkpoint) -> Result<(), String>;
+
+/// Checkpoints of [`optimize_with`].
+#[derive(Default)]
+pub struct Hooks<'a> {
+    /// Every this many iterations (0: never), `save` gets the state at the
+    /// start of that iteration.
+    pub checkpoint_every: u32,
+    /// Where checkpoints go (a failure stops the run with its message).
+    pub save: Option<SaveCheckpoint<'a>>,
+    /// Continue from this state instead of the start.
+    pub resume: Option<&'a Checkpoint>,
 }
 
 /// Search bound (in mean base edge lengths) when the staged micro-mesh is
@@ -499,7 +581,25 @@ pub fn optimize(
     params: &DiffParams,
     progress: Progress<'_>,
 ) -> Result<DiffOutcome, DiffError> {
+    optimize_with(original, start, level, params, progress, &Hooks::default())
+}
+
+/// [`optimize`] with checkpoints: saved every `hooks.checkpoint_every`
+/// iterations, and resumed from `hooks.resume`.
+///
+/// # Errors
+/// As [`optimize`]; also a checkpoint of another run, or a failed save.
+#[allow(clippy::too_many_lines)]
+pub fn optimize_with(
+    original: &TriMesh,
+    start: &Start<'_>,
+    level: u8,
+    params: &DiffParams,
+    progress: Progress<'_>,
+    hooks: &Hooks<'_>,
+) -> Result<DiffOutcome, DiffError> {
     params.validate()?;
+    let fingerprint = format!("{params:?} level {level}");
     let mut timings = DiffTimings::default();
     let base = start.base;
     let nb = base.vertex_count();
@@ -578,6 +678,8 @@ pub fn optimize(
         };
         new_level(&v_base, &directions, tess, d, params, 0)?
     };
+    // What the current level's Laplacians were built from.
+    let mut anchor: (Vec<Vec3>, Vec<f64>) = (v_base.clone(), d.clone());
     timings.refactorizations += t.elapsed().as_secs_f64();
     let mut reparam_base =
         if params.reparam { Some(reparam_of(base, params.lambda_base, 0)?) } else { None };
@@ -612,10 +714,103 @@ pub fn optimize(
         iso_weight: params.iso_weight,
     };
     let mut curve = Vec::with_capacity(params.iterations as usize);
+    let mut first_iteration = 0;
+    if let Some(c) = hooks.resume {
+        let refuse = |why: String| Err(DiffError::Resume(why));
+        if c.version != Checkpoint::VERSION {
+            return refuse(format!(
+                "format version {}, this build reads {}",
+                c.version,
+                Checkpoint::VERSION
+            ));
+        }
+        if c.options != fingerprint {
+            return refuse(format!("it was made with other options ({})", c.options));
+        }
+        if c.base_vertices != nb || c.o_bar.len() != 3 * nb || c.directions.len() != nb {
+            return refuse(format!(
+                "its base mesh has {} vertices, this one {nb}",
+                c.base_vertices
+            ));
+        }
+        if c.iteration >= params.iterations || c.level < first_level || c.level > last_level {
+            return refuse(format!(
+                "iteration {} at level {} is outside this run",
+                c.iteration, c.level
+            ));
+        }
+        directions = c.directions.iter().map(|&v| Vec3::from(v)).collect();
+        let positions: Vec<Vec3> = c.level_positions.iter().map(|&v| Vec3::from(v)).collect();
+        let tess = Tessellation::uniform(base, c.level)?;
+        if c.level_d.len() != tess.vertex_count() || c.d_bar.len() != tess.vertex_count() {
+            return refuse(format!("its level {} does not fit this base mesh", c.level));
+        }
+        (_, lvl) =
+            new_level(&positions, &directions, tess, c.level_d.clone(), params, c.iteration)?;
+        if c.level > first_level
+            && let Some(r) = reparam_base.as_mut()
+        {
+            r.refactor(&positions)
+                .map_err(|source| DiffError::Reparam { iteration: c.iteration, source })?;
+        }
+        anchor = (positions, c.level_d.clone());
+        o_bar.clone_from(&c.o_bar);
+        d_bar.clone_from(&c.d_bar);
+        (lr_o, lr_d) = (c.lr_offsets, c.lr_displacements);
+        opt_o = make_opt(3 * nb, lr_o);
+        opt_d = make_opt(d_bar.len(), lr_d);
+        if !opt_o.restore(&c.optimizer_offsets) || !opt_d.restore(&c.optimizer_displacements) {
+            return refuse("its optimizer states do not fit".into());
+        }
+        views = ViewOrder {
+            rng: SplitMix64::new(c.view_rng),
+            order: c.view_order.clone(),
+            next: c.view_next,
+        };
+        if views.order.len() != params.views || views.next > params.views {
+            return refuse("its view order does not fit".into());
+        }
+        w.offsets = c.offsets.iter().map(|&o| DVec3::from(o)).collect();
+        w.positions = c.positions.iter().map(|&p| Vec3::from(p)).collect();
+        w.d.clone_from(&c.d);
+        curve.clone_from(&c.curve);
+        first_iteration = c.iteration;
+    }
     let mut level_time: Vec<(u8, Duration, u32)> = Vec::new();
 
     progress("optimize", 0, u64::from(params.iterations));
-    for it in 0..params.iterations {
+    for it in first_iteration..params.iterations {
+        if let Some(save) = hooks.save
+            && hooks.checkpoint_every > 0
+            && it > first_iteration
+            && it % hooks.checkpoint_every == 0
+        {
+            let v3 = |v: &[Vec3]| v.iter().map(|p| p.to_array()).collect();
+            let c = Checkpoint {
+                version: Checkpoint::VERSION,
+                options: fingerprint.clone(),
+                base_vertices: nb,
+                iteration: it,
+                level: lvl.level,
+                o_bar: o_bar.clone(),
+                d_bar: d_bar.clone(),
+                optimizer_offsets: opt_o.state(),
+                optimizer_displacements: opt_d.state(),
+                lr_offsets: lr_o,
+                lr_displacements: lr_d,
+                view_rng: views.rng.state(),
+                view_order: views.order.clone(),
+                view_next: views.next,
+                directions: v3(&directions),
+                level_positions: v3(&anchor.0),
+                level_d: anchor.1.clone(),
+                offsets: w.offsets.iter().map(|o| o.to_array()).collect(),
+                positions: v3(&w.positions),
+                d: w.d.clone(),
+                curve: curve.clone(),
+            };
+            save(&c).map_err(|message| DiffError::Checkpoint { iteration: it, message })?;
+        }
         let it_start = Instant::now();
         // Milestone: raise the level.
         if milestones.contains(&it) {
@@ -645,6 +840,7 @@ pub fn optimize(
                 }
             }
             let d64: Vec<f64> = d_new.iter().map(|&x| f64::from(x)).collect();
+            anchor = (w.positions.clone(), d64.clone());
             (w.d, lvl) = new_level(&w.positions, &directions, tess, d64, params, it)?;
             if let Some(r) = reparam_base.as_mut() {
                 r.refactor(&w.positions)
@@ -885,6 +1081,60 @@ mod tests {
         let again = optimize(&original, &start, 1, &params, &|_, _, _| {}).unwrap();
         assert_eq!(again.micro, out.micro);
         assert_eq!(out.timings.per_iteration.len(), 2);
+    }
+
+    /// A run resumed from any checkpoint — after a milestone, mid-level,
+    /// through JSON — ends with the same micro-mesh as one that never
+    /// stopped; a checkpoint of other options is refused.
+    #[test]
+    fn a_resumed_run_ends_where_an_uninterrupted_one_does() {
+        let original = {
+            let mut m = umesh_core::sample::noisy_sphere(12, 2);
+            umesh_core::Normalization::fit(&m).unwrap().apply(&mut m);
+            m
+        };
+        let staged = umesh_bake::build_staged(
+            &original,
+            &umesh_bake::StagedParams { ratio: 16.0, level: 2, ..Default::default() },
+            &|_, _, _| {},
+        )
+        .unwrap();
+        let params = DiffParams {
+            iterations: 24,
+            milestones: vec![400, 1000], // iterations 6 and 15 of 24
+            progressive: true,
+            final_iterations: 4,
+            views: 5,
+            batch: 2,
+            train_res: 32,
+            ..Default::default()
+        };
+        let start = Start {
+            base: &staged.micro.base,
+            staged: Some(&staged.micro),
+            directions: Directions::MaxVisibility,
+        };
+        let saved = std::cell::RefCell::new(Vec::new());
+        let save = |c: &Checkpoint| -> Result<(), String> {
+            saved.borrow_mut().push(serde_json::to_string(c).map_err(|e| e.to_string())?);
+            Ok(())
+        };
+        let hooks = Hooks { checkpoint_every: 4, save: Some(&save), resume: None };
+        let full = optimize_with(&original, &start, 2, &params, &|_, _, _| {}, &hooks).unwrap();
+        let saved = saved.into_inner();
+        assert_eq!(saved.len(), 5, "checkpoints at 4, 8, 12, 16, 20");
+        for json in &saved {
+            let c: Checkpoint = serde_json::from_str(json).unwrap();
+            let hooks = Hooks { resume: Some(&c), ..Hooks::default() };
+            let out = optimize_with(&original, &start, 2, &params, &|_, _, _| {}, &hooks).unwrap();
+            assert_eq!(out.micro, full.micro, "resumed at iteration {}", c.iteration);
+            assert_eq!(out.curve, full.curve);
+        }
+        let c: Checkpoint = serde_json::from_str(&saved[0]).unwrap();
+        let other = DiffParams { seed: 1, ..params.clone() };
+        let hooks = Hooks { resume: Some(&c), ..Hooks::default() };
+        let e = optimize_with(&original, &start, 2, &other, &|_, _, _| {}, &hooks).unwrap_err();
+        assert!(matches!(e, DiffError::Resume(_)), "{e}");
     }
 
     /// The gradient of the whole objective — solves, tessellation, renders,

@@ -36,10 +36,13 @@ mod optim;
 pub mod pipeline;
 mod schedule;
 
-pub use diff::{DiffError, DiffParams, Init, optimize};
-pub use optim::{Adam, Optimizer, UniformAdam};
+pub use diff::{
+    Checkpoint, DiffError, DiffParams, Hooks, Init, SaveCheckpoint, optimize, optimize_with,
+};
+pub use optim::{Adam, Optimizer, OptimizerState, UniformAdam};
 pub use pipeline::{
     BuildError, BuildParams, BuildReport, Built, Method, OptimizationReport, construct,
+    construct_with,
 };
 pub use schedule::Schedule;
 pub use umesh_bake::Directions;

@@ -28,6 +28,38 @@ pub trait Optimizer {
     fn set_lr(&mut self, lr: f64);
     /// Steps taken.
     fn steps(&self) -> u32;
+    /// The moments and step count, to continue later.
+    fn state(&self) -> OptimizerState;
+    /// Continues from `state`; `false` (and nothing changed) when its
+    /// length is not the optimizer's.
+    fn restore(&mut self, state: &OptimizerState) -> bool;
+}
+
+/// What an optimizer needs to continue exactly where it stopped.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct OptimizerState {
+    /// Steps taken.
+    pub t: u32,
+    /// First moments.
+    pub m1: Vec<f64>,
+    /// Second moments.
+    pub m2: Vec<f64>,
+}
+
+impl Moments {
+    fn export(&self) -> OptimizerState {
+        OptimizerState { t: self.t, m1: self.m1.clone(), m2: self.m2.clone() }
+    }
+
+    fn import(&mut self, s: &OptimizerState) -> bool {
+        if s.m1.len() != self.m1.len() || s.m2.len() != self.m2.len() {
+            return false;
+        }
+        self.t = s.t;
+        self.m1.clone_from(&s.m1);
+        self.m2.clone_from(&s.m2);
+        true
+    }
 }
 
 /// Moment estimates shared by both optimizers.
@@ -130,6 +162,14 @@ impl Optimizer for UniformAdam {
     fn steps(&self) -> u32 {
         self.state.t
     }
+
+    fn state(&self) -> OptimizerState {
+        self.state.export()
+    }
+
+    fn restore(&mut self, state: &OptimizerState) -> bool {
+        self.state.import(state)
+    }
 }
 
 /// Adam (Kingma & Ba 2015) with ε = 1e-8, per-entry normalization.
@@ -167,6 +207,14 @@ impl Optimizer for Adam {
     fn steps(&self) -> u32 {
         self.state.t
     }
+
+    fn state(&self) -> OptimizerState {
+        self.state.export()
+    }
+
+    fn restore(&mut self, state: &OptimizerState) -> bool {
+        self.state.import(state)
+    }
 }
 
 #[cfg(test)]
@@ -192,6 +240,32 @@ mod tests {
         let mut opt = Adam::new(2, 0.1);
         opt.step(&mut p, &[1e-3, -10.0]);
         assert!((p[0] + 0.1).abs() < 1e-4 && (p[1] - 0.1).abs() < 1e-6, "{p:?}");
+    }
+
+    #[test]
+    fn a_restored_optimizer_continues_exactly() {
+        for uniform in [true, false] {
+            let make = || -> Box<dyn Optimizer> {
+                if uniform {
+                    Box::new(UniformAdam::new(3, 0.1))
+                } else {
+                    Box::new(Adam::new(3, 0.1))
+                }
+            };
+            let grads = |k: u32| [f64::from(k).sin(), -1.0, 0.5 * f64::from(k)];
+            let (mut a, mut pa) = (make(), vec![0.0; 3]);
+            for k in 0..5 {
+                a.step(&mut pa, &grads(k));
+            }
+            let (mut b, mut pb) = (make(), pa.clone());
+            assert!(b.restore(&a.state()));
+            assert!(!b.restore(&OptimizerState { t: 1, m1: vec![0.0; 2], m2: vec![0.0; 2] }));
+            for k in 5..9 {
+                a.step(&mut pa, &grads(k));
+                b.step(&mut pb, &grads(k));
+            }
+            assert_eq!(pa, pb);
+        }
     }
 
     #[test]

@@ -4,7 +4,9 @@
 //! `umesh build` is read → [`construct`] → write; benchmarks call the same
 //! function in-process.
 
-use crate::diff::{CurvePoint, DiffError, DiffParams, DiffTimings, Init, Start, optimize};
+use crate::diff::{
+    CurvePoint, DiffError, DiffParams, DiffTimings, Hooks, Init, Start, optimize_with,
+};
 use serde::Serialize;
 use std::time::Instant;
 use umesh_bake::{BakeError, Directions, StagedParams, build_staged};
@@ -247,9 +249,23 @@ pub struct Built {
 /// an input without extent or too large for `f32`, or a failed
 /// construction.
 pub fn construct(
+    mesh: TriMesh,
+    params: &BuildParams,
+    progress: Progress<'_>,
+) -> Result<Built, BuildError> {
+    construct_with(mesh, params, progress, &Hooks::default())
+}
+
+/// [`construct`] with the differentiable method's checkpoints (`hooks`;
+/// ignored by the staged method).
+///
+/// # Errors
+/// As [`construct`]; also a checkpoint of another run or a failed save.
+pub fn construct_with(
     mut mesh: TriMesh,
     params: &BuildParams,
     progress: Progress<'_>,
+    hooks: &Hooks<'_>,
 ) -> Result<Built, BuildError> {
     params.validate()?;
     let start = Instant::now();
@@ -282,7 +298,7 @@ pub fn construct(
                 staged: (params.diff.init == Init::Staged).then_some(&staged.micro),
                 directions: params.directions,
             };
-            let out = optimize(&mesh, &start, params.level, &params.diff, progress)
+            let out = optimize_with(&mesh, &start, params.level, &params.diff, progress, hooks)
                 .map_err(BuildError::Diff)?;
             timings.push(Timing { stage: "optimize", seconds: t.elapsed().as_secs_f64() });
             (out.micro, Some(OptimizationReport { curve: out.curve, timings: out.timings }))
