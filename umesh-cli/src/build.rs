@@ -161,13 +161,13 @@ pub struct BuildArgs {
     /// diff: λ of the micro-mesh's (I + λL).
     #[arg(long, default_value_t = 10.0, value_parser = parse_non_negative)]
     lambda_disp: f64,
-    /// diff: learning rate of the offsets and displacements at the start
-    /// (the paper: 2e-3).
-    #[arg(long, default_value_t = 1e-3, value_parser = parse_non_negative)]
+    /// diff: learning rate of the displacements at the start (the paper:
+    /// 2e-3 for offsets and displacements).
+    #[arg(long, default_value_t = 3e-4, value_parser = parse_non_negative)]
     lr: f64,
     /// diff: the base offsets' learning rate as a multiple of --lr (0 keeps
     /// the staged base mesh in place).
-    #[arg(long, default_value_t = 1.0, value_parser = parse_non_negative)]
+    #[arg(long, default_value_t = 0.0, value_parser = parse_non_negative)]
     offsets_lr_scale: f64,
     /// diff: weight of the isotropy loss of the offset base mesh.
     #[arg(long, default_value_t = 100.0, value_parser = parse_non_negative)]

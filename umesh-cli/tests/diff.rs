@@ -15,8 +15,9 @@ fn umesh() -> Command {
     Command::new(env!("CARGO_BIN_EXE_umesh"))
 }
 
-fn scratch() -> PathBuf {
-    let d = std::env::temp_dir().join(format!("umesh-diff-test-{}", std::process::id()));
+/// A fresh folder for one test (tests run in parallel in one process).
+fn scratch(test: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("umesh-diff-{test}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
@@ -38,7 +39,7 @@ fn psnr(input: &PathBuf, gltf: &PathBuf, json: &PathBuf) -> f64 {
 
 #[test]
 fn diff_trains_and_stays_near_its_staged_start() {
-    let d = scratch();
+    let d = scratch("train");
     let input = d.join("sphere.ply");
     umesh_io::write_mesh(
         &input,
@@ -95,7 +96,7 @@ fn diff_trains_and_stays_near_its_staged_start() {
 
 #[test]
 fn bad_optimizer_options_are_usage_errors() {
-    let d = scratch();
+    let d = scratch("usage");
     for flags in [
         &["--iterations", "0"][..],
         &["--train-res", "8"],
@@ -132,8 +133,7 @@ fn bad_optimizer_options_are_usage_errors() {
 /// through; the checkpoint is gone afterwards.
 #[test]
 fn a_killed_build_resumes_to_the_same_files() {
-    let d = scratch().join("resume");
-    std::fs::create_dir_all(&d).unwrap();
+    let d = scratch("resume");
     let input = d.join("sphere.ply");
     umesh_io::write_mesh(
         &input,

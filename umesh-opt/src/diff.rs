@@ -102,8 +102,11 @@ impl Default for DiffParams {
         Self {
             iterations: 400,
             milestones: vec![50, 150, 400, 800],
-            lr: 1e-3,
-            offsets_lr_scale: 1.0,
+            // Measured on nefertiti (BENCHMARKS.md): from the staged bake,
+            // moving the base costs more than it gains (the isotropy loss
+            // slides the micro-surface with it), and 3e-4 beats 1e-3.
+            lr: 3e-4,
+            offsets_lr_scale: 0.0,
             decay_offsets: 0.8,
             decay_displacements: 0.95,
             final_iterations: 50,
