@@ -181,6 +181,12 @@ pub struct Staged {
     pub fallbacks: usize,
     /// Wall time per stage.
     pub timings: Vec<(&'static str, Duration)>,
+    /// The input part (connected component) of every base face.
+    pub parts: Vec<u32>,
+    /// The first cast's displacement of every micro-vertex, on the lines
+    /// `lerp(p) + s · lerp(directions)` of `micro`'s base and directions
+    /// (on the input's surface, unquantized).
+    pub displacements: Vec<f32>,
 }
 
 /// Staged construction of a micro-mesh from `input` (normalized, welded
@@ -245,6 +251,7 @@ pub fn build_staged(
 
     let t = Instant::now();
     let mut micro = MicroMesh::fit(base, directions, topology, &d);
+    let displacements = d;
     timings.push(("quantize", t.elapsed()));
 
     // Fitting the bounds puts every micro-vertex on a line of the file's
@@ -253,7 +260,7 @@ pub fn build_staged(
     let t = Instant::now();
     rebake_in(&mut micro, &surface, Some(&groups));
     timings.push(("rebake", t.elapsed()));
-    Ok(Staged { micro, decimation, fallbacks, timings })
+    Ok(Staged { micro, decimation, fallbacks, timings, parts: groups, displacements })
 }
 
 /// Casts every micro-vertex again, along the line it has in the file's
@@ -293,25 +300,57 @@ fn rebake_in(micro: &mut MicroMesh, surface: &Surface, groups: Option<&[u32]>) -
     hits.load(Ordering::Relaxed) as usize
 }
 
-/// [`rebake_on_shell_lines`] onto `onto` (any triangle mesh: the
-/// differentiable method recasts its result onto its own unquantized
-/// micro-mesh). Returns how many micro-vertices were hit.
-pub fn rebake_onto(micro: &mut MicroMesh, onto: &TriMesh) -> usize {
-    rebake_on_shell_lines(micro, &Surface::new(onto))
+/// A micro-mesh surface to cast onto: micro-vertex positions over a
+/// topology, with the part of every base face (`None`: one part).
+#[derive(Clone, Copy, Debug)]
+pub struct MicroSurface<'a> {
+    /// The topology of the surface.
+    pub topology: &'a MicroTopology,
+    /// One position per micro-vertex of `topology`.
+    pub positions: &'a [Vec3],
+    /// The part of every base face (as [`Staged::parts`]).
+    pub parts: Option<&'a [u32]>,
 }
 
-/// [`bake`] onto `onto` (any triangle mesh) with micro-vertices on the
-/// lines `lerp(p) + s · lerp(directions)`: how another micro-mesh's
-/// surface is expressed on new lines without moving it.
+impl MicroSurface<'_> {
+    /// The BVH of the micro-triangles, grouped by their base face's part.
+    fn surface(&self) -> Surface {
+        let (mut tris, mut faces) = (Vec::new(), Vec::new());
+        self.topology.triangles_into(&mut tris, &mut faces);
+        let mesh = TriMesh::new(self.positions.to_vec(), tris);
+        match self.parts {
+            Some(p) => {
+                let groups: Vec<u32> =
+                    faces.iter().map(|&f| p.get(f as usize).copied().unwrap_or(u32::MAX)).collect();
+                Surface::with_groups(&mesh, &groups)
+            }
+            None => Surface::new(&mesh),
+        }
+    }
+}
+
+/// [`rebake_on_shell_lines`] onto `onto`, a micro-mesh surface over the
+/// same base (the differentiable method recasts its result onto its own
+/// unquantized micro-mesh), each part onto itself. Returns how many
+/// micro-vertices were hit.
+pub fn rebake_onto(micro: &mut MicroMesh, onto: &MicroSurface<'_>) -> usize {
+    rebake_in(micro, &onto.surface(), onto.parts)
+}
+
+/// [`bake`] onto `onto`, a micro-mesh surface over the same base, with
+/// micro-vertices on the lines `lerp(p) + s · lerp(directions)` of
+/// `topology`, each part onto itself: how another micro-mesh's surface is
+/// expressed on new lines without moving it.
 #[must_use]
 pub fn bake_onto(
     base: &TriMesh,
     directions: &[Vec3],
     topology: &MicroTopology,
-    onto: &TriMesh,
+    onto: &MicroSurface<'_>,
     bound_factor: f32,
 ) -> Vec<f32> {
-    bake(base, directions, topology, &Surface::new(onto), bound_factor, &|_, _, _| {}).0
+    let surface = onto.surface();
+    bake_in(base, directions, topology, &surface, onto.parts, bound_factor, &|_, _, _| {}).0
 }
 
 /// Displacement of every micro-vertex (see the crate docs); returns the

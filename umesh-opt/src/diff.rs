@@ -29,7 +29,7 @@ use crate::optim::{Adam, Optimizer, UniformAdam};
 use glam::{DVec3, Vec3};
 use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
-use umesh_bake::Directions;
+use umesh_bake::{Directions, MicroSurface};
 use umesh_core::{
     Camera, MicroMesh, MicroTopology, Progress, SplitMix64, TriMesh, camera, vertex_normals,
 };
@@ -360,6 +360,15 @@ pub struct Start<'a> {
     /// micro-mesh (with one, its directions are kept, so that no
     /// micro-vertex moves), and at every milestone from the offset base.
     pub directions: Directions,
+    /// The input part of every base face (`umesh_bake::Staged::parts`):
+    /// re-expressing a micro-mesh casts each part onto itself, as the
+    /// staged bake does. `None`: one part.
+    pub parts: Option<&'a [u32]>,
+    /// The staged bake's displacements on the lines of its own directions
+    /// (`umesh_bake::Staged::displacements`): used as they are, they are
+    /// exactly on the input's surface. Without them the staged micro-mesh
+    /// is cast onto.
+    pub displacements: Option<&'a [f32]>,
 }
 
 /// Directions of `mesh`'s vertices of the kind `kind`.
@@ -654,7 +663,12 @@ pub fn optimize_with(
     // dequantized positions would move them: the file's lines, between
     // the shell's bottom and top, are not these).
     let top: Option<(&MicroTopology, Vec<f64>)> = start.staged.map(|m| {
-        let onto = m.tessellate();
+        if let Some(d) = start.displacements.filter(|d| d.len() == m.topology.vertex_count()) {
+            return (&m.topology, d.iter().map(|&x| f64::from(x)).collect());
+        }
+        let positions = m.positions();
+        let onto =
+            MicroSurface { topology: &m.topology, positions: &positions, parts: start.parts };
         let d = umesh_bake::bake_onto(base, &directions, &m.topology, &onto, STAGED_BOUND);
         (&m.topology, d.into_iter().map(f64::from).collect())
     });
@@ -823,7 +837,8 @@ pub fn optimize_with(
             let d32 = to_f32(&w.d);
             let mut now = vec![Vec3::ZERO; lvl.tess.vertex_count()];
             lvl.tess.forward(&w.positions, &directions, &d32, &mut w.saved, &mut now);
-            let surface = TriMesh::new(now, lvl.tess.triangles().to_vec());
+            let surface =
+                MicroSurface { topology: lvl.tess.topology(), positions: &now, parts: start.parts };
             let offset_base = TriMesh::new(w.positions.clone(), base.triangles.clone());
             directions = directions_of(&offset_base, start.directions);
             let tess = Tessellation::uniform(base, lvl.level + 1)?;
@@ -929,7 +944,9 @@ pub fn optimize_with(
     // cast it along that line onto the optimized surface instead.
     let mut exact = vec![Vec3::ZERO; lvl.tess.vertex_count()];
     lvl.tess.forward(&micro.base.positions, &micro.directions, &d32, &mut w.saved, &mut exact);
-    umesh_bake::rebake_onto(&mut micro, &TriMesh::new(exact, lvl.tess.triangles().to_vec()));
+    let onto =
+        MicroSurface { topology: lvl.tess.topology(), positions: &exact, parts: start.parts };
+    umesh_bake::rebake_onto(&mut micro, &onto);
     Ok(DiffOutcome { micro, curve, timings })
 }
 
@@ -1075,6 +1092,8 @@ mod tests {
             base: &staged.micro.base,
             staged: Some(&staged.micro),
             directions: Directions::MaxVisibility,
+            parts: Some(&staged.parts),
+            displacements: Some(&staged.displacements),
         };
         let out = optimize(&original, &start, 1, &params, &|_, _, _| {}).unwrap();
         assert_eq!(out.curve.len(), 40);
@@ -1116,6 +1135,8 @@ mod tests {
             base: &staged.micro.base,
             staged: Some(&staged.micro),
             directions: Directions::MaxVisibility,
+            parts: Some(&staged.parts),
+            displacements: Some(&staged.displacements),
         };
         let saved = std::cell::RefCell::new(Vec::new());
         let save = |c: &Checkpoint| -> Result<(), String> {
@@ -1138,6 +1159,50 @@ mod tests {
         let hooks = Hooks { resume: Some(&c), ..Hooks::default() };
         let e = optimize_with(&original, &start, 2, &other, &|_, _, _| {}, &hooks).unwrap_err();
         assert!(matches!(e, DiffError::Resume(_)), "{e}");
+    }
+
+    /// Two nested spheres 0.5 % apart as separate parts: re-expressing the
+    /// staged micro-mesh (cast onto, without its displacements) and the
+    /// final recast keep every part on its own sphere.
+    #[test]
+    fn a_null_step_keeps_each_part_on_itself() {
+        let mut original = umesh_core::sample::icosphere(32);
+        let n = original.vertex_count() as u32;
+        let inner = umesh_core::sample::icosphere(32);
+        original.positions.extend(inner.positions.iter().map(|p| *p * 0.995));
+        original.triangles.extend(inner.triangles.iter().map(|t| t.map(|i| i + n)));
+        let staged = umesh_bake::build_staged(
+            &original,
+            &umesh_bake::StagedParams { ratio: 64.0, level: 2, ..Default::default() },
+            &|_, _, _| {},
+        )
+        .unwrap();
+        let params = DiffParams {
+            iterations: 2,
+            final_iterations: 1,
+            lr: 1e-12,
+            views: 2,
+            batch: 1,
+            train_res: 32,
+            ..Default::default()
+        };
+        let start = Start {
+            base: &staged.micro.base,
+            staged: Some(&staged.micro),
+            directions: Directions::MaxVisibility,
+            parts: Some(&staged.parts),
+            displacements: None,
+        };
+        let out = optimize(&original, &start, 2, &params, &|_, _, _| {}).unwrap();
+        let (m, x) = (&out.micro, out.micro.positions());
+        for id in 0..m.topology.vertex_count() as u32 {
+            let part = staged.parts[m.topology.origin(id).face as usize];
+            let r = x[id as usize].length();
+            // Parts are numbered in input order: the outer sphere first.
+            let want =
+                if part == staged.parts.iter().copied().min().unwrap() { 1.0 } else { 0.995 };
+            assert!((r - want).abs() < 1e-3, "micro-vertex {id} of part {part}: radius {r}");
+        }
     }
 
     /// The gradient of the whole objective — solves, tessellation, renders,
@@ -1181,8 +1246,10 @@ mod tests {
                 .collect()
         };
         let directions = staged.micro.directions.clone();
-        let onto = staged.micro.tessellate();
         let topo = &staged.micro.topology;
+        let positions = staged.micro.positions();
+        let onto =
+            MicroSurface { topology: topo, positions: &positions, parts: Some(&staged.parts) };
         let d0: Vec<f64> = umesh_bake::bake_onto(base, &directions, topo, &onto, STAGED_BOUND)
             .into_iter()
             .map(f64::from)
@@ -1284,7 +1351,13 @@ mod tests {
                 train_res: 32,
                 ..Default::default()
             };
-            let start = Start { base: &staged.micro.base, staged: Some(&staged.micro), directions };
+            let start = Start {
+                base: &staged.micro.base,
+                staged: Some(&staged.micro),
+                directions,
+                parts: Some(&staged.parts),
+                displacements: Some(&staged.displacements),
+            };
             let out = optimize(&original, &start, 2, &params, &|_, _, _| {}).unwrap();
             // Every output micro-vertex on the staged micro-mesh's surface
             // (it may slide along it: the lines differ).

@@ -297,6 +297,8 @@ pub fn construct_with(
                 base: &staged.micro.base,
                 staged: (params.diff.init == Init::Staged).then_some(&staged.micro),
                 directions: params.directions,
+                parts: Some(&staged.parts),
+                displacements: Some(&staged.displacements),
             };
             let out = optimize_with(&mesh, &start, params.level, &params.diff, progress, hooks)
                 .map_err(BuildError::Diff)?;
