@@ -682,24 +682,69 @@ pub fn optimize_with(
             })
             .collect()
     });
+    // A checkpoint is checked before any costly work, and its level is the
+    // one built (a resumed run builds no other).
+    let refuse = |why: String| Err(DiffError::Resume(why));
+    if let Some(c) = hooks.resume {
+        if c.version != Checkpoint::VERSION {
+            return refuse(format!(
+                "format version {}, this build reads {}",
+                c.version,
+                Checkpoint::VERSION
+            ));
+        }
+        if c.options != fingerprint {
+            return refuse(format!("it was made with other options ({})", c.options));
+        }
+        if c.base_vertices != nb || c.o_bar.len() != 3 * nb || c.directions.len() != nb {
+            return refuse(format!(
+                "its base mesh has {} vertices, this one {nb}",
+                c.base_vertices
+            ));
+        }
+        if c.iteration >= params.iterations || c.level < first_level || c.level > last_level {
+            return refuse(format!(
+                "iteration {} at level {} is outside this run",
+                c.iteration, c.level
+            ));
+        }
+        directions = c.directions.iter().map(|&v| Vec3::from(v)).collect();
+    }
     let t = Instant::now();
-    let (d, mut lvl) = {
-        let tess = Tessellation::uniform(base, first_level)?;
-        let d: Vec<f64> = match &top {
-            // Level-major ids: the first level's vertices are a prefix of the
-            // staged topology's when it is at least as fine.
-            Some((staged_topo, d)) if staged_topo.max_level() >= first_level => {
-                d[..tess.vertex_count()].to_vec()
+    let tess = Tessellation::uniform(base, hooks.resume.map_or(first_level, |c| c.level))?;
+    // What the current level's Laplacians are built from.
+    let mut anchor: (Vec<Vec3>, Vec<f64>) = match hooks.resume {
+        Some(c) => {
+            if c.level_d.len() != tess.vertex_count() || c.d_bar.len() != tess.vertex_count() {
+                return refuse(format!("its level {} does not fit this base mesh", c.level));
             }
-            _ => vec![0.0; tess.vertex_count()],
-        };
-        new_level(&v_base, &directions, tess, d, params, 0)?
+            (c.level_positions.iter().map(|&v| Vec3::from(v)).collect(), c.level_d.clone())
+        }
+        None => {
+            let d = match &top {
+                // Level-major ids: the first level's vertices are a prefix of
+                // the staged topology's when it is at least as fine.
+                Some((staged_topo, d)) if staged_topo.max_level() >= first_level => {
+                    d[..tess.vertex_count()].to_vec()
+                }
+                _ => vec![0.0; tess.vertex_count()],
+            };
+            (v_base.clone(), d)
+        }
     };
-    // What the current level's Laplacians were built from.
-    let mut anchor: (Vec<Vec3>, Vec<f64>) = (v_base.clone(), d.clone());
-    timings.refactorizations += t.elapsed().as_secs_f64();
+    let first_iteration = hooks.resume.map_or(0, |c| c.iteration);
+    let (d, mut lvl) =
+        new_level(&anchor.0, &directions, tess, anchor.1.clone(), params, first_iteration)?;
     let mut reparam_base =
         if params.reparam { Some(reparam_of(base, params.lambda_base, 0)?) } else { None };
+    if let Some(c) = hooks.resume
+        && c.level > first_level
+        && let Some(r) = reparam_base.as_mut()
+    {
+        r.refactor(&anchor.0)
+            .map_err(|source| DiffError::Reparam { iteration: c.iteration, source })?;
+    }
+    timings.refactorizations += t.elapsed().as_secs_f64();
 
     // Differential coordinates and optimizers.
     let mut o_bar: Vec<f64> = vec![0.0; 3 * nb];
@@ -731,46 +776,7 @@ pub fn optimize_with(
         iso_weight: params.iso_weight,
     };
     let mut curve = Vec::with_capacity(params.iterations as usize);
-    let mut first_iteration = 0;
     if let Some(c) = hooks.resume {
-        let refuse = |why: String| Err(DiffError::Resume(why));
-        if c.version != Checkpoint::VERSION {
-            return refuse(format!(
-                "format version {}, this build reads {}",
-                c.version,
-                Checkpoint::VERSION
-            ));
-        }
-        if c.options != fingerprint {
-            return refuse(format!("it was made with other options ({})", c.options));
-        }
-        if c.base_vertices != nb || c.o_bar.len() != 3 * nb || c.directions.len() != nb {
-            return refuse(format!(
-                "its base mesh has {} vertices, this one {nb}",
-                c.base_vertices
-            ));
-        }
-        if c.iteration >= params.iterations || c.level < first_level || c.level > last_level {
-            return refuse(format!(
-                "iteration {} at level {} is outside this run",
-                c.iteration, c.level
-            ));
-        }
-        directions = c.directions.iter().map(|&v| Vec3::from(v)).collect();
-        let positions: Vec<Vec3> = c.level_positions.iter().map(|&v| Vec3::from(v)).collect();
-        let tess = Tessellation::uniform(base, c.level)?;
-        if c.level_d.len() != tess.vertex_count() || c.d_bar.len() != tess.vertex_count() {
-            return refuse(format!("its level {} does not fit this base mesh", c.level));
-        }
-        (_, lvl) =
-            new_level(&positions, &directions, tess, c.level_d.clone(), params, c.iteration)?;
-        if c.level > first_level
-            && let Some(r) = reparam_base.as_mut()
-        {
-            r.refactor(&positions)
-                .map_err(|source| DiffError::Reparam { iteration: c.iteration, source })?;
-        }
-        anchor = (positions, c.level_d.clone());
         o_bar.clone_from(&c.o_bar);
         d_bar.clone_from(&c.d_bar);
         (lr_o, lr_d) = (c.lr_offsets, c.lr_displacements);
@@ -791,7 +797,6 @@ pub fn optimize_with(
         w.positions = c.positions.iter().map(|&p| Vec3::from(p)).collect();
         w.d.clone_from(&c.d);
         curve.clone_from(&c.curve);
-        first_iteration = c.iteration;
     }
     let mut level_time: Vec<(u8, Duration, u32)> = Vec::new();
 
