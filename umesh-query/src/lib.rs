@@ -85,8 +85,6 @@ pub struct Surface {
     faces: Vec<u32>,
     /// The group of every BVH primitive (empty: no groups).
     groups: Vec<u32>,
-    /// The group of every mesh face (empty: no groups).
-    face_groups: Vec<u32>,
 }
 
 impl Surface {
@@ -119,7 +117,7 @@ impl Surface {
         let order = &bvh.primitive_indices;
         let corners = order.iter().map(|&i| corners[i as usize]).collect();
         let faces = order.iter().map(|&i| faces[i as usize]).collect();
-        Self { bvh, corners, faces, groups: Vec::new(), face_groups: Vec::new() }
+        Self { bvh, corners, faces, groups: Vec::new() }
     }
 
     /// [`new`](Self::new), with a group id per face of `mesh` (its
@@ -132,14 +130,7 @@ impl Surface {
         assert_eq!(groups.len(), mesh.face_count(), "one group per face");
         let mut s = Self::new(mesh);
         s.groups = s.faces.iter().map(|&f| groups[f as usize]).collect();
-        s.face_groups = groups.to_vec();
         s
-    }
-
-    /// The group of mesh face `face` (`u32::MAX` without groups).
-    #[must_use]
-    pub fn group_of(&self, face: u32) -> u32 {
-        self.face_groups.get(face as usize).copied().unwrap_or(u32::MAX)
     }
 
     /// Whether BVH primitive `k` may be hit by a query restricted to
@@ -430,11 +421,10 @@ mod tests {
         let mut scratch = Scratch::default();
         let far = Vec3::new(0.0, 3.0, 0.0);
         let c = s.closest_point_in(far, &mut scratch, Some(0)).unwrap();
-        assert!((c.point.length() - 1.0).abs() < 0.02 && s.group_of(c.face) == 0);
+        assert!((c.point.length() - 1.0).abs() < 0.02 && groups[c.face as usize] == 0);
         let c = s.closest_point(far, &mut scratch).unwrap();
-        assert!((c.point.length() - 2.0).abs() < 0.02 && s.group_of(c.face) == 1);
+        assert!((c.point.length() - 2.0).abs() < 0.02 && groups[c.face as usize] == 1);
         assert!(s.closest_point_in(far, &mut scratch, Some(7)).is_none());
-        assert_eq!(Surface::new(&m).group_of(0), u32::MAX);
     }
 
     #[test]
