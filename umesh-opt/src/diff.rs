@@ -1030,6 +1030,43 @@ fn solve_into(
 mod tests {
     use super::*;
 
+    /// The noisy test sphere, normalized like the pipeline's inputs.
+    fn unit_sphere() -> TriMesh {
+        let mut m = umesh_core::sample::noisy_sphere(12, 2);
+        umesh_core::Normalization::fit(&m).unwrap().apply(&mut m);
+        m
+    }
+
+    /// Staged construction of `original` at `ratio` and `level`.
+    fn staged_of(original: &TriMesh, ratio: f32, level: u8, d: Directions) -> umesh_bake::Staged {
+        let params = umesh_bake::StagedParams { ratio, level, directions: d, ..Default::default() };
+        umesh_bake::build_staged(original, &params, &|_, _, _| {}).unwrap()
+    }
+
+    /// The start the pipeline gives the optimizer from `staged`.
+    fn start_of(staged: &umesh_bake::Staged, directions: Directions) -> Start<'_> {
+        Start {
+            base: &staged.micro.base,
+            staged: Some(&staged.micro),
+            directions,
+            parts: Some(&staged.parts),
+            displacements: Some(&staged.displacements),
+        }
+    }
+
+    /// Two steps too small to move anything.
+    fn null_params() -> DiffParams {
+        DiffParams {
+            iterations: 2,
+            final_iterations: 1,
+            lr: 1e-12,
+            views: 2,
+            batch: 1,
+            train_res: 32,
+            ..Default::default()
+        }
+    }
+
     #[test]
     fn options_are_checked() {
         let d = DiffParams::default;
@@ -1072,17 +1109,8 @@ mod tests {
 
     #[test]
     fn a_short_run_is_finite_deterministic_and_fits_a_micro_mesh() {
-        let original = {
-            let mut m = umesh_core::sample::noisy_sphere(12, 2);
-            umesh_core::Normalization::fit(&m).unwrap().apply(&mut m);
-            m
-        };
-        let staged = umesh_bake::build_staged(
-            &original,
-            &umesh_bake::StagedParams { ratio: 16.0, level: 1, ..Default::default() },
-            &|_, _, _| {},
-        )
-        .unwrap();
+        let original = unit_sphere();
+        let staged = staged_of(&original, 16.0, 1, Directions::MaxVisibility);
         let params = DiffParams {
             iterations: 40,
             milestones: vec![200],
@@ -1093,13 +1121,7 @@ mod tests {
             train_res: 48,
             ..Default::default()
         };
-        let start = Start {
-            base: &staged.micro.base,
-            staged: Some(&staged.micro),
-            directions: Directions::MaxVisibility,
-            parts: Some(&staged.parts),
-            displacements: Some(&staged.displacements),
-        };
+        let start = start_of(&staged, Directions::MaxVisibility);
         let out = optimize(&original, &start, 1, &params, &|_, _, _| {}).unwrap();
         assert_eq!(out.curve.len(), 40);
         assert_eq!(out.micro.topology.max_level(), 1);
@@ -1115,17 +1137,8 @@ mod tests {
     /// stopped; a checkpoint of other options is refused.
     #[test]
     fn a_resumed_run_ends_where_an_uninterrupted_one_does() {
-        let original = {
-            let mut m = umesh_core::sample::noisy_sphere(12, 2);
-            umesh_core::Normalization::fit(&m).unwrap().apply(&mut m);
-            m
-        };
-        let staged = umesh_bake::build_staged(
-            &original,
-            &umesh_bake::StagedParams { ratio: 16.0, level: 2, ..Default::default() },
-            &|_, _, _| {},
-        )
-        .unwrap();
+        let original = unit_sphere();
+        let staged = staged_of(&original, 16.0, 2, Directions::MaxVisibility);
         let params = DiffParams {
             iterations: 24,
             milestones: vec![400, 1000], // iterations 6 and 15 of 24
@@ -1136,13 +1149,7 @@ mod tests {
             train_res: 32,
             ..Default::default()
         };
-        let start = Start {
-            base: &staged.micro.base,
-            staged: Some(&staged.micro),
-            directions: Directions::MaxVisibility,
-            parts: Some(&staged.parts),
-            displacements: Some(&staged.displacements),
-        };
+        let start = start_of(&staged, Directions::MaxVisibility);
         let saved = std::cell::RefCell::new(Vec::new());
         let save = |c: &Checkpoint| -> Result<(), String> {
             saved.borrow_mut().push(serde_json::to_string(c).map_err(|e| e.to_string())?);
@@ -1176,28 +1183,9 @@ mod tests {
         let inner = umesh_core::sample::icosphere(32);
         original.positions.extend(inner.positions.iter().map(|p| *p * 0.995));
         original.triangles.extend(inner.triangles.iter().map(|t| t.map(|i| i + n)));
-        let staged = umesh_bake::build_staged(
-            &original,
-            &umesh_bake::StagedParams { ratio: 64.0, level: 2, ..Default::default() },
-            &|_, _, _| {},
-        )
-        .unwrap();
-        let params = DiffParams {
-            iterations: 2,
-            final_iterations: 1,
-            lr: 1e-12,
-            views: 2,
-            batch: 1,
-            train_res: 32,
-            ..Default::default()
-        };
-        let start = Start {
-            base: &staged.micro.base,
-            staged: Some(&staged.micro),
-            directions: Directions::MaxVisibility,
-            parts: Some(&staged.parts),
-            displacements: None,
-        };
+        let staged = staged_of(&original, 64.0, 2, Directions::MaxVisibility);
+        let params = null_params();
+        let start = Start { displacements: None, ..start_of(&staged, Directions::MaxVisibility) };
         let out = optimize(&original, &start, 2, &params, &|_, _, _| {}).unwrap();
         let (m, x) = (&out.micro, out.micro.positions());
         for id in 0..m.topology.vertex_count() as u32 {
@@ -1215,17 +1203,8 @@ mod tests {
     /// objective along random directions of `(Ō, D̄)`.
     #[test]
     fn the_whole_chain_matches_finite_differences() {
-        let original = {
-            let mut m = umesh_core::sample::noisy_sphere(12, 2);
-            umesh_core::Normalization::fit(&m).unwrap().apply(&mut m);
-            m
-        };
-        let staged = umesh_bake::build_staged(
-            &original,
-            &umesh_bake::StagedParams { ratio: 16.0, level: 1, ..Default::default() },
-            &|_, _, _| {},
-        )
-        .unwrap();
+        let original = unit_sphere();
+        let staged = staged_of(&original, 16.0, 1, Directions::MaxVisibility);
         let params = DiffParams { views: 2, train_res: 48, ..Default::default() };
         let base = &staged.micro.base;
         let nb = base.vertex_count();
@@ -1330,39 +1309,11 @@ mod tests {
     /// diagonal here: five quantization steps).
     #[test]
     fn a_null_step_from_the_staged_bake_keeps_every_micro_vertex() {
-        let original = {
-            let mut m = umesh_core::sample::noisy_sphere(12, 2);
-            umesh_core::Normalization::fit(&m).unwrap().apply(&mut m);
-            m
-        };
+        let original = unit_sphere();
         for directions in [Directions::MaxVisibility, Directions::Normals] {
-            let staged = umesh_bake::build_staged(
-                &original,
-                &umesh_bake::StagedParams {
-                    ratio: 16.0,
-                    level: 2,
-                    directions,
-                    ..Default::default()
-                },
-                &|_, _, _| {},
-            )
-            .unwrap();
-            let params = DiffParams {
-                iterations: 2,
-                final_iterations: 1,
-                lr: 1e-12,
-                views: 2,
-                batch: 1,
-                train_res: 32,
-                ..Default::default()
-            };
-            let start = Start {
-                base: &staged.micro.base,
-                staged: Some(&staged.micro),
-                directions,
-                parts: Some(&staged.parts),
-                displacements: Some(&staged.displacements),
-            };
+            let staged = staged_of(&original, 16.0, 2, directions);
+            let params = null_params();
+            let start = start_of(&staged, directions);
             let out = optimize(&original, &start, 2, &params, &|_, _, _| {}).unwrap();
             // Every output micro-vertex on the staged micro-mesh's surface
             // (it may slide along it: the lines differ).
