@@ -23,6 +23,14 @@ fn scratch(test: &str) -> PathBuf {
     d
 }
 
+/// `DIR/sphere.ply`: the noisy sphere with `20·freq²` faces.
+fn sphere(dir: &std::path::Path, freq: u32) -> PathBuf {
+    let input = dir.join("sphere.ply");
+    let mesh = umesh_core::sample::noisy_sphere(freq, 3);
+    umesh_io::write_mesh(&input, &mesh, umesh_io::Overwrite::Yes).unwrap();
+    input
+}
+
 fn psnr(input: &PathBuf, gltf: &PathBuf, json: &PathBuf) -> f64 {
     let run = umesh()
         .arg("eval")
@@ -40,13 +48,7 @@ fn psnr(input: &PathBuf, gltf: &PathBuf, json: &PathBuf) -> f64 {
 #[test]
 fn diff_trains_and_stays_near_its_staged_start() {
     let d = scratch("train");
-    let input = d.join("sphere.ply");
-    umesh_io::write_mesh(
-        &input,
-        &umesh_core::sample::noisy_sphere(24, 3),
-        umesh_io::Overwrite::Yes,
-    )
-    .unwrap();
+    let input = sphere(&d, 24);
     let common = ["--ratio", "16", "--level", "2"];
     let staged = umesh()
         .arg("build")
@@ -134,13 +136,7 @@ fn bad_optimizer_options_are_usage_errors() {
 #[test]
 fn a_killed_build_resumes_to_the_same_files() {
     let d = scratch("resume");
-    let input = d.join("sphere.ply");
-    umesh_io::write_mesh(
-        &input,
-        &umesh_core::sample::noisy_sphere(16, 3),
-        umesh_io::Overwrite::Yes,
-    )
-    .unwrap();
+    let input = sphere(&d, 16);
     let args = |out: &PathBuf| {
         let mut c = umesh();
         c.arg("build").arg(&input).arg("-o").arg(out);
