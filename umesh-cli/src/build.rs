@@ -362,9 +362,17 @@ pub fn run(args: &BuildArgs) -> Result<()> {
         None => None,
     };
     let checkpoint = checkpoint_path(&args.output);
+    // The output folder is made and watched for temporaries once, at the
+    // first checkpoint (a build that fails before it leaves no folder).
+    let prepared: std::cell::OnceCell<Result<(), String>> = std::cell::OnceCell::new();
     let save = |c: &umesh_opt::Checkpoint| -> Result<(), String> {
-        std::fs::create_dir_all(&args.output).map_err(|e| e.to_string())?;
-        crate::watch_temporaries(&args.output);
+        prepared
+            .get_or_init(|| {
+                std::fs::create_dir_all(&args.output).map_err(|e| e.to_string())?;
+                crate::watch_temporaries(&args.output);
+                Ok(())
+            })
+            .clone()?;
         let text = serde_json::to_vec(c).map_err(|e| e.to_string())?;
         umesh_io::write_atomic(&checkpoint, Overwrite::Yes, |w| w.write_all(&text))
             .map_err(|e| e.to_string())
