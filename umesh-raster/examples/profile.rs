@@ -1,44 +1,67 @@
-//! Stage timings of one forward pass, for profiling:
-//! `cargo run --release -p umesh-raster --example profile -- [FREQ] [RES]`.
+//! Stage timings of the renderer, for profiling:
+//! `cargo run --release -p umesh-raster --example profile -- [FREQ] [RES] [REPS]`.
+//!
+//! Prints the median and the minimum over `REPS` calls (default 20) of the
+//! projection, the rasterization, the whole forward pass and forward + L1 +
+//! backward on an icosphere of frequency `FREQ` (default 224: 1,003,520
+//! triangles) at `RES`² (default 512), positions moved before every call.
 
 use std::time::Instant;
 use umesh_core::{Camera, camera::DEFAULT_FOV, glam::Vec3, sample::icosphere};
 use umesh_raster::{
-    Cull, Frame, Image, Projected, Rasterizer, RenderParams, RenderSaved, Renderer, Sh9,
-    project_into,
+    BackwardScratch, Cull, Frame, Image, Projected, Rasterizer, RenderParams, RenderSaved,
+    Renderer, Sh9, l1_loss, project_into,
 };
+
+fn time(name: &str, reps: usize, mut f: impl FnMut(usize)) {
+    f(0);
+    let mut ms: Vec<f64> = (1..=reps)
+        .map(|k| {
+            let t = Instant::now();
+            f(k);
+            t.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    ms.sort_by(f64::total_cmp);
+    println!("{name:>20}: median {:6.1} ms, min {:6.1} ms", ms[ms.len() / 2], ms[0]);
+}
 
 fn main() {
     let mut args = std::env::args().skip(1);
     let f: u32 = args.next().and_then(|a| a.parse().ok()).unwrap_or(224);
     let res: u32 = args.next().and_then(|a| a.parse().ok()).unwrap_or(512);
+    let reps: usize = args.next().and_then(|a| a.parse().ok()).unwrap_or(20).max(1);
     let mesh = icosphere(f);
+    println!("{} triangles, {res}², {reps} calls", mesh.face_count());
     let renderer = Renderer::new(&mesh);
     let cam = Camera::framing(Vec3::new(0.3, 0.4, 1.0), 1.0, DEFAULT_FOV);
     let sh = Sh9::default_environment();
     let params = RenderParams { width: res, height: res, ..Default::default() };
-    let (mut saved, mut img) = (RenderSaved::default(), Image::default());
-    for _ in 0..3 {
-        renderer.forward(&mesh.positions, &cam, &sh, &params, &mut saved, &mut img);
-    }
-    let reps = 10;
-    let t = Instant::now();
-    for _ in 0..reps {
-        renderer.forward(&mesh.positions, &cam, &sh, &params, &mut saved, &mut img);
-    }
-    println!("forward: {:.1} ms", t.elapsed().as_secs_f64() * 1e3 / reps as f64);
+    let moved = |k: usize| -> Vec<Vec3> {
+        let s = 1.0 + 1e-3 * (k % 7) as f32;
+        mesh.positions.iter().map(|p| *p * s).collect()
+    };
+    let positions: Vec<Vec<Vec3>> = (0..7).map(moved).collect();
     let m = cam.view_projection(1.0);
     let mut pv = vec![Projected::default(); mesh.vertex_count()];
-    let t = Instant::now();
-    for _ in 0..reps {
-        project_into(&mesh.positions, &m, res, res, &mut pv);
-    }
-    println!("project: {:.1} ms", t.elapsed().as_secs_f64() * 1e3 / reps as f64);
+    time("project", reps, |k| project_into(&positions[k % 7], &m, res, res, &mut pv));
     let (mut frame, mut r) = (Frame::default(), Rasterizer::default());
-    let t = Instant::now();
-    for _ in 0..reps {
+    time("rasterize", reps, |_| {
         frame.reset(res, res);
         r.rasterize_into(&pv, &mesh.triangles, Cull::None, &mut frame);
-    }
-    println!("rasterize: {:.1} ms", t.elapsed().as_secs_f64() * 1e3 / reps as f64);
+    });
+    let (mut saved, mut img) = (RenderSaved::default(), Image::default());
+    time("forward", reps, |k| {
+        renderer.forward(&positions[k % 7], &cam, &sh, &params, &mut saved, &mut img);
+    });
+    let reference = Image::filled(res, res, Vec3::splat(0.3));
+    let (mut g, mut grad) = (Vec::new(), vec![Vec3::ZERO; mesh.vertex_count()]);
+    let mut scratch = BackwardScratch::default();
+    time("forward + backward", reps, |k| {
+        renderer.forward(&positions[k % 7], &cam, &sh, &params, &mut saved, &mut img);
+        l1_loss(&img, &reference, &mut g);
+        if let Err(e) = renderer.backward(&saved, &g, &mut scratch, &mut grad) {
+            eprintln!("{e}");
+        }
+    });
 }

@@ -30,6 +30,7 @@
 #![deny(missing_docs)]
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::missing_panics_doc)]
 
+mod lanes;
 pub mod raster;
 mod render;
 pub mod sh;

@@ -1,6 +1,8 @@
 //! The hard rasterizer: projection, fixed-point edge functions with a
-//! top-left fill rule, a z-buffer, binning into row bands and rayon over
-//! the bands, into a caller-owned [`Frame`].
+//! top-left fill rule and a z-buffer, into a caller-owned [`Frame`]. The
+//! parallel path rasterizes triangles in any order into 64-bit visibility
+//! keys (depth, then triangle id) by an atomic minimum, then resolves each
+//! pixel's winner once; it equals the single-threaded reference bit for bit.
 //!
 //! Screen space: x to the right, y down, pixel `(x, y)` centred at
 //! `(x + 0.5, y + 0.5)`. Vertices are snapped to 1/256 pixel; each edge
@@ -13,13 +15,12 @@
 
 use glam::{Mat4, Vec3};
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicU64, Ordering};
 
 /// Marker of an empty pixel in [`Frame::triangle`].
 pub const EMPTY: u32 = u32::MAX;
 
 const SUBPIXEL: f32 = 256.0;
-const BAND: usize = 8;
-const CHUNKS: usize = 8;
 
 /// A vertex after projection: pixel coordinates, NDC depth and clip `w`.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -95,10 +96,51 @@ impl Frame {
     }
 }
 
-/// Reusable binning storage (row bands × triangle chunks).
-#[derive(Clone, Debug, Default)]
+/// Reusable rasterizer storage: the snapped vertices and one visibility key
+/// per pixel.
+#[derive(Debug, Default)]
 pub struct Rasterizer {
-    bins: Vec<Vec<Vec<u32>>>,
+    snapped: Vec<Snapped>,
+    keys: Vec<AtomicU64>,
+}
+
+impl Clone for Rasterizer {
+    /// Storage only: a clone starts empty (the buffers are scratch).
+    fn clone(&self) -> Self {
+        Self::default()
+    }
+}
+
+/// A vertex snapped to fixed point, or [`Snapped::INVALID`] (behind the eye,
+/// not finite, or too far off screen).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+struct Snapped {
+    x: i32,
+    y: i32,
+}
+
+impl Snapped {
+    const INVALID: Self = Self { x: i32::MIN, y: i32::MIN };
+
+    fn of(p: &Projected) -> Self {
+        // `w > 1e-6` is false for NaN too.
+        let limit = 1e6;
+        let valid = p.w > 1e-6 && p.x.abs() <= limit && p.y.abs() <= limit;
+        if !valid {
+            return Self::INVALID;
+        }
+        // Round half away from zero without a libm call (f32::round is not
+        // inlined); |c · 256| ≤ 2.56e8 fits an i32.
+        let snap = |c: f32| {
+            let v = c * SUBPIXEL;
+            (v + 0.5f32.copysign(v)) as i32
+        };
+        Self { x: snap(p.x), y: snap(p.y) }
+    }
+
+    fn point(self) -> (i64, i64) {
+        (i64::from(self.x), i64::from(self.y))
+    }
 }
 
 /// A triangle ready for edge-function evaluation.
@@ -115,21 +157,15 @@ struct Setup {
 }
 
 fn setup(v: [Projected; 3], width: u32, height: u32, cull: Cull) -> Option<Setup> {
-    // `w > 1e-6` is false for NaN too.
-    if v.iter().any(|p| p.w.is_nan() || p.w <= 1e-6 || !p.x.is_finite() || !p.y.is_finite()) {
+    setup_snapped(v.map(|p| Snapped::of(&p)), width, height, cull)
+}
+
+#[inline(always)]
+fn setup_snapped(s: [Snapped; 3], width: u32, height: u32, cull: Cull) -> Option<Setup> {
+    if s.contains(&Snapped::INVALID) {
         return None;
     }
-    let limit = 1e6;
-    if v.iter().any(|p| p.x.abs() > limit || p.y.abs() > limit) {
-        return None;
-    }
-    // Round half away from zero without a libm call (f32::round is not inlined).
-    let snap = |c: f32| {
-        let v = c * SUBPIXEL;
-        (v + 0.5f32.copysign(v)) as i64
-    };
-    let fx = |p: &Projected| (snap(p.x), snap(p.y));
-    let mut p = [fx(&v[0]), fx(&v[1]), fx(&v[2])];
+    let mut p = s.map(Snapped::point);
     let mut corner = [0, 1, 2];
     let area = edge(p[0], p[1], p[2]);
     if area == 0 {
@@ -160,22 +196,112 @@ fn setup(v: [Projected; 3], width: u32, height: u32, cull: Cull) -> Option<Setup
     Some(Setup { p, corner, x0, x1, y0, y1 })
 }
 
+/// The corner order of [`setup_snapped`] (the one that makes the signed
+/// area positive) of a valid triangle, without the rest of its setup.
+#[inline(always)]
+fn corner_order(s: [Snapped; 3]) -> [usize; 3] {
+    let p = s.map(Snapped::point);
+    if edge(p[0], p[1], p[2]) > 0 { [0, 1, 2] } else { [0, 2, 1] }
+}
+
 fn div_ceil(a: i64, b: i64) -> i64 {
     -((-a).div_euclid(b))
 }
 
 /// `(b − a) × (c − a)` in fixed point.
+#[inline(always)]
 fn edge(a: (i64, i64), b: (i64, i64), c: (i64, i64)) -> i64 {
     (b.0 - a.0) * (c.1 - a.1) - (b.1 - a.1) * (c.0 - a.0)
 }
 
 /// 0 when the edge a → b owns pixel centres exactly on it, else −1.
+#[inline(always)]
 fn bias(a: (i64, i64), b: (i64, i64)) -> i64 {
     let (dx, dy) = (b.0 - a.0, b.1 - a.1);
     if dy > 0 || (dy == 0 && dx < 0) { 0 } else { -1 }
 }
 
-/// Rasterizes one triangle into the band of rows starting at `row0`.
+/// The floating-point side of a triangle: its corners in the setup's order,
+/// and what every pixel's interpolants need. Coverage is decided in fixed
+/// point; barycentrics come from the unsnapped positions so that they are
+/// smooth in the vertex positions (the backward pass differentiates exactly
+/// this).
+struct Interp {
+    vs: [Projected; 3],
+    inv_area: f32,
+}
+
+impl Interp {
+    /// `None` for a triangle of zero floating-point area.
+    #[inline(always)]
+    fn new(corner: [usize; 3], v: &[Projected; 3]) -> Option<Self> {
+        let vs = [v[corner[0]], v[corner[1]], v[corner[2]]];
+        let farea = fe(&vs[0], &vs[1], vs[2].x, vs[2].y);
+        if farea == 0.0 {
+            return None;
+        }
+        Some(Self { vs, inv_area: 1.0 / farea })
+    }
+
+    /// Linear barycentrics of the pixel centre `(x, y)` and its NDC depth.
+    #[inline(always)]
+    fn at(&self, x: i64, y: i64) -> ([f32; 3], f32) {
+        let (vs, inv_area) = (&self.vs, self.inv_area);
+        let (fx, fy) = (x as f32 + 0.5, y as f32 + 0.5);
+        let l = [
+            fe(&vs[1], &vs[2], fx, fy) * inv_area,
+            fe(&vs[2], &vs[0], fx, fy) * inv_area,
+            fe(&vs[0], &vs[1], fx, fy) * inv_area,
+        ];
+        let d = l[0] * vs[0].z + l[1] * vs[1].z + l[2] * vs[2].z;
+        (l, d)
+    }
+
+    /// Perspective-correct weights `(b1, b2)` of the original corners 1 and 2.
+    #[inline(always)]
+    fn bary(&self, corner: [usize; 3], l: [f32; 3]) -> [f32; 2] {
+        let vs = &self.vs;
+        let q = [l[0] * (1.0 / vs[0].w), l[1] * (1.0 / vs[1].w), l[2] * (1.0 / vs[2].w)];
+        let sum = q[0] + q[1] + q[2];
+        let mut orig = [0f32; 3];
+        for k in 0..3 {
+            orig[corner[k]] = q[k] / sum;
+        }
+        [orig[1], orig[2]]
+    }
+}
+
+#[inline(always)]
+fn fe(a: &Projected, b: &Projected, px: f32, py: f32) -> f32 {
+    (b.x - a.x) * (py - a.y) - (b.y - a.y) * (px - a.x)
+}
+
+/// Calls `hit(x, y)` for every pixel centre of the band of rows
+/// `rows` that the triangle covers under the fill rule.
+#[inline(always)]
+fn for_each_covered(s: &Setup, rows: (i64, i64), mut hit: impl FnMut(i64, i64)) {
+    let y0 = s.y0.max(rows.0);
+    let y1 = s.y1.min(rows.1);
+    let [a, b, c] = s.p;
+    let (b0, b1, b2) = (bias(b, c), bias(c, a), bias(a, b));
+    let sub = SUBPIXEL as i64;
+    for y in y0..=y1 {
+        let py = y * sub + sub / 2;
+        for x in s.x0..=s.x1 {
+            let px = (x * sub + sub / 2, py);
+            let w0 = edge(b, c, px);
+            let w1 = edge(c, a, px);
+            let w2 = edge(a, b, px);
+            if w0 + b0 >= 0 && w1 + b1 >= 0 && w2 + b2 >= 0 {
+                hit(x, y);
+            }
+        }
+    }
+}
+
+/// Rasterizes one triangle into the band of rows starting at `row0`, in
+/// the order of the scalar reference: a fragment wins if it is strictly
+/// nearer than what the pixel holds.
 fn raster_triangle(
     id: u32,
     s: &Setup,
@@ -187,64 +313,43 @@ fn raster_triangle(
     depth: &mut [f32],
 ) {
     let rows = tri.len() / width;
-    let y0 = s.y0.max(row0 as i64);
-    let y1 = s.y1.min((row0 + rows) as i64 - 1);
-    let [a, b, c] = s.p;
-    let (b0, b1, b2) = (bias(b, c), bias(c, a), bias(a, b));
-    let sub = SUBPIXEL as i64;
-    let vs = [v[s.corner[0]], v[s.corner[1]], v[s.corner[2]]];
-    // Coverage is decided in fixed point; barycentrics come from the
-    // unsnapped positions so that they are smooth in the vertex positions
-    // (the backward pass differentiates exactly this).
-    let fe = |a: &Projected, b: &Projected, px: f32, py: f32| {
-        (b.x - a.x) * (py - a.y) - (b.y - a.y) * (px - a.x)
-    };
-    let farea = fe(&vs[0], &vs[1], vs[2].x, vs[2].y);
-    if farea == 0.0 {
-        return;
-    }
-    let inv_area = 1.0 / farea;
-    let z = [vs[0].z, vs[1].z, vs[2].z];
-    let iw = [1.0 / vs[0].w, 1.0 / vs[1].w, 1.0 / vs[2].w];
-    for y in y0..=y1 {
-        let py = y * sub + sub / 2;
-        let row = (y as usize - row0) * width;
-        for x in s.x0..=s.x1 {
-            let px = (x * sub + sub / 2, py);
-            let w0 = edge(b, c, px);
-            let w1 = edge(c, a, px);
-            let w2 = edge(a, b, px);
-            if w0 + b0 < 0 || w1 + b1 < 0 || w2 + b2 < 0 {
-                continue;
-            }
-            let (fx, fy) = (x as f32 + 0.5, y as f32 + 0.5);
-            let l = [
-                fe(&vs[1], &vs[2], fx, fy) * inv_area,
-                fe(&vs[2], &vs[0], fx, fy) * inv_area,
-                fe(&vs[0], &vs[1], fx, fy) * inv_area,
-            ];
-            let d = l[0] * z[0] + l[1] * z[1] + l[2] * z[2];
-            let i = row + x as usize;
-            if d < depth[i] && d >= -1.0 {
-                depth[i] = d;
-                tri[i] = id;
-                // Perspective-correct weights, mapped back to the original corners.
-                let q = [l[0] * iw[0], l[1] * iw[1], l[2] * iw[2]];
-                let sum = q[0] + q[1] + q[2];
-                let mut orig = [0f32; 3];
-                for k in 0..3 {
-                    orig[s.corner[k]] = q[k] / sum;
-                }
-                bary[i] = [orig[1], orig[2]];
-            }
+    let Some(ip) = Interp::new(s.corner, v) else { return };
+    for_each_covered(s, (row0 as i64, (row0 + rows) as i64 - 1), |x, y| {
+        let (l, d) = ip.at(x, y);
+        let i = (y as usize - row0) * width + x as usize;
+        if d < depth[i] && d >= -1.0 {
+            depth[i] = d;
+            tri[i] = id;
+            bary[i] = ip.bary(s.corner, l);
         }
-    }
+    });
 }
+
+/// The visibility key of a fragment: ordered by depth, then by triangle id,
+/// so that the minimum over any order of fragments is the fragment the
+/// reference keeps (the nearest; on a tie, the first drawn). `−0` and `+0`
+/// compare equal, as they do for the reference.
+#[inline(always)]
+fn key(depth: f32, id: u32) -> u64 {
+    let bits = (depth + 0.0).to_bits();
+    let ordered = if bits & 0x8000_0000 != 0 { !bits } else { bits | 0x8000_0000 };
+    (u64::from(ordered) << 32) | u64::from(id)
+}
+
+/// No fragment.
+const EMPTY_KEY: u64 = u64::MAX;
 
 impl Rasterizer {
     /// Rasterizes `triangles` over projected vertices into `frame` (which
-    /// must have been [`Frame::reset`]). Ties in depth go to the lower
-    /// triangle id, so the result does not depend on the thread count.
+    /// must have been [`Frame::reset`]).
+    ///
+    /// Every pixel keeps its nearest fragment, and on a tie in depth the
+    /// lower triangle id: the result equals [`rasterize_reference`]'s bit
+    /// for bit, for any thread count. Triangles are rasterized in parallel
+    /// into one 64-bit key per pixel (depth, then id) by an atomic minimum,
+    /// which makes the order irrelevant; a last pass per pixel turns the
+    /// winning key into the triangle id, barycentrics and depth. A triangle
+    /// that covers no pixel centre costs its setup only.
     pub fn rasterize_into(
         &mut self,
         vertices: &[Projected],
@@ -253,46 +358,79 @@ impl Rasterizer {
         frame: &mut Frame,
     ) {
         let (width, height) = (frame.width, frame.height);
-        let bands = (height as usize).div_ceil(BAND);
-        self.bins.resize_with(CHUNKS, Vec::new);
-        let per_chunk = triangles.len().div_ceil(CHUNKS).max(1);
-        self.bins.par_iter_mut().enumerate().for_each(|(c, bins)| {
-            bins.resize_with(bands, Vec::new);
-            for b in bins.iter_mut() {
-                b.clear();
-            }
-            let start = (c * per_chunk).min(triangles.len());
-            let end = ((c + 1) * per_chunk).min(triangles.len());
-            for (k, t) in triangles[start..end].iter().enumerate() {
-                let v = [vertices[t[0] as usize], vertices[t[1] as usize], vertices[t[2] as usize]];
-                if let Some(s) = setup(v, width, height, cull) {
-                    for band in (s.y0 as usize / BAND)..=(s.y1 as usize / BAND) {
-                        bins[band].push((start + k) as u32);
-                    }
-                }
-            }
-        });
         let w = width as usize;
-        let bins = &self.bins;
-        frame
-            .triangle
-            .par_chunks_mut(BAND * w)
-            .zip(frame.bary.par_chunks_mut(BAND * w))
-            .zip(frame.depth.par_chunks_mut(BAND * w))
-            .enumerate()
-            .for_each(|(band, ((tri, bary), depth))| {
-                for chunk in bins {
-                    for &id in &chunk[band] {
-                        let t = triangles[id as usize];
+        let n = w * height as usize;
+        self.snapped.resize(vertices.len(), Snapped::default());
+        self.snapped
+            .par_iter_mut()
+            .zip(vertices.par_iter())
+            .with_min_len(8192)
+            .for_each(|(s, p)| *s = Snapped::of(p));
+        if self.keys.len() < n {
+            self.keys.resize_with(n, || AtomicU64::new(EMPTY_KEY));
+        }
+        let keys = &self.keys[..n];
+        keys.par_iter().with_min_len(8192).for_each(|k| k.store(EMPTY_KEY, Ordering::Relaxed));
+        let snapped = &self.snapped;
+        let rows = (0, i64::from(height) - 1);
+        triangles.par_chunks(4096).enumerate().for_each(|(c, chunk)| {
+            for (k, t) in chunk.iter().enumerate() {
+                let sv = [snapped[t[0] as usize], snapped[t[1] as usize], snapped[t[2] as usize]];
+                let Some(s) = setup_snapped(sv, width, height, cull) else { continue };
+                let id = (c * 4096 + k) as u32;
+                // The corners' floats are loaded only once a pixel is covered:
+                // most sub-pixel triangles cover none.
+                let mut ip = None;
+                for_each_covered(&s, rows, |x, y| {
+                    let Some(ip) = ip.get_or_insert_with(|| {
                         let v = [
                             vertices[t[0] as usize],
                             vertices[t[1] as usize],
                             vertices[t[2] as usize],
                         ];
-                        if let Some(s) = setup(v, width, height, cull) {
-                            raster_triangle(id, &s, &v, band * BAND, w, tri, bary, depth);
+                        Interp::new(s.corner, &v)
+                    }) else {
+                        return;
+                    };
+                    let (_, d) = ip.at(x, y);
+                    if (-1.0..1.0).contains(&d) {
+                        let key = key(d, id);
+                        let slot = &keys[y as usize * w + x as usize];
+                        if key < slot.load(Ordering::Relaxed) {
+                            slot.fetch_min(key, Ordering::Relaxed);
                         }
                     }
+                });
+            }
+        });
+        frame
+            .triangle
+            .par_chunks_mut(w)
+            .zip(frame.bary.par_chunks_mut(w))
+            .zip(frame.depth.par_chunks_mut(w))
+            .enumerate()
+            .for_each(|(y, ((tri, bary), depth))| {
+                for x in 0..w {
+                    let k = keys[y * w + x].load(Ordering::Relaxed);
+                    let id = k as u32;
+                    (tri[x], bary[x], depth[x]) = (EMPTY, [0.0; 2], 1.0);
+                    if k == EMPTY_KEY {
+                        continue;
+                    }
+                    let t = triangles[id as usize];
+                    let sv =
+                        [snapped[t[0] as usize], snapped[t[1] as usize], snapped[t[2] as usize]];
+                    let v =
+                        [vertices[t[0] as usize], vertices[t[1] as usize], vertices[t[2] as usize]];
+                    // The key was written by this triangle, so it has a
+                    // nonzero area and interpolants; the guard only keeps
+                    // this panic-free.
+                    let corner = corner_order(sv);
+                    let Some(ip) = Interp::new(corner, &v) else { continue };
+                    let (l, d) = ip.at(x as i64, y as i64);
+                    tri[x] = id;
+                    depth[x] = d;
+                    bary[x] = ip.bary(corner, l);
                 }
             });
     }
@@ -327,6 +465,7 @@ pub fn rasterize_reference(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
     use umesh_core::{Camera, TriMesh, camera::DEFAULT_FOV, sample};
 
     fn render(
@@ -418,6 +557,56 @@ mod tests {
             let (px, py) = (32.0 * (1.0 + s.x), 32.0 * (1.0 - s.y));
             let (x, y) = ((i % 64) as f32 + 0.5, (i / 64) as f32 + 0.5);
             assert!((px - x).abs() < 0.02 && (py - y).abs() < 0.02, "{px},{py} vs {x},{y}");
+        }
+    }
+
+    fn arb_soup() -> impl Strategy<Value = (Vec<Projected>, Vec<[u32; 3]>)> {
+        // Few distinct depths and shared corners, so that ties, duplicates,
+        // degenerate and off-screen triangles are common.
+        let vertex =
+            (-20.0f32..84.0, -20.0f32..70.0, 0usize..6, 0usize..4).prop_map(|(x, y, z, w)| {
+                Projected {
+                    x: (x * 4.0).round() / 4.0,
+                    y: (y * 4.0).round() / 4.0,
+                    z: [-1.5, -0.5, -0.0, 0.0, 0.25, 0.999_9][z],
+                    w: [-1.0, 0.5, 1.0, 2.0][w],
+                }
+            });
+        prop::collection::vec(vertex, 3..40).prop_flat_map(|v| {
+            let n = v.len() as u32;
+            let tris = prop::collection::vec([0..n, 0..n, 0..n], 1..120);
+            (Just(v), tris)
+        })
+    }
+
+    proptest! {
+        #[test]
+        fn parallel_rasterizer_equals_the_reference_bit_for_bit(
+            (vertices, triangles) in arb_soup(),
+            back in any::<bool>(),
+        ) {
+            let cull = if back { Cull::Back } else { Cull::None };
+            let mut reference = Frame::default();
+            reference.reset(64, 48);
+            rasterize_reference(&vertices, &triangles, cull, &mut reference);
+            for threads in [1, 3] {
+                let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+                let mut fast = Frame::default();
+                fast.reset(64, 48);
+                // A used rasterizer and a dirty frame of another size first.
+                let mut r = Rasterizer::default();
+                pool.install(|| {
+                    let mut other = Frame::default();
+                    other.reset(80, 80);
+                    r.rasterize_into(&vertices, &triangles, cull, &mut other);
+                    r.rasterize_into(&vertices, &triangles, cull, &mut fast);
+                });
+                prop_assert_eq!(&fast.triangle, &reference.triangle);
+                let bits = |f: &Frame| -> Vec<u32> {
+                    f.depth.iter().map(|d| d.to_bits()).chain(f.bary.iter().flat_map(|b| b.map(f32::to_bits))).collect()
+                };
+                prop_assert_eq!(bits(&fast), bits(&reference));
+            }
         }
     }
 }

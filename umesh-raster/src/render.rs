@@ -23,10 +23,12 @@
 //! ([`BackwardScratch`]) and the forward pass's inputs are kept in
 //! [`RenderSaved`], so the backward pass takes none of them again.
 
+use crate::lanes::{F8, LANES, V8};
 use crate::raster::{Cull, EMPTY, Frame, Projected, Rasterizer, project_into};
 use crate::sh::Sh9;
 use glam::{Mat4, Vec3};
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicBool, Ordering};
 use umesh_core::{Camera, EdgeTopology, NONE, TriMesh};
 
 /// Options of a render.
@@ -196,6 +198,25 @@ struct AaRecord {
     centre: f32,
 }
 
+/// One flag per vertex, set in parallel.
+#[derive(Debug, Default)]
+struct Flags(Vec<AtomicBool>);
+
+impl Flags {
+    /// `n` flags, all clear.
+    fn reset(&mut self, n: usize) {
+        self.0.truncate(n);
+        self.0.par_iter().with_min_len(8192).for_each(|f| f.store(false, Ordering::Relaxed));
+        self.0.resize_with(n, || AtomicBool::new(false));
+    }
+}
+
+impl Clone for Flags {
+    fn clone(&self) -> Self {
+        Self(self.0.iter().map(|f| AtomicBool::new(f.load(Ordering::Relaxed))).collect())
+    }
+}
+
 /// State of a forward pass for its backward pass.
 #[derive(Clone, Debug, Default)]
 pub struct RenderSaved {
@@ -205,12 +226,15 @@ pub struct RenderSaved {
     /// Rasterizer output at the internal resolution.
     pub frame: Frame,
     rasterizer: Rasterizer,
-    face_cross: Vec<Vec3>,
+    /// Which vertices shade a pixel.
+    seen: Flags,
     vertex_sum: Vec<Vec3>,
     normals: Vec<Vec3>,
     shaded: Vec<Vec3>,
     antialiased: Vec<Vec3>,
     records: Vec<AaRecord>,
+    /// Per-row antialiasing records before they are joined (reused).
+    row_records: Vec<Vec<AaRecord>>,
     width: u32,
     height: u32,
     /// The forward pass's inputs, so that the backward pass takes none.
@@ -244,11 +268,12 @@ impl PixelGrad {
 pub struct BackwardScratch {
     g: Vec<Vec3>,
     g_shaded: Vec<Vec3>,
+    row_counts: Vec<usize>,
     pixels: Vec<PixelGrad>,
     d_n: Vec<Vec3>,
     d_proj: Vec<Vec3>,
     d_s: Vec<Vec3>,
-    g_face: Vec<Vec3>,
+    near: Flags,
 }
 
 /// Why [`Renderer::backward`] refused to run.
@@ -371,17 +396,24 @@ impl Renderer {
         }
     }
 
+    /// Vertex normals (area-weighted sums of the incident faces' cross
+    /// products, normalized) of the vertices that shade a pixel: the corners
+    /// of every triangle in the frame. Every other vertex gets a zero sum and
+    /// normal, which is all that the shading and the backward pass read of
+    /// it; the work follows what is seen, not the mesh size.
     fn normals(&self, positions: &[Vec3], saved: &mut RenderSaved) {
-        saved.face_cross.resize(self.triangles.len(), Vec3::ZERO);
-        saved.face_cross.par_iter_mut().zip(self.triangles.par_iter()).with_min_len(4096).for_each(
-            |(c, t)| {
-                let [a, b, d] = t.map(|i| positions[i as usize]);
-                *c = (b - a).cross(d - a);
-            },
-        );
-        saved.vertex_sum.resize(self.vertex_count, Vec3::ZERO);
-        saved.normals.resize(self.vertex_count, Vec3::ZERO);
-        let cross = &saved.face_cross;
+        let nv = self.vertex_count;
+        saved.seen.reset(nv);
+        let seen = &saved.seen.0;
+        saved.frame.triangle.par_iter().with_min_len(4096).for_each(|&t| {
+            if t != EMPTY {
+                for i in self.triangles[t as usize] {
+                    seen[i as usize].store(true, Ordering::Relaxed);
+                }
+            }
+        });
+        saved.vertex_sum.resize(nv, Vec3::ZERO);
+        saved.normals.resize(nv, Vec3::ZERO);
         saved
             .vertex_sum
             .par_iter_mut()
@@ -389,8 +421,18 @@ impl Renderer {
             .enumerate()
             .with_min_len(4096)
             .for_each(|(v, (s, n))| {
+                if !seen[v].load(Ordering::Relaxed) {
+                    (*s, *n) = (Vec3::ZERO, Vec3::ZERO);
+                    return;
+                }
                 let range = self.face_offsets[v] as usize..self.face_offsets[v + 1] as usize;
-                *s = self.faces[range].iter().map(|&f| cross[f as usize]).sum();
+                *s = self.faces[range]
+                    .iter()
+                    .map(|&f| {
+                        let [a, b, d] = self.triangles[f as usize].map(|i| positions[i as usize]);
+                        (b - a).cross(d - a)
+                    })
+                    .sum();
                 *n = s.normalize_or_zero();
             });
     }
@@ -419,29 +461,29 @@ impl Renderer {
         let (w, h) = (saved.width as usize, saved.height as usize);
         let frame = &saved.frame;
         let pv = &saved.projected;
-        let records: Vec<Vec<AaRecord>> = (0..h)
-            .into_par_iter()
-            .map(|y| {
-                let mut out = Vec::new();
-                for x in 0..w {
-                    let i = y * w + x;
-                    if x + 1 < w
-                        && frame.triangle[i] != frame.triangle[i + 1]
-                        && let Some(r) = self.analyze(frame, pv, i, i + 1, false, w)
-                    {
-                        out.push(r);
-                    }
-                    if y + 1 < h
-                        && frame.triangle[i] != frame.triangle[i + w]
-                        && let Some(r) = self.analyze(frame, pv, i, i + w, true, w)
-                    {
-                        out.push(r);
-                    }
+        saved.row_records.resize_with(h, Vec::new);
+        saved.row_records.par_iter_mut().enumerate().for_each(|(y, out)| {
+            out.clear();
+            for x in 0..w {
+                let i = y * w + x;
+                if x + 1 < w
+                    && frame.triangle[i] != frame.triangle[i + 1]
+                    && let Some(r) = self.analyze(frame, pv, i, i + 1, false, (x, y))
+                {
+                    out.push(r);
                 }
-                out
-            })
-            .collect();
-        saved.records = records.into_iter().flatten().collect();
+                if y + 1 < h
+                    && frame.triangle[i] != frame.triangle[i + w]
+                    && let Some(r) = self.analyze(frame, pv, i, i + w, true, (x, y))
+                {
+                    out.push(r);
+                }
+            }
+        });
+        saved.records.clear();
+        for row in &saved.row_records[..h] {
+            saved.records.extend_from_slice(row);
+        }
         for r in &saved.records {
             let (t, s) = (r.target as usize, r.source as usize);
             saved.antialiased[t] += (saved.shaded[s] - saved.shaded[t]) * r.alpha;
@@ -457,7 +499,7 @@ impl Renderer {
         p0: usize,
         p1: usize,
         vertical: bool,
-        w: usize,
+        (x, y): (usize, usize),
     ) -> Option<AaRecord> {
         let (t0, t1) = (frame.triangle[p0], frame.triangle[p1]);
         // The covered pixel of the nearer triangle, and the other one.
@@ -475,17 +517,21 @@ impl Renderer {
         };
         let t = frame.triangle[q] as usize;
         let tri = self.triangles[t];
-        let (qx, qy) = ((q % w) as f32 + 0.5, (q / w) as f32 + 0.5);
+        // Pixel p0 is (x, y); p1 is its right or lower neighbour.
+        let (qx, qy) = match (q == p0, vertical) {
+            (true, _) => (x, y),
+            (false, false) => (x + 1, y),
+            (false, true) => (x, y + 1),
+        };
+        let (qx, qy) = (qx as f32 + 0.5, qy as f32 + 0.5);
         let dir = if o > q { 1.0 } else { -1.0 };
+        let corners = [pv[tri[0] as usize], pv[tri[1] as usize], pv[tri[2] as usize]];
         for k in 0..3 {
-            let (a, b, c) = (tri[k], tri[(k + 1) % 3], tri[(k + 2) % 3]);
-            let (pa, pb, pc) = (pv[a as usize], pv[b as usize], pv[c as usize]);
-            let side = |p: &Projected| (pb.x - pa.x) * (p.y - pa.y) - (pb.y - pa.y) * (p.x - pa.x);
-            let wing = self.wings[t][k];
-            if wing != NONE && side(&pc) * side(&pv[wing as usize]) < 0.0 {
-                continue; // Both sides face the same way: not a silhouette.
-            }
-            // Along-pair axis u, across axis v.
+            let (a, b) = (tri[k], tri[(k + 1) % 3]);
+            let (pa, pb, pc) = (corners[k], corners[(k + 1) % 3], corners[(k + 2) % 3]);
+            // Along-pair axis u, across axis v. The crossing is tested before
+            // the silhouette (which loads the wing vertex): most edges do not
+            // cross the pair at all.
             let (au, av, bu, bv, cu, cv) = if vertical {
                 (pa.y, pa.x, pb.y, pb.x, qy, qx)
             } else {
@@ -502,6 +548,11 @@ impl Renderer {
             let f = (au + s * du - cu) * dir;
             if !(-1.0 / 16.0..=1.0 + 1.0 / 16.0).contains(&f) {
                 continue;
+            }
+            let side = |p: &Projected| (pb.x - pa.x) * (p.y - pa.y) - (pb.y - pa.y) * (p.x - pa.x);
+            let wing = self.wings[t][k];
+            if wing != NONE && side(&pc) * side(&pv[wing as usize]) < 0.0 {
+                continue; // Both sides face the same way: not a silhouette.
             }
             let fc = f.clamp(0.0, 1.0);
             let clamped = fc != f;
@@ -558,7 +609,7 @@ impl Renderer {
             return Err(BackwardError::OutputSize { given: grad.len(), expected: nv });
         }
         let (w, h) = (saved.width as usize, saved.height as usize);
-        let BackwardScratch { g, g_shaded, pixels, d_n, d_proj, d_s, g_face } = scratch;
+        let BackwardScratch { g, g_shaded, row_counts, pixels, d_n, d_proj, d_s, near } = scratch;
         // Gradient at the internal resolution.
         internal_gradient(saved, d_image, g);
         // Antialiasing: colour gradients and edge-crossing gradients, in
@@ -566,22 +617,45 @@ impl Renderer {
         d_proj.clear();
         d_proj.resize(nv, Vec3::ZERO);
         antialias_backward(saved, g, g_shaded, d_proj);
-        // Shading: one gradient record per pixel, in parallel.
+        // Shading: one gradient record per live pixel (covered, with a
+        // colour gradient), in pixel order, rows in parallel.
         let k = params.albedo / std::f32::consts::PI;
         let frame = &saved.frame;
-        pixels.resize(w * h, PixelGrad::DEAD);
-        pixels.par_chunks_mut(w.max(1)).enumerate().for_each(|(y, row)| {
-            for (x, out) in row.iter_mut().enumerate() {
-                let i = y * w + x;
-                let t = frame.triangle[i];
-                let gs = g_shaded[i];
-                *out = if t == EMPTY || gs == Vec3::ZERO {
-                    PixelGrad::DEAD
-                } else {
-                    let p = (x as f32 + 0.5, y as f32 + 0.5);
-                    self.shade_grad(t, frame.bary[i], p, gs, k, sh, saved)
-                        .unwrap_or(PixelGrad::DEAD)
-                };
+        let live = |i: usize| frame.triangle[i] != EMPTY && g_shaded[i] != Vec3::ZERO;
+        row_counts.clear();
+        row_counts.par_extend(
+            (0..h).into_par_iter().map(|y| (y * w..(y + 1) * w).filter(|&i| live(i)).count()),
+        );
+        pixels.resize(row_counts.iter().sum(), PixelGrad::DEAD);
+        let mut rows = Vec::with_capacity(h);
+        let mut rest = &mut pixels[..];
+        for &n in row_counts.iter() {
+            let (row, tail) = rest.split_at_mut(n);
+            rows.push(row);
+            rest = tail;
+        }
+        rows.into_par_iter().enumerate().for_each(|(y, row)| {
+            let mut batch = [0usize; LANES];
+            let (mut n, mut done) = (0, 0);
+            for i in (y * w..(y + 1) * w).filter(|&i| live(i)) {
+                batch[n] = i;
+                n += 1;
+                if n == LANES {
+                    self.shade_grad_lanes(
+                        &batch,
+                        n,
+                        (w, y),
+                        g_shaded,
+                        k,
+                        sh,
+                        saved,
+                        &mut row[done..],
+                    );
+                    (done, n) = (done + n, 0);
+                }
+            }
+            if n > 0 {
+                self.shade_grad_lanes(&batch, n, (w, y), g_shaded, k, sh, saved, &mut row[done..]);
             }
         });
         // Scatter in pixel order; each thread owns a range of vertices.
@@ -605,7 +679,9 @@ impl Renderer {
                 }
             },
         );
-        // Normals: ∂N → ∂s (normalization) → per-face G → positions.
+        // Normals: ∂N → ∂s (normalization) → per-face G → positions. Only
+        // vertices that shade a pixel have a normal gradient, so only faces
+        // around them, and only their 1-ring, get anything.
         d_s.resize(nv, Vec3::ZERO);
         d_s.par_iter_mut()
             .zip(d_n.par_iter())
@@ -616,47 +692,76 @@ impl Renderer {
                 let len = s.length();
                 *o = if len > 0.0 { (*dn - *n * n.dot(*dn)) / len } else { Vec3::ZERO };
             });
-        g_face.resize(self.triangles.len(), Vec3::ZERO);
+        near.reset(nv);
+        let (seen, near_flags) = (&saved.seen.0, &near.0);
+        (0..nv).into_par_iter().with_min_len(4096).for_each(|v| {
+            if seen[v].load(Ordering::Relaxed) {
+                for &f in self.incident(v) {
+                    for c in self.triangles[f as usize] {
+                        near_flags[c as usize].store(true, Ordering::Relaxed);
+                    }
+                }
+            }
+        });
         let d_s = &*d_s;
-        g_face
-            .par_iter_mut()
-            .zip(self.triangles.par_iter())
-            .with_min_len(4096)
-            .for_each(|(o, t)| *o = d_s[t[0] as usize] + d_s[t[1] as usize] + d_s[t[2] as usize]);
-        self.positions_backward(&saved.positions, saved, d_proj, g_face, w, h, grad);
+        self.positions_backward(
+            &saved.positions,
+            saved,
+            d_proj,
+            |f| {
+                let t = self.triangles[f as usize];
+                d_s[t[0] as usize] + d_s[t[1] as usize] + d_s[t[2] as usize]
+            },
+            |v| near_flags[v].load(Ordering::Relaxed),
+            w,
+            h,
+            grad,
+        );
         Ok(())
     }
 
     /// Projection and face-normal backward, per vertex: `d_proj` holds
-    /// `∂/∂(x, y, w)` and `g_face` the gradient of every face's cross
-    /// product.
+    /// `∂/∂(x, y, w)`, `g_face(f)` is the gradient of face `f`'s cross
+    /// product, and vertices where `active` is false (no projection gradient
+    /// and no incident face with a gradient) get zero without work.
+    #[allow(clippy::too_many_arguments)]
     fn positions_backward(
         &self,
         positions: &[Vec3],
         saved: &RenderSaved,
         d_proj: &[Vec3],
-        g_face: &[Vec3],
+        g_face: impl Fn(u32) -> Vec3 + Sync,
+        active: impl Fn(usize) -> bool + Sync,
         w: usize,
         h: usize,
         grad: &mut [Vec3],
     ) {
         let (hw, hh) = (w as f32 * 0.5, h as f32 * 0.5);
         let m = saved.matrix;
+        let rows = m.transpose();
         grad.par_iter_mut().enumerate().with_min_len(2048).for_each(|(v, out)| {
+            if !active(v) {
+                *out = Vec3::ZERO;
+                return;
+            }
             // Projection: (x, y, w) → clip → world.
             let dp = d_proj[v];
-            let c = m * positions[v].extend(1.0);
-            let iw = 1.0 / c.w;
-            let dcx = hw * dp.x * iw;
-            let dcy = -hh * dp.y * iw;
-            let dcw = -hw * dp.x * c.x * iw * iw + hh * dp.y * c.y * iw * iw + dp.z;
-            let rows = m.transpose();
-            let mut acc = (rows.x_axis * dcx + rows.y_axis * dcy + rows.w_axis * dcw).truncate();
+            let mut acc = Vec3::ZERO;
+            if dp != Vec3::ZERO {
+                let c = m * positions[v].extend(1.0);
+                let iw = 1.0 / c.w;
+                let dcx = hw * dp.x * iw;
+                let dcy = -hh * dp.y * iw;
+                let dcw = -hw * dp.x * c.x * iw * iw + hh * dp.y * c.y * iw * iw + dp.z;
+                acc = (rows.x_axis * dcx + rows.y_axis * dcy + rows.w_axis * dcw).truncate();
+            }
             // Normals: contributions of every incident face's cross product.
-            let range = self.face_offsets[v] as usize..self.face_offsets[v + 1] as usize;
-            for &f in &self.faces[range] {
+            for &f in self.incident(v) {
+                let gf = g_face(f);
+                if gf == Vec3::ZERO {
+                    continue;
+                }
                 let t = self.triangles[f as usize];
-                let gf = g_face[f as usize];
                 let [p0, p1, p2] = t.map(|i| positions[i as usize]);
                 let (e1, e2) = (p1 - p0, p2 - p0);
                 let (d1, d2) = (e2.cross(gf), gf.cross(e1));
@@ -672,6 +777,11 @@ impl Renderer {
             }
             *out = acc;
         });
+    }
+
+    /// The faces incident to vertex `v`.
+    fn incident(&self, v: usize) -> &[u32] {
+        &self.faces[self.face_offsets[v] as usize..self.face_offsets[v + 1] as usize]
     }
 
     /// The first implementation of [`Renderer::backward`], kept as the
@@ -757,11 +867,117 @@ impl Renderer {
             .with_min_len(4096)
             .map(|t| d_s[t[0] as usize] + d_s[t[1] as usize] + d_s[t[2] as usize])
             .collect();
-        self.positions_backward(positions, saved, &d_proj, &g_face, w, h, grad);
+        self.positions_backward(
+            positions,
+            saved,
+            &d_proj,
+            |f| g_face[f as usize],
+            |_| true,
+            w,
+            h,
+            grad,
+        );
+    }
+
+    /// [`Renderer::shade_grad`] for the `n ≤ 8` live pixels `pixels[..n]`
+    /// at once, written to `out[..n]`: the same formulas on eight lanes
+    /// (lanes past `n` repeat the last pixel and are dropped).
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    fn shade_grad_lanes(
+        &self,
+        pixels: &[usize; LANES],
+        n: usize,
+        (w, y): (usize, usize),
+        g_shaded: &[Vec3],
+        k: Vec3,
+        sh: &Sh9,
+        saved: &RenderSaved,
+        out: &mut [PixelGrad],
+    ) {
+        let frame = &saved.frame;
+        let (normals, pr) = (&saved.normals, &saved.projected);
+        let mut tris = [[0u32; 3]; LANES];
+        let mut b = [F8::default(); 3];
+        let mut nv = [V8::default(); 3];
+        let (mut vx, mut vy, mut iw) = ([F8::default(); 3], [F8::default(); 3], [F8::default(); 3]);
+        let (mut px, mut py) = (F8::default(), F8::default());
+        let mut d_e = V8::default();
+        for l in 0..LANES {
+            let i = pixels[l.min(n - 1)];
+            let tri = self.triangles[frame.triangle[i] as usize];
+            tris[l] = tri;
+            let [b1, b2] = frame.bary[i];
+            (b[0].0[l], b[1].0[l], b[2].0[l]) = (1.0 - b1 - b2, b1, b2);
+            for c in 0..3 {
+                let nc = normals[tri[c] as usize];
+                (nv[c].x.0[l], nv[c].y.0[l], nv[c].z.0[l]) = (nc.x, nc.y, nc.z);
+                let q = pr[tri[c] as usize];
+                (vx[c].0[l], vy[c].0[l], iw[c].0[l]) = (q.x, q.y, 1.0 / q.w);
+            }
+            (px.0[l], py.0[l]) = ((i - y * w) as f32 + 0.5, y as f32 + 0.5);
+            let e = g_shaded[i] * k;
+            (d_e.x.0[l], d_e.y.0[l], d_e.z.0[l]) = (e.x, e.y, e.z);
+        }
+        // Normal: interpolate, normalize, SH.
+        let nrm = [0, 1, 2].iter().fold(V8::default(), |acc, &c| acc + nv[c].scale(b[c]));
+        let len = nrm.dot(nrm).sqrt();
+        let inv_len = len.recip();
+        let nh = nrm.scale(inv_len);
+        let g_nh = sh.weighted_gradient_lanes(d_e, nh);
+        let g_n = (g_nh - nh.scale(nh.dot(g_nh))).scale(inv_len);
+        let g_b = [nv[0].dot(g_n), nv[1].dot(g_n), nv[2].dot(g_n)];
+        // Perspective-correct barycentrics b = (λ/w) / Σ(λ/w) → λ and w.
+        let dd = |ax: F8, ay: F8, bx: F8, by: F8, cx: F8, cy: F8| {
+            (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+        };
+        let area = dd(vx[0], vy[0], vx[1], vy[1], vx[2], vy[2]);
+        let inv_area = area.recip();
+        let d_i = [
+            dd(px, py, vx[1], vy[1], vx[2], vy[2]),
+            dd(px, py, vx[2], vy[2], vx[0], vy[0]),
+            dd(px, py, vx[0], vy[0], vx[1], vy[1]),
+        ];
+        let lam = d_i.map(|d| d * inv_area);
+        let q = [lam[0] * iw[0], lam[1] * iw[1], lam[2] * iw[2]];
+        let qs = q[0] + q[1] + q[2];
+        let inv_qs = qs.recip();
+        let mean = b[0] * g_b[0] + b[1] * g_b[1] + b[2] * g_b[2];
+        let g_q = g_b.map(|g| (g - mean) * inv_qs);
+        // λ_i = D_i / A, so ∂λ_i = (∂D_i − λ_i ∂A) / A.
+        let g_l = [0, 1, 2].map(|i| g_q[i] * iw[i] * inv_area);
+        let along = g_l[0] * lam[0] + g_l[1] * lam[1] + g_l[2] * lam[2];
+        // ∂A/∂v_j = (y_{j+1} − y_{j+2}, x_{j+2} − x_{j+1}).
+        let mut gx = [0, 1, 2].map(|j| -along * (vy[(j + 1) % 3] - vy[(j + 2) % 3]));
+        let mut gy = [0, 1, 2].map(|j| -along * (vx[(j + 2) % 3] - vx[(j + 1) % 3]));
+        for i in 0..3 {
+            // D_i = D(p, v_{j1}, v_{j2}): ∂/∂v_{j1} = (v_{j2}.y − p.y, p.x − v_{j2}.x),
+            // ∂/∂v_{j2} = (p.y − v_{j1}.y, v_{j1}.x − p.x).
+            let (j1, j2) = ((i + 1) % 3, (i + 2) % 3);
+            gx[j1] += g_l[i] * (vy[j2] - py);
+            gy[j1] += g_l[i] * (px - vx[j2]);
+            gx[j2] += g_l[i] * (py - vy[j1]);
+            gy[j2] += g_l[i] * (vx[j1] - px);
+        }
+        let gw = [0, 1, 2].map(|j| -(g_q[j] * lam[j] * iw[j] * iw[j]));
+        for (l, o) in out.iter_mut().take(n).enumerate() {
+            let dead = len.0[l] == 0.0 || area.0[l] == 0.0 || qs.0[l] == 0.0;
+            *o = if dead {
+                PixelGrad::DEAD
+            } else {
+                PixelGrad {
+                    g_n: Vec3::new(g_n.x.0[l], g_n.y.0[l], g_n.z.0[l]),
+                    b: [b[0].0[l], b[1].0[l], b[2].0[l]],
+                    d_p: [0, 1, 2].map(|j| Vec3::new(gx[j].0[l], gy[j].0[l], gw[j].0[l])),
+                    tri: tris[l],
+                }
+            };
+        }
     }
 
     /// The gradient of one shaded pixel, or `None` where it has none
     /// (a zero normal or a degenerate projected triangle).
+    #[inline]
     fn shade_grad(
         &self,
         t: u32,
@@ -774,65 +990,67 @@ impl Renderer {
     ) -> Option<PixelGrad> {
         let tri = self.triangles[t as usize];
         let b = [1.0 - bary[0] - bary[1], bary[0], bary[1]];
-        let nv = tri.map(|i| saved.normals[i as usize]);
+        let normals = &saved.normals;
+        let nv = [normals[tri[0] as usize], normals[tri[1] as usize], normals[tri[2] as usize]];
         let n = nv[0] * b[0] + nv[1] * b[1] + nv[2] * b[2];
         let len = n.length();
         if len == 0.0 {
             return None;
         }
-        let nh = n / len;
-        let (_, jac) = sh.irradiance_with_gradient(nh);
+        let inv_len = 1.0 / len;
+        let nh = n * inv_len;
+        let jac = sh.irradiance_gradient(nh);
         let d_e = gs * k;
         let g_nh = Vec3::new(d_e.dot(jac[0]), d_e.dot(jac[1]), d_e.dot(jac[2]));
-        let g_n = (g_nh - nh * nh.dot(g_nh)) / len;
-        let mut g_b = [0f32; 3];
-        for c in 0..3 {
-            g_b[c] = nv[c].dot(g_n);
-        }
+        let g_n = (g_nh - nh * nh.dot(g_nh)) * inv_len;
+        let g_b = [nv[0].dot(g_n), nv[1].dot(g_n), nv[2].dot(g_n)];
         // Perspective-correct barycentrics b = (λ/w) / Σ(λ/w) → λ and w.
-        let pv = tri.map(|i| saved.projected[i as usize]);
+        let pr = &saved.projected;
+        let pv = [pr[tri[0] as usize], pr[tri[1] as usize], pr[tri[2] as usize]];
+        let v2 = [(pv[0].x, pv[0].y), (pv[1].x, pv[1].y), (pv[2].x, pv[2].y)];
         let dd = |a: (f32, f32), bb: (f32, f32), c: (f32, f32)| {
             (bb.0 - a.0) * (c.1 - a.1) - (bb.1 - a.1) * (c.0 - a.0)
         };
-        let v2 = pv.map(|q| (q.x, q.y));
         let area = dd(v2[0], v2[1], v2[2]);
         if area == 0.0 {
             return None;
         }
+        let inv_area = 1.0 / area;
         let d_i = [dd(p, v2[1], v2[2]), dd(p, v2[2], v2[0]), dd(p, v2[0], v2[1])];
-        let lam = d_i.map(|d| d / area);
-        let q = [lam[0] / pv[0].w, lam[1] / pv[1].w, lam[2] / pv[2].w];
+        let lam = [d_i[0] * inv_area, d_i[1] * inv_area, d_i[2] * inv_area];
+        let iw = [1.0 / pv[0].w, 1.0 / pv[1].w, 1.0 / pv[2].w];
+        let q = [lam[0] * iw[0], lam[1] * iw[1], lam[2] * iw[2]];
         let qs = q[0] + q[1] + q[2];
         if qs == 0.0 {
             return None;
         }
+        let inv_qs = 1.0 / qs;
         let mean = b[0] * g_b[0] + b[1] * g_b[1] + b[2] * g_b[2];
-        let g_q = [0, 1, 2].map(|j| (g_b[j] - mean) / qs);
-        let g_lam = [0, 1, 2].map(|j| g_q[j] / pv[j].w);
+        let g_q = [(g_b[0] - mean) * inv_qs, (g_b[1] - mean) * inv_qs, (g_b[2] - mean) * inv_qs];
+        // λ_i = D_i / A, so ∂λ_i = (∂D_i − λ_i ∂A) / A.
+        let g_l = [g_q[0] * iw[0] * inv_area, g_q[1] * iw[1] * inv_area, g_q[2] * iw[2] * inv_area];
         // ∂D(a, b, c) with respect to each of its points.
         let grad_d = |a: (f32, f32), bb: (f32, f32), c: (f32, f32)| {
             [(bb.1 - c.1, c.0 - bb.0), (c.1 - a.1, a.0 - c.0), (a.1 - bb.1, bb.0 - a.0)]
         };
         let ga = grad_d(v2[0], v2[1], v2[2]);
-        let mut g_xy = [(0f32, 0f32); 3];
+        let along_area = g_l[0] * lam[0] + g_l[1] * lam[1] + g_l[2] * lam[2];
+        let mut g_xy = [
+            (-along_area * ga[0].0, -along_area * ga[0].1),
+            (-along_area * ga[1].0, -along_area * ga[1].1),
+            (-along_area * ga[2].0, -along_area * ga[2].1),
+        ];
         for i in 0..3 {
             // D_i = D(p, v_{i+1}, v_{i+2}).
             let (j1, j2) = ((i + 1) % 3, (i + 2) % 3);
             let gd = grad_d(p, v2[j1], v2[j2]);
-            for (j, gdj) in [(j1, gd[1]), (j2, gd[2])] {
-                g_xy[j].0 += g_lam[i] * gdj.0 / area;
-                g_xy[j].1 += g_lam[i] * gdj.1 / area;
-            }
-            for j in 0..3 {
-                g_xy[j].0 -= g_lam[i] * d_i[i] * ga[j].0 / (area * area);
-                g_xy[j].1 -= g_lam[i] * d_i[i] * ga[j].1 / (area * area);
-            }
+            g_xy[j1].0 += g_l[i] * gd[1].0;
+            g_xy[j1].1 += g_l[i] * gd[1].1;
+            g_xy[j2].0 += g_l[i] * gd[2].0;
+            g_xy[j2].1 += g_l[i] * gd[2].1;
         }
-        let mut d_p = [Vec3::ZERO; 3];
-        for j in 0..3 {
-            let g_w = -g_q[j] * lam[j] / (pv[j].w * pv[j].w);
-            d_p[j] = Vec3::new(g_xy[j].0, g_xy[j].1, g_w);
-        }
+        let d_p =
+            [0, 1, 2].map(|j| Vec3::new(g_xy[j].0, g_xy[j].1, -g_q[j] * lam[j] * iw[j] * iw[j]));
         Some(PixelGrad { g_n, b, d_p, tri })
     }
 }

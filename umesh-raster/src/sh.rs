@@ -9,6 +9,7 @@
 //! solid angle `(cos(πy/H) − cos(π(y+1)/H)) · 2π/W`, so a constant map of 1
 //! projects to `L₀₀ = 4π·Y₀₀` and gives `E = π` everywhere.
 
+use crate::lanes::V8;
 use glam::Vec3;
 
 /// SH basis constants in the order L00, L1−1, L10, L11, L2−2, L2−1, L20, L21, L22.
@@ -129,6 +130,7 @@ impl Sh9 {
 
     /// Irradiance `E(n)` for unit normal `n` (RGB).
     #[must_use]
+    #[inline]
     pub fn irradiance(&self, n: Vec3) -> Vec3 {
         let (x, y, z) = sh_axes(n);
         let l = &self.0;
@@ -141,13 +143,36 @@ impl Sh9 {
     /// with respect to the world (y-up) components of `n`.
     #[must_use]
     pub fn irradiance_with_gradient(&self, n: Vec3) -> (Vec3, [Vec3; 3]) {
+        (self.irradiance(n), self.irradiance_gradient(n))
+    }
+
+    /// `∇ₙ (w · E(n))` for eight normals at once (world axes), `w` an RGB
+    /// weight per lane: the Jacobian of [`Sh9::irradiance_gradient`]
+    /// contracted with `w`, without forming it.
+    #[inline(always)]
+    pub(crate) fn weighted_gradient_lanes(&self, w: V8, n: V8) -> V8 {
+        let l = &self.0;
+        let s = |k: usize| w.x * l[k].x + w.y * l[k].y + w.z * l[k].z;
+        // SH (x, y, z) = world (z, x, y).
+        let (x, y, z) = (n.z, n.x, n.y);
+        let (s1, s2, s3, s4, s5, s6, s7, s8) = (s(1), s(2), s(3), s(4), s(5), s(6), s(7), s(8));
+        let gx = (x * s8 + y * s4 + z * s7) * (2.0 * C1) + s3 * (2.0 * C2);
+        let gy = (x * s4 + z * s5 - y * s8) * (2.0 * C1) + s1 * (2.0 * C2);
+        let gz = z * s6 * (2.0 * C3) + (x * s7 + y * s5) * (2.0 * C1) + s2 * (2.0 * C2);
+        V8 { x: gy, y: gz, z: gx }
+    }
+
+    /// The Jacobian rows of [`Sh9::irradiance_with_gradient`] alone.
+    #[must_use]
+    #[inline]
+    pub fn irradiance_gradient(&self, n: Vec3) -> [Vec3; 3] {
         let (x, y, z) = sh_axes(n);
         let l = &self.0;
         let dx = l[8] * (2.0 * C1 * x) + (l[4] * y + l[7] * z) * (2.0 * C1) + l[3] * (2.0 * C2);
         let dy = l[8] * (-2.0 * C1 * y) + (l[4] * x + l[5] * z) * (2.0 * C1) + l[1] * (2.0 * C2);
         let dz = l[6] * (2.0 * C3 * z) + (l[7] * x + l[5] * y) * (2.0 * C1) + l[2] * (2.0 * C2);
         // SH (x, y, z) = world (z, x, y).
-        (self.irradiance(n), [dy, dz, dx])
+        [dy, dz, dx]
     }
 }
 
@@ -220,6 +245,25 @@ mod tests {
                     (fd - g[axis]).abs().max_element() < 1e-2 * (1.0 + g[axis].abs().max_element())
                 );
             }
+        }
+    }
+
+    #[test]
+    fn lane_gradient_is_the_contracted_jacobian() {
+        let sh = Sh9::default_environment();
+        let dirs = umesh_core::camera::fibonacci_directions(8);
+        let w: Vec<Vec3> =
+            (0..8).map(|i| Vec3::new(0.3 - 0.1 * i as f32, 0.5, -0.2 * i as f32)).collect();
+        let lanes = |f: &dyn Fn(usize) -> f32| crate::lanes::F8(std::array::from_fn(f));
+        let wl = V8 { x: lanes(&|i| w[i].x), y: lanes(&|i| w[i].y), z: lanes(&|i| w[i].z) };
+        let nl =
+            V8 { x: lanes(&|i| dirs[i].x), y: lanes(&|i| dirs[i].y), z: lanes(&|i| dirs[i].z) };
+        let g = sh.weighted_gradient_lanes(wl, nl);
+        for i in 0..8 {
+            let jac = sh.irradiance_gradient(dirs[i]);
+            let want = Vec3::new(w[i].dot(jac[0]), w[i].dot(jac[1]), w[i].dot(jac[2]));
+            let got = Vec3::new(g.x.0[i], g.y.0[i], g.z.0[i]);
+            assert!(got.distance(want) <= 1e-5 * (1.0 + want.length()), "{got} vs {want}");
         }
     }
 }
