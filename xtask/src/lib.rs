@@ -5,6 +5,7 @@
 pub mod bench;
 pub mod dataset;
 pub mod readme;
+pub mod table;
 pub mod tidy;
 
 /// The README's Rust examples, compiled as doc tests so they cannot drift

@@ -47,6 +47,50 @@ fn ci() -> Result<()> {
     dataset(None)
 }
 
+/// `cargo xtask bench dataset|ablation [flags]`.
+fn bench_table(which: &str, rest: &[&str]) -> Result<()> {
+    let root = xtask::workspace_root();
+    let mut data = root.join("../shared/data");
+    let (mut meshes, mut methods, mut peers) = (None, None, Vec::new());
+    let mut it = rest.iter();
+    while let Some(&flag) = it.next() {
+        let mut value = || it.next().copied().with_context(|| format!("{flag} needs a value"));
+        match flag {
+            "--data" => data = PathBuf::from(value()?),
+            "--meshes" => meshes = Some(value()?.split(',').map(String::from).collect::<Vec<_>>()),
+            "--methods" if which == "dataset" => {
+                methods = Some(
+                    value()?
+                        .split(',')
+                        .map(|m| match m {
+                            "staged" => Ok(umesh_opt::Method::Staged),
+                            "diff" => Ok(umesh_opt::Method::Diff),
+                            _ => bail!("--methods: unknown method {m:?} (staged, diff)"),
+                        })
+                        .collect::<Result<Vec<_>>>()?,
+                );
+            }
+            "--peer" if which == "dataset" => peers.push(xtask::table::Peer::parse(value()?)?),
+            _ => bail!("bench {which}: unknown option {flag:?}"),
+        }
+    }
+    let results = if which == "dataset" {
+        xtask::table::dataset(&xtask::table::DatasetOptions {
+            data,
+            meshes,
+            methods: methods.unwrap_or_else(|| vec![umesh_opt::Method::Staged]),
+            peers,
+            out: root.join("target/bench/dataset"),
+        })?
+    } else {
+        xtask::table::ablation(&data, meshes.as_deref(), &root.join("target/bench/ablation"))?
+    };
+    if !results.failures.is_empty() {
+        bail!("{} of the runs failed (listed above)", results.failures.len());
+    }
+    Ok(())
+}
+
 fn run() -> Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     match args.iter().map(String::as_str).collect::<Vec<_>>().as_slice() {
@@ -67,6 +111,7 @@ fn run() -> Result<()> {
             println!("README check: {n} passed, 0 failed");
             Ok(())
         }
+        ["bench", which @ ("dataset" | "ablation"), rest @ ..] => bench_table(which, rest),
         ["bench", "staged"] => {
             let root = xtask::workspace_root();
             xtask::bench::staged(&root.join("../shared/data"), &root.join("target/bench/staged"))
@@ -86,6 +131,10 @@ fn run() -> Result<()> {
              readme               run the README's umesh commands (also part of dataset)\n  \
              ci                   what CI runs: fmt, clippy, tests, docs, tidy, dataset\n  \
              bench staged         build + eval every dataset mesh; table in target/bench/staged/\n  \
+             bench dataset [--data DIR] [--meshes a,b] [--methods staged,diff] [--peer NAME=PATH]…\n                       \
+             Table 1: every method and peer under one eval; target/bench/dataset/\n  \
+             bench ablation [--data DIR] [--meshes a,b]\n                       \
+             Table 2: diff with one part off at a time (default: nefertiti); target/bench/ablation/\n  \
              sample FREQ OUT      write the noisy sphere with 20·FREQ² faces (benchmark inputs)"
         ),
     }
