@@ -99,13 +99,33 @@ fn parse_non_negative(s: &str) -> Result<f64, String> {
 pub struct BuildArgs {
     /// Input mesh (.obj, .ply, .gltf, .glb, optionally .gz); the built-in
     /// sample when omitted.
-    input: Option<PathBuf>,
+    pub input: Option<PathBuf>,
     /// Output folder (created if missing).
     #[arg(long, short)]
-    output: PathBuf,
+    pub output: PathBuf,
+    /// Output base name (default: the input's file stem).
+    #[arg(long)]
+    pub name: Option<String>,
+    /// diff: continue from DIR/.umesh-checkpoint.json, left by a run with
+    /// the same input and options (--checkpoint-every included or not) that
+    /// was stopped; ends with the same files as a run that never stopped.
+    #[arg(long, value_name = "DIR")]
+    pub resume: Option<PathBuf>,
+    /// Replace existing outputs.
+    #[arg(long)]
+    pub force: bool,
+    /// The construction options.
+    #[command(flatten)]
+    pub options: BuildOptions,
+}
+
+/// The construction and output options of `umesh build`, shared with
+/// `umesh batch`.
+#[derive(Args, Debug, Clone)]
+pub struct BuildOptions {
     /// Construction method.
     #[arg(long, value_enum, default_value_t = MethodArg::Staged)]
-    method: MethodArg,
+    pub method: MethodArg,
     /// Input faces per base face (a number ≥ 1).
     #[arg(long, default_value_t = 64.0, value_parser = parse_ratio)]
     ratio: f32,
@@ -140,9 +160,6 @@ pub struct BuildArgs {
     /// every component keeps faces, even past the face budget).
     #[arg(long)]
     allow_dropped_components: bool,
-    /// Output base name (default: the input's file stem).
-    #[arg(long)]
-    name: Option<String>,
     /// diff: iterations in all (the paper: 1600).
     #[arg(long, default_value_t = 400, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
     iterations: u32,
@@ -199,15 +216,12 @@ pub struct BuildArgs {
     /// diff: save the optimizer's state every N iterations into
     /// OUTPUT/.umesh-checkpoint.json (removed when the build completes).
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
-    checkpoint_every: Option<u32>,
-    /// diff: continue from DIR/.umesh-checkpoint.json, left by a run with
-    /// the same input and options (--checkpoint-every included or not) that
-    /// was stopped; ends with the same files as a run that never stopped.
-    #[arg(long, value_name = "DIR")]
-    resume: Option<PathBuf>,
-    /// Replace existing outputs.
+    pub checkpoint_every: Option<u32>,
+    /// Skip the evaluation that report.json and report.html carry (PSNR
+    /// over 16 views at 512², geometry error, the view images): faster,
+    /// and the report then has the build's own figures only.
     #[arg(long)]
-    force: bool,
+    no_eval: bool,
 }
 
 /// The checkpoint file of a build into `dir`.
@@ -215,7 +229,7 @@ fn checkpoint_path(dir: &Path) -> PathBuf {
     dir.join(".umesh-checkpoint.json")
 }
 
-fn stem(path: &Path) -> String {
+pub(crate) fn stem(path: &Path) -> String {
     let name =
         path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "mesh".into());
     let name = name.strip_suffix(".gz").unwrap_or(&name).to_string();
@@ -264,8 +278,22 @@ struct ReportFile<'a> {
     build: &'a BuildReport,
     output: OutputOptions,
     sizes_bytes: Sizes,
+    /// `umesh eval`'s figures for the written files (absent with
+    /// `--no-eval`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    evaluation: Option<EvaluationEntry<'a>>,
     /// Files written, relative to the output folder.
     files: Vec<String>,
+}
+
+/// The evaluation in report.json: its options and `umesh eval`'s keys.
+#[derive(Serialize)]
+struct EvaluationEntry<'a> {
+    views: usize,
+    resolution: u32,
+    seed: u64,
+    #[serde(flatten)]
+    figures: &'a umesh_eval::Evaluation,
 }
 
 /// The staging folder of one build; removed on drop.
@@ -285,54 +313,58 @@ pub fn run(args: &BuildArgs) -> Result<()> {
     }
     let defaults = umesh_opt::DiffParams::default();
     let diff = umesh_opt::DiffParams {
-        iterations: args.iterations,
-        final_iterations: args.iterations / 8,
-        views: usize::from(args.views),
-        batch: usize::from(args.batch),
-        train_res: args.train_res,
-        lambda_base: args.lambda_base,
-        lambda_disp: args.lambda_disp,
-        seed: args.seed,
-        lr: args.lr,
-        init: match args.init {
+        iterations: args.options.iterations,
+        final_iterations: args.options.iterations / 8,
+        views: usize::from(args.options.views),
+        batch: usize::from(args.options.batch),
+        train_res: args.options.train_res,
+        lambda_base: args.options.lambda_base,
+        lambda_disp: args.options.lambda_disp,
+        seed: args.options.seed,
+        lr: args.options.lr,
+        init: match args.options.init {
             InitArg::Staged => umesh_opt::Init::Staged,
             InitArg::Zero => umesh_opt::Init::Zero,
         },
-        progressive: args.progressive,
-        reparam: !args.no_reparam,
-        offsets_lr_scale: args.offsets_lr_scale,
-        shell_weight: if args.no_shell_loss { 0.0 } else { args.shell_weight },
-        iso_weight: if args.no_iso_loss { 0.0 } else { args.iso_weight },
+        progressive: args.options.progressive,
+        reparam: !args.options.no_reparam,
+        offsets_lr_scale: args.options.offsets_lr_scale,
+        shell_weight: if args.options.no_shell_loss { 0.0 } else { args.options.shell_weight },
+        iso_weight: if args.options.no_iso_loss { 0.0 } else { args.options.iso_weight },
         ..defaults
     };
     let params = BuildParams {
-        method: match args.method {
+        method: match args.options.method {
             MethodArg::Staged => Method::Staged,
             MethodArg::Diff => Method::Diff,
         },
-        ratio: args.ratio,
-        level: args.level,
-        bound: args.bound,
-        directions: match args.directions {
+        ratio: args.options.ratio,
+        level: args.options.level,
+        bound: args.options.bound,
+        directions: match args.options.directions {
             DirectionsArg::MaxVisibility => Directions::MaxVisibility,
             DirectionsArg::Normals => Directions::Normals,
         },
-        fold_bounds: !args.unfolded_bounds,
-        allow_dropped_components: args.allow_dropped_components,
+        fold_bounds: !args.options.unfolded_bounds,
+        allow_dropped_components: args.options.allow_dropped_components,
         diff,
     };
     params.validate()?;
-    let layout = match args.layout {
+    let layout = match args.options.layout {
         LayoutArg::Umajor => Layout::UMajor,
         LayoutArg::Bird => Layout::BirdCurve,
     };
-    let base_files: Vec<String> = if args.glb {
+    let base_files: Vec<String> = if args.options.glb {
         vec![format!("{name}.glb")]
     } else {
         vec![format!("{name}.gltf"), format!("{name}.bin")]
     };
     let mut finals: Vec<String> = base_files.clone();
-    finals.extend([format!("{name}.bary"), format!("{name}.tess.glb"), "report.json".into()]);
+    finals.extend([format!("{name}.bary"), format!("{name}.tess.glb"), "report.html".into()]);
+    if !args.options.no_eval {
+        finals.push(crate::html::VIEWS_DIR.into());
+    }
+    finals.push("report.json".into());
     if !args.force
         && let Some(p) = finals.iter().map(|f| args.output.join(f)).find(|p| p.exists())
     {
@@ -346,7 +378,9 @@ pub fn run(args: &BuildArgs) -> Result<()> {
         bail!("the input would be overwritten by an output of the same name");
     }
 
-    if (args.checkpoint_every.is_some() || args.resume.is_some()) && params.method != Method::Diff {
+    if (args.options.checkpoint_every.is_some() || args.resume.is_some())
+        && params.method != Method::Diff
+    {
         bail!("--checkpoint-every and --resume are options of --method diff");
     }
     let resume: Option<umesh_opt::Checkpoint> = match &args.resume {
@@ -378,12 +412,19 @@ pub fn run(args: &BuildArgs) -> Result<()> {
             .map_err(|e| e.to_string())
     };
     let hooks = umesh_opt::Hooks {
-        checkpoint_every: args.checkpoint_every.unwrap_or(0),
-        save: args.checkpoint_every.is_some().then_some(&save as &dyn Fn(&_) -> _),
+        checkpoint_every: args.options.checkpoint_every.unwrap_or(0),
+        save: args.options.checkpoint_every.is_some().then_some(&save as &dyn Fn(&_) -> _),
         resume: resume.as_ref(),
     };
 
     let mesh = crate::read_input(args.input.as_deref())?;
+    // The evaluation compares with the input cleaned the way `umesh eval`
+    // cleans it.
+    let original = (!args.options.no_eval).then(|| {
+        let mut m = mesh.clone();
+        umesh_core::cleanup(&mut m, &umesh_core::CleanupParams::default());
+        m
+    });
     let bar = crate::progress::Bar::new();
     let built = construct_with(mesh, &params, &|s, d, t| bar.update(s, d, t), &hooks)
         .with_context(|| crate::input_name(args.input.as_deref()))?;
@@ -404,9 +445,9 @@ pub fn run(args: &BuildArgs) -> Result<()> {
         &name,
         &built.micro,
         MicromeshOptions {
-            glb: args.glb,
+            glb: args.options.glb,
             layout,
-            values: match args.bary_values {
+            values: match args.options.bary_values {
                 ValuesArg::Packed => BaryValues::PackedAlign32,
                 ValuesArg::Pack16 => BaryValues::Pack16,
             },
@@ -415,6 +456,25 @@ pub fn run(args: &BuildArgs) -> Result<()> {
     )?;
     let tess_name = format!("{name}.tess.glb");
     umesh_io::write_mesh(staging.0.join(&tess_name), &built.tessellation, Overwrite::Yes)?;
+    // The evaluation measures the files as written, read back.
+    let eval_params = umesh_eval::EvalParams { keep_images: true, ..Default::default() };
+    let evaluation = match &original {
+        Some(original) => {
+            let back = umesh_io::read_micromesh_with(
+                staging.0.join(&base_files[0]),
+                &crate::read_options(),
+            )?;
+            let bar = crate::progress::Bar::new();
+            let e = umesh_eval::evaluate(original, &back, &eval_params, &|s, d, t| {
+                bar.update(s, d, t);
+            })
+            .with_context(|| crate::input_name(args.input.as_deref()))?;
+            bar.finish();
+            Some(e)
+        }
+        None => None,
+    };
+    let html_files = html_report_files(evaluation.as_ref());
     let report = ReportFile {
         input: args
             .input
@@ -423,15 +483,49 @@ pub fn run(args: &BuildArgs) -> Result<()> {
         build: &built.report,
         output: OutputOptions {
             name: name.clone(),
-            layout: args.layout,
-            bary_values: args.bary_values,
-            glb: args.glb,
+            layout: args.options.layout,
+            bary_values: args.options.bary_values,
+            glb: args.options.glb,
         },
         sizes_bytes: Sizes { bary: written.bary_bytes, base: written.base_bytes },
-        files: finals.iter().filter(|f| *f != "report.json").cloned().collect(),
+        evaluation: evaluation.as_ref().map(|figures| EvaluationEntry {
+            views: eval_params.views,
+            resolution: eval_params.resolution,
+            seed: eval_params.seed,
+            figures,
+        }),
+        files: finals
+            .iter()
+            .filter(|f| *f != "report.json" && *f != crate::html::VIEWS_DIR)
+            .cloned()
+            .chain(html_files.iter().filter(|f| *f != "report.html").cloned())
+            .collect(),
     };
-    let text = serde_json::to_vec_pretty(&report)?;
+    let json = serde_json::to_value(&report)?;
+    let text = serde_json::to_vec_pretty(&json)?;
+    let written_html = crate::html::write(
+        &staging.0,
+        &crate::html::Report {
+            title: format!("{name}: umesh build --method {}", method_name(args.options.method)),
+            json: &json,
+            parameters: json.get("parameters"),
+            metrics: build_metrics(&json),
+            curve: built.report.optimization.as_ref().map(|o| o.curve.as_slice()),
+            evaluation: evaluation.as_ref(),
+            resolution: eval_params.resolution,
+        },
+        Overwrite::Yes,
+    )?;
+    debug_assert_eq!(written_html, html_files);
     umesh_io::write_atomic(&staging.0.join("report.json"), Overwrite::Yes, |w| w.write_all(&text))?;
+    if args.force && !args.options.no_eval {
+        // A previous build's images; ours replace them as a whole.
+        let old = args.output.join(crate::html::VIEWS_DIR);
+        if old.is_dir() {
+            std::fs::remove_dir_all(&old)
+                .with_context(|| format!("{}: cannot replace the folder", old.display()))?;
+        }
+    }
     // Everything is written: move it into place, report last.
     if !args.force
         && let Some(p) = finals.iter().map(|f| args.output.join(f)).find(|p| p.exists())
@@ -444,7 +538,8 @@ pub fn run(args: &BuildArgs) -> Result<()> {
         if let Err(e) = std::fs::rename(&from, &to) {
             // All or nothing: take back what was already moved.
             for p in &moved {
-                let _ = std::fs::remove_file(p);
+                let _ =
+                    if p.is_dir() { std::fs::remove_dir_all(p) } else { std::fs::remove_file(p) };
             }
             bail!("{}: cannot move the output into place: {e}", to.display());
         }
@@ -452,7 +547,7 @@ pub fn run(args: &BuildArgs) -> Result<()> {
     }
     drop(staging);
     // The run is complete: its checkpoint (and the one resumed from) is done.
-    if args.checkpoint_every.is_some() {
+    if args.options.checkpoint_every.is_some() {
         let _ = std::fs::remove_file(&checkpoint);
     }
     if let Some(dir) = &args.resume {
@@ -469,6 +564,59 @@ pub fn run(args: &BuildArgs) -> Result<()> {
         r.timings.last().map_or(0.0, |t| t.seconds)
     );
     Ok(())
+}
+
+fn method_name(m: MethodArg) -> &'static str {
+    match m {
+        MethodArg::Staged => "staged",
+        MethodArg::Diff => "diff",
+    }
+}
+
+/// The files report.html and its images will be, relative to the output
+/// folder, in the order [`crate::html::write`] writes them.
+fn html_report_files(e: Option<&umesh_eval::Evaluation>) -> Vec<String> {
+    let mut files = Vec::new();
+    if let Some(e) = e {
+        let count = e.images.len();
+        for v in 0..count {
+            let stem = crate::eval::view_file(v, count);
+            let stem = stem.trim_end_matches(".png").to_string();
+            let mut kinds = vec!["original", "micro", "error"];
+            if e.level_maps.get(v).is_some() {
+                kinds.push("levels");
+            }
+            for kind in kinds {
+                files.push(format!("{}/{stem}_{kind}.png", crate::html::VIEWS_DIR));
+            }
+        }
+    }
+    files.push("report.html".into());
+    files
+}
+
+/// The metrics table of a build's report.html (keys of report.json).
+fn build_metrics(json: &serde_json::Value) -> Vec<crate::html::Metric> {
+    use crate::html::Metric;
+    let last = json.get("timings").and_then(|t| t.as_array()).map_or(0, |t| t.len().max(1) - 1);
+    vec![
+        Metric::new("PSNR (dB)", "evaluation.psnr"),
+        Metric::new("PSNR, covered pixels (dB)", "evaluation.psnr_masked"),
+        Metric::new("geometry error, mean (/ diagonal)", "evaluation.error_avg"),
+        Metric::new("geometry error, max (/ diagonal)", "evaluation.error_max"),
+        Metric::new("shell volume (normalized)", "shell_volume"),
+        Metric::new("shell volume (input units)", "shell_volume_input_units"),
+        Metric::new("inverted prismoids", "inverted_prismoids"),
+        Metric::new("isotropy, base mesh", "evaluation.isotropy_base"),
+        Metric::new("isotropy, micro-mesh", "evaluation.isotropy_micro"),
+        Metric::new("input faces", "counts.input_faces"),
+        Metric::new("base faces", "counts.base_faces"),
+        Metric::new("target base faces", "counts.target_base_faces"),
+        Metric::new("micro-faces", "counts.micro_faces"),
+        Metric::new(".bary bytes", "sizes_bytes.bary"),
+        Metric::new("glTF bytes", "sizes_bytes.base"),
+        Metric::new("build time (s)", format!("timings.{last}.seconds")),
+    ]
 }
 
 /// Whether two paths name the same existing file.

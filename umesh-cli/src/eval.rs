@@ -37,17 +37,17 @@ pub struct EvalArgs {
     /// into this folder (created if missing).
     #[arg(long, value_name = "DIR")]
     images: Option<PathBuf>,
+    /// Write DIR/report.html (metrics, and per view the original, the
+    /// micro-mesh, the error heat map and the level map as PNGs in
+    /// DIR/report-views/), readable offline; DIR is created if missing.
+    #[arg(long, value_name = "DIR")]
+    html: Option<PathBuf>,
     /// Replace existing outputs.
     #[arg(long)]
     force: bool,
 }
 
-/// Heat map of the mean absolute difference: black → red → yellow → white
-/// at 0, 1/12, 1/6 and 1/4.
-fn heat(a: Vec3, b: Vec3) -> Vec3 {
-    let e = ((a - b).abs().element_sum() / 3.0 * 4.0).clamp(0.0, 1.0) * 3.0;
-    Vec3::new(e.min(1.0), (e - 1.0).clamp(0.0, 1.0), (e - 2.0).clamp(0.0, 1.0))
-}
+use crate::html::heat;
 
 /// File names of per-view images: `view_000.png` …, with as many digits as
 /// the last index needs (at least three), so that they sort in view order.
@@ -94,6 +94,20 @@ fn check_outputs(args: &EvalArgs) -> Result<()> {
         std::fs::create_dir_all(dir)
             .map_err(|e| anyhow::anyhow!("{}: cannot create the folder: {e}", dir.display()))?;
     }
+    if let Some(dir) = &args.html {
+        if dir.exists() && !dir.is_dir() {
+            bail!("{}: --html names a file, not a folder", dir.display());
+        }
+        let page = dir.join("report.html");
+        let views = dir.join(crate::html::VIEWS_DIR);
+        if !args.force
+            && let Some(p) = [page, views].into_iter().find(|p| p.exists())
+        {
+            return Err(umesh_io::Error::Exists { path: p }.into());
+        }
+        std::fs::create_dir_all(dir)
+            .map_err(|e| anyhow::anyhow!("{}: cannot create the folder: {e}", dir.display()))?;
+    }
     Ok(())
 }
 
@@ -116,13 +130,69 @@ fn write_images(dir: &Path, e: &Evaluation, res: u32, overwrite: Overwrite) -> R
     Ok(())
 }
 
+/// Writes `dir/report.html` and its view images.
+fn write_html(
+    dir: &Path,
+    args: &EvalArgs,
+    report: &EvalFile<'_>,
+    e: &Evaluation,
+    overwrite: Overwrite,
+) -> Result<()> {
+    use crate::html::Metric;
+    crate::watch_temporaries(dir);
+    let json = serde_json::to_value(report)?;
+    let options = serde_json::json!({
+        "original": report.original,
+        "micromesh": report.micromesh,
+        "views": report.views,
+        "resolution": report.resolution,
+        "seed": report.seed,
+    });
+    let metrics = vec![
+        Metric::new("PSNR (dB)", "psnr"),
+        Metric::new("PSNR, covered pixels (dB)", "psnr_masked"),
+        Metric::new("geometry error, mean (/ diagonal)", "error_avg"),
+        Metric::new("geometry error, max (/ diagonal)", "error_max"),
+        Metric::new("shell volume (normalized)", "shell_volume"),
+        Metric::new("inverted prismoids", "inverted_prismoids"),
+        Metric::new("isotropy, base mesh", "isotropy_base"),
+        Metric::new("isotropy, micro-mesh", "isotropy_micro"),
+        Metric::new("base faces", "base_faces"),
+        Metric::new("micro-faces", "micro_faces"),
+        Metric::new(".bary bytes", "bary_bytes"),
+        Metric::new("glTF bytes", "base_bytes"),
+    ];
+    if args.force {
+        // The previous report's images; ours replace them as a whole.
+        let old = dir.join(crate::html::VIEWS_DIR);
+        if old.is_dir() {
+            std::fs::remove_dir_all(&old)
+                .map_err(|err| anyhow::anyhow!("{}: cannot replace: {err}", old.display()))?;
+        }
+    }
+    crate::html::write(
+        dir,
+        &crate::html::Report {
+            title: format!("{}: umesh eval", args.micromesh.display()),
+            json: &json,
+            parameters: Some(&options),
+            metrics,
+            curve: None,
+            evaluation: Some(e),
+            resolution: args.res,
+        },
+        overwrite,
+    )?;
+    Ok(())
+}
+
 pub fn run(args: &EvalArgs) -> Result<()> {
     let params = EvalParams {
         views: usize::from(args.views),
         resolution: args.res,
         seed: args.seed,
         environment: crate::render::environment(args.env.as_ref())?,
-        keep_images: args.images.is_some(),
+        keep_images: args.images.is_some() || args.html.is_some(),
         ..Default::default()
     };
     params.validate()?;
@@ -149,17 +219,20 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     if let Some(dir) = &args.images {
         write_images(dir, &e, args.res, overwrite)?;
     }
+    let report = EvalFile {
+        original: args.original.display().to_string(),
+        micromesh: args.micromesh.display().to_string(),
+        views: args.views,
+        resolution: args.res,
+        seed: args.seed,
+        evaluation: &e,
+        bary_bytes,
+        base_bytes,
+    };
+    if let Some(dir) = &args.html {
+        write_html(dir, args, &report, &e, overwrite)?;
+    }
     if let Some(out) = &args.json {
-        let report = EvalFile {
-            original: args.original.display().to_string(),
-            micromesh: args.micromesh.display().to_string(),
-            views: args.views,
-            resolution: args.res,
-            seed: args.seed,
-            evaluation: &e,
-            bary_bytes,
-            base_bytes,
-        };
         let text = serde_json::to_vec_pretty(&report)?;
         if let Some(parent) = out.parent() {
             crate::watch_temporaries(if parent.as_os_str().is_empty() {

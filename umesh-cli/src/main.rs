@@ -8,8 +8,10 @@
 
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+mod batch;
 mod build;
 mod eval;
+mod html;
 mod info;
 mod progress;
 mod render;
@@ -45,6 +47,9 @@ pub(crate) fn read_options() -> umesh_io::ReadOptions {
 enum Command {
     /// Build a micro-mesh (glTF + .bary) from a mesh.
     Build(build::BuildArgs),
+    /// Build many meshes, one folder each, skipping finished ones; shards
+    /// for job arrays (Slurm, Kubernetes Indexed Jobs).
+    Batch(batch::BatchArgs),
     /// Measure a micro-mesh against its original (PSNR, shell, error, isotropy).
     Eval(eval::EvalArgs),
     /// Report the size, topology and defects of mesh files.
@@ -108,6 +113,9 @@ fn main() -> ExitCode {
     });
     let result = match cli.command {
         Command::Build(args) => build::run(&args).map(|()| ExitCode::SUCCESS),
+        Command::Batch(args) => {
+            batch::run(&args).map(|all| if all { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+        }
         Command::Eval(args) => eval::run(&args).map(|()| ExitCode::SUCCESS),
         Command::Info(args) => info::run(&args),
         Command::Render(args) => render::run(&args).map(|()| ExitCode::SUCCESS),

@@ -377,6 +377,11 @@ fn reports_record_paths_relative_to_the_output_folder() {
         serde_json::from_slice(&std::fs::read(gltf.parent().unwrap().join("report.json")).unwrap())
             .unwrap();
     assert_eq!(report["input"], "../s.ply");
-    assert!(report["files"].as_array().unwrap().iter().all(|f| !f.as_str().unwrap().contains('/')));
+    // Inside the output folder: report.html's images are in report-views/.
+    for f in report["files"].as_array().unwrap() {
+        let f = f.as_str().unwrap();
+        assert!(!f.starts_with('/') && !f.contains(".."), "{f}");
+        assert!(!f.contains('/') || f.starts_with("report-views/"), "{f}");
+    }
     assert!(report.get("shell_volume_rel").is_none());
 }

@@ -202,7 +202,15 @@ pub struct Evaluation {
     pub level_histogram: [usize; 6],
     /// Renders `(original, micro)` per view when asked for.
     pub images: Vec<(Image, Image)>,
+    /// Per view when images are asked for: the subdivision level of the
+    /// base face seen at each pixel of the micro-mesh render
+    /// ([`NO_LEVEL`] where it shows the background), row-major like the
+    /// images.
+    pub level_maps: Vec<Vec<u8>>,
 }
+
+/// A pixel of a level map where no micro-triangle is seen.
+pub const NO_LEVEL: u8 = u8::MAX;
 
 impl Serialize for Evaluation {
     fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
@@ -264,11 +272,16 @@ pub fn evaluate(
     unit.apply(&mut orig);
     let mut m = micro.clone();
     unit.apply_micro(&mut m);
-    let tess = m.tessellate();
+    let (mut triangles, mut face_of) = (Vec::new(), Vec::new());
+    m.topology.triangles_into(&mut triangles, &mut face_of);
+    let tess = TriMesh::new(m.positions(), triangles);
+    let levels = m.topology.levels();
+    let level_of: Vec<u8> = face_of.iter().map(|&f| levels[f as usize]).collect();
 
     let (shell_volume, inverted_prismoids) = m.shell_volume();
     let error = geometry_error(&orig, &tess, progress).ok_or(EvalError::NoExtent)?;
-    let (per_view, images) = psnr_views(&orig, &tess, &cams, params, progress);
+    let (per_view, images, level_maps) =
+        psnr_views(&orig, &tess, &level_of, &cams, params, progress);
     let mean = |f: fn(&(f64, f64)) -> f64| {
         per_view.iter().map(f).sum::<f64>() / per_view.len().max(1) as f64
     };
@@ -285,6 +298,7 @@ pub fn evaluate(
         micro_faces: tess.face_count(),
         level_histogram: m.topology.level_histogram(),
         images,
+        level_maps,
     })
 }
 
@@ -308,11 +322,12 @@ pub fn psnr(a: &Image, b: &Image, mask: Option<&[bool]>) -> f64 {
 }
 
 /// Per-view (PSNR, masked PSNR) and, when kept, the image pairs.
-type ViewResults = (Vec<(f64, f64)>, Vec<(Image, Image)>);
+type ViewResults = (Vec<(f64, f64)>, Vec<(Image, Image)>, Vec<Vec<u8>>);
 
 fn psnr_views(
     orig: &TriMesh,
     tess: &TriMesh,
+    level_of: &[u8],
     cams: &[Camera],
     p: &EvalParams,
     progress: Progress<'_>,
@@ -320,7 +335,7 @@ fn psnr_views(
     let params = RenderParams { width: p.resolution, height: p.resolution, ..Default::default() };
     // One mesh at a time: the renderer of a 4M-triangle micro-mesh is large,
     // and two alive at once doubled the peak memory.
-    let render_all = |mesh: &TriMesh, stage: &str| -> Vec<(Image, Vec<bool>)> {
+    let render_all = |mesh: &TriMesh, stage: &str| -> Vec<(Image, Vec<u32>)> {
         let renderer = Renderer::new(mesh);
         let mut saved = RenderSaved::default();
         progress(stage, 0, cams.len() as u64);
@@ -336,24 +351,28 @@ fn psnr_views(
                     &mut saved,
                     &mut img,
                 );
-                let covered = saved.frame.triangle.iter().map(|&t| t != EMPTY).collect();
                 progress(stage, k as u64 + 1, cams.len() as u64);
-                (img, covered)
+                (img, saved.frame.triangle.clone())
             })
             .collect()
     };
     let a = render_all(orig, "render original");
     let b = render_all(tess, "render micro-mesh");
     let mut out = Vec::with_capacity(cams.len());
-    let mut images = Vec::new();
-    for ((ia, ca), (ib, cb)) in a.into_iter().zip(b) {
-        let mask: Vec<bool> = ca.iter().zip(&cb).map(|(x, y)| *x || *y).collect();
+    let (mut images, mut level_maps) = (Vec::new(), Vec::new());
+    for ((ia, ta), (ib, tb)) in a.into_iter().zip(b) {
+        let mask: Vec<bool> = ta.iter().zip(&tb).map(|(x, y)| *x != EMPTY || *y != EMPTY).collect();
         out.push((psnr(&ia, &ib, None), psnr(&ia, &ib, Some(&mask))));
         if p.keep_images {
             images.push((ia, ib));
+            level_maps.push(
+                tb.iter()
+                    .map(|&t| if t == EMPTY { NO_LEVEL } else { level_of[t as usize] })
+                    .collect(),
+            );
         }
     }
-    (out, images)
+    (out, images, level_maps)
 }
 
 /// Geometry error of `micro` with respect to the vertices of `original`

@@ -215,6 +215,9 @@ fn check_builds(
             }
             continue;
         }
+        if let Err(e) = check_report_html(&out) {
+            failures.push(format!("{}: report.html: {e}", row.file));
+        }
         let micro = match umesh_io::read_micromesh(out.join("m.gltf")) {
             Ok(m) => m,
             Err(e) => {
@@ -245,6 +248,46 @@ fn check_builds(
     }
     let _ = std::fs::remove_dir_all(&out);
     Ok(count)
+}
+
+/// A build's report.html has its metrics, parameters and views sections,
+/// every image it shows exists as a PNG, and every number of its metrics
+/// table is report.json's to the digits shown.
+pub fn check_report_html(dir: &Path) -> Result<()> {
+    let html = std::fs::read_to_string(dir.join("report.html"))?;
+    let json: Value = serde_json::from_slice(&std::fs::read(dir.join("report.json"))?)?;
+    for id in ["metrics", "parameters", "views"] {
+        ensure!(html.contains(&format!("id=\"{id}\"")), "no {id} section");
+    }
+    let mut images = 0;
+    for (i, _) in html.match_indices(" src=\"") {
+        let rest = &html[i + 6..];
+        let src = &rest[..rest.find('"').context("unterminated src")?];
+        let bytes = std::fs::read(dir.join(src)).with_context(|| format!("{src} is missing"))?;
+        ensure!(bytes.starts_with(b"\x89PNG"), "{src} is not a PNG");
+        images += 1;
+    }
+    ensure!(images >= 4, "{images} images");
+    let mut cells = 0;
+    for (i, _) in html.match_indices("data-key=\"") {
+        let rest = &html[i + 10..];
+        let (key, rest) = rest.split_once("\">").context("bad cell")?;
+        let (shown, _) = rest.split_once("</td>").context("bad cell")?;
+        let value = key
+            .split('.')
+            .try_fold(&json, |v, k| k.parse::<usize>().map_or_else(|_| v.get(k), |i| v.get(i)))
+            .and_then(Value::as_f64)
+            .with_context(|| format!("{key} is not a number in report.json"))?;
+        let y: f64 = shown.parse().with_context(|| format!("{key}: {shown:?} is not a number"))?;
+        let (mantissa, exp) = shown.split_once('e').unwrap_or((shown, "0"));
+        let decimals = mantissa.split_once('.').map_or(0, |(_, d)| d.len()) as i32;
+        let exp: i32 = exp.parse()?;
+        let tol = 0.5 * 10f64.powi(exp - decimals) * (1.0 + 1e-9);
+        ensure!((value - y).abs() <= tol, "{key}: the page shows {shown}, report.json {value}");
+        cells += 1;
+    }
+    ensure!(cells >= 8, "{cells} metric cells");
+    Ok(())
 }
 
 /// The micromesh-tools outputs load and tessellate watertight with the

@@ -29,6 +29,8 @@ pub fn commands(markdown: &str) -> Vec<String> {
 /// Placeholder name in the README → dataset file (relative to `data`).
 const INPUTS: &[(&str, &str)] = &[
     ("scan.ply", "meshes/igea.ply"),
+    ("assets/scan.ply", "meshes/igea.ply"),
+    ("assets/sculpt.obj", "meshes/nefertiti.obj"),
     ("sculpt.obj", "meshes/nefertiti.obj"),
     ("scan.obj.gz", "meshes/motorBike.obj.gz"),
     ("nefertiti.obj", "meshes/nefertiti.obj"),
