@@ -213,6 +213,12 @@ pub struct BuildOptions {
     /// diff ablation: no isotropy loss.
     #[arg(long)]
     no_iso_loss: bool,
+    /// diff: held-out views (seeded, none of the training views) on which
+    /// the optimized micro-mesh is compared with its staged start at the
+    /// end; the better one is written (0: write the optimized one
+    /// unchecked).
+    #[arg(long, default_value_t = 16, value_parser = clap::value_parser!(u16).range(0..=4096))]
+    validation_views: u16,
     /// diff: save the optimizer's state every N iterations into
     /// OUTPUT/.umesh-checkpoint.json (removed when the build completes).
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
@@ -331,6 +337,7 @@ pub fn run(args: &BuildArgs) -> Result<()> {
         offsets_lr_scale: args.options.offsets_lr_scale,
         shell_weight: if args.options.no_shell_loss { 0.0 } else { args.options.shell_weight },
         iso_weight: if args.options.no_iso_loss { 0.0 } else { args.options.iso_weight },
+        validation_views: usize::from(args.options.validation_views),
         ..defaults
     };
     let params = BuildParams {

@@ -97,6 +97,64 @@ fn diff_trains_and_stays_near_its_staged_start() {
 }
 
 #[test]
+fn a_harmful_optimization_gives_back_the_staged_result() {
+    let d = scratch("select");
+    let input = sphere(&d, 16);
+    let common = ["--ratio", "16", "--level", "2", "--no-eval"];
+    let staged = umesh()
+        .arg("build")
+        .arg(&input)
+        .arg("-o")
+        .arg(d.join("staged"))
+        .args(common)
+        .output()
+        .unwrap();
+    assert!(staged.status.success(), "{}", String::from_utf8_lossy(&staged.stderr));
+    // A learning rate far too large: the held-out views get worse.
+    let diff = |out: &str, validation: &str| {
+        umesh()
+            .arg("build")
+            .arg(&input)
+            .arg("-o")
+            .arg(d.join(out))
+            .args(common)
+            .args(["--method", "diff", "--iterations", "12", "--train-res", "64", "--views", "8"])
+            .args(["--batch", "2", "--lr", "0.5", "--validation-views", validation])
+            .output()
+            .unwrap()
+    };
+    let run = diff("diff", "6");
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(stderr.contains("the staged result is kept"), "{stderr}");
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(d.join("diff/report.json")).unwrap()).unwrap();
+    let v = &report["optimization"]["validation"];
+    assert_eq!(v["kept"], "staged");
+    assert_eq!(v["views"], 6);
+    assert!(v["psnr_staged"].as_f64().unwrap() > v["psnr_optimized"].as_f64().unwrap());
+    assert!(report["timings"].as_array().unwrap().iter().any(|t| t["stage"] == "validate"));
+    // What was written is the staged build's micro-mesh, byte for byte.
+    for f in ["sphere.bary", "sphere.bin"] {
+        assert_eq!(
+            std::fs::read(d.join("staged").join(f)).unwrap(),
+            std::fs::read(d.join("diff").join(f)).unwrap(),
+            "{f}"
+        );
+    }
+    // Without the check the optimized (worse) one is written.
+    let run = diff("unchecked", "0");
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(d.join("unchecked/report.json")).unwrap()).unwrap();
+    assert!(report["optimization"]["validation"].is_null());
+    assert_ne!(
+        std::fs::read(d.join("staged/sphere.bary")).unwrap(),
+        std::fs::read(d.join("unchecked/sphere.bary")).unwrap()
+    );
+}
+
+#[test]
 fn bad_optimizer_options_are_usage_errors() {
     let d = scratch("usage");
     for flags in [

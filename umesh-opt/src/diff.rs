@@ -89,6 +89,10 @@ pub struct DiffParams {
     pub progressive: bool,
     /// Reparameterize and use UniformAdam (off: λ = 0 and plain Adam).
     pub reparam: bool,
+    /// Held-out views on which the optimized micro-mesh and the staged one
+    /// are compared at the end, the better one kept
+    /// ([`crate::select`]); 0 keeps the optimized one unchecked.
+    pub validation_views: usize,
 }
 
 impl Default for DiffParams {
@@ -122,6 +126,7 @@ impl Default for DiffParams {
             init: Init::Staged,
             progressive: false,
             reparam: true,
+            validation_views: 16,
         }
     }
 }
@@ -203,6 +208,9 @@ impl DiffParams {
             if !(v >= 0.0 && v.is_finite()) {
                 return bad(name, v, "a finite number ≥ 0");
             }
+        }
+        if self.validation_views > 4096 {
+            return bad("validation_views", self.validation_views as f64, "0..=4096");
         }
         if self.views == 0 || self.views > 4096 {
             return bad("views", self.views as f64, "1..=4096");

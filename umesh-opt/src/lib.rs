@@ -35,6 +35,7 @@ pub mod losses;
 mod optim;
 pub mod pipeline;
 mod schedule;
+pub mod select;
 
 pub use diff::{
     Checkpoint, DiffError, DiffParams, Hooks, Init, SaveCheckpoint, optimize, optimize_with,

@@ -7,6 +7,7 @@
 use crate::diff::{
     CurvePoint, DiffError, DiffParams, DiffTimings, Hooks, Init, Start, optimize_with,
 };
+use crate::select::{Kept, Validation};
 use serde::Serialize;
 use std::time::Instant;
 use umesh_bake::{BakeError, Directions, StagedParams, build_staged};
@@ -226,6 +227,9 @@ pub struct OptimizationReport {
     pub curve: Vec<CurvePoint>,
     /// Stage times.
     pub timings: DiffTimings,
+    /// The held-out comparison with the staged start (absent with
+    /// `validation_views: 0`).
+    pub validation: Option<Validation>,
 }
 
 /// The result of [`construct`].
@@ -303,7 +307,27 @@ pub fn construct_with(
             let out = optimize_with(&mesh, &start, params.level, &params.diff, progress, hooks)
                 .map_err(BuildError::Diff)?;
             timings.push(Timing { stage: "optimize", seconds: t.elapsed().as_secs_f64() });
-            (out.micro, Some(OptimizationReport { curve: out.curve, timings: out.timings }))
+            let (micro, validation) = if params.diff.validation_views > 0 {
+                let t = Instant::now();
+                progress("validate", 0, 1);
+                let v = crate::select::select(
+                    &mesh,
+                    &staged.micro,
+                    &out.micro,
+                    params.diff.validation_views,
+                    params.diff.train_res,
+                );
+                progress("validate", 1, 1);
+                timings.push(Timing { stage: "validate", seconds: t.elapsed().as_secs_f64() });
+                let micro = match v.kept {
+                    Kept::Optimized => out.micro,
+                    Kept::Staged => staged.micro.clone(),
+                };
+                (micro, Some(v))
+            } else {
+                (out.micro, None)
+            };
+            (micro, Some(OptimizationReport { curve: out.curve, timings: out.timings, validation }))
         }
     };
     let (shell_volume, inverted_prismoids) = micro.shell_volume();
@@ -359,6 +383,14 @@ pub fn construct_with(
     }
     if inverted_prismoids > 0 {
         warnings.push(format!("{inverted_prismoids} prismoids of the shell are inverted"));
+    }
+    if let Some(v) = optimization.as_ref().and_then(|o| o.validation.as_ref())
+        && v.kept == Kept::Staged
+    {
+        warnings.push(format!(
+            "the optimized micro-mesh rendered worse than its staged start on {} held-out views ({:.2} dB against {:.2} dB): the staged result is kept (validation_views 0 keeps the optimized one)",
+            v.views, v.psnr_optimized, v.psnr_staged
+        ));
     }
     let report = BuildReport {
         parameters: params.clone(),

@@ -302,7 +302,10 @@ pub fn dataset(o: &DatasetOptions) -> Result<Results> {
 /// and one switch off at a time.
 #[must_use]
 pub fn ablations() -> Vec<(&'static str, BuildParams)> {
-    let base = BuildParams { method: Method::Diff, ..BuildParams::default() };
+    // The optimizer's parts are compared without the held-out selection,
+    // which would hide a harmful variant behind its staged start.
+    let mut base = BuildParams { method: Method::Diff, ..BuildParams::default() };
+    base.diff.validation_views = 0;
     let with = |f: fn(&mut BuildParams)| {
         let mut p = base.clone();
         f(&mut p);
@@ -310,6 +313,10 @@ pub fn ablations() -> Vec<(&'static str, BuildParams)> {
     };
     vec![
         ("staged", BuildParams::default()),
+        (
+            "diff, with held-out selection",
+            BuildParams { method: Method::Diff, ..BuildParams::default() },
+        ),
         ("diff", base.clone()),
         ("diff, no reparameterization", with(|p| p.diff.reparam = false)),
         ("diff, no shell loss", with(|p| p.diff.shell_weight = 0.0)),

@@ -1,0 +1,120 @@
+//! Held-out selection for the differentiable method: the optimized
+//! micro-mesh and its staged start are rendered from views that training
+//! never saw, and the one with the higher PSNR against the original is
+//! kept. The optimization fits its training views (the loss falls at every
+//! level) but on some meshes the held-out pictures get worse
+//! (BENCHMARKS.md, dataset table); with this step `--method diff` is never
+//! worse than `--method staged` on views it did not train on.
+
+use serde::Serialize;
+use umesh_core::{Camera, MicroMesh, TriMesh, Vec3, camera};
+use umesh_raster::{Image, RenderParams, RenderSaved, Renderer, Sh9};
+
+/// Seed of the held-out views (not the evaluation's: `umesh eval` draws
+/// its own).
+const SEED: u64 = 0x5e1e_c7ed;
+
+/// What the selection measured and kept.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Validation {
+    /// Held-out views.
+    pub views: usize,
+    /// Their image size.
+    pub resolution: u32,
+    /// Mean PSNR of the staged start (dB).
+    pub psnr_staged: f64,
+    /// Mean PSNR of the optimized micro-mesh (dB).
+    pub psnr_optimized: f64,
+    /// Which one the build returns.
+    pub kept: Kept,
+}
+
+/// The micro-mesh a build returns.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Kept {
+    /// The optimized one.
+    Optimized,
+    /// The staged start (the optimization made held-out views worse).
+    Staged,
+}
+
+/// Mean PSNR (colours clamped to [0, 1], all pixels) of `mesh` against
+/// `reference` over the cameras.
+fn mean_psnr(mesh: &TriMesh, references: &[Image], cams: &[Camera], p: &RenderParams) -> f64 {
+    let sh = Sh9::default_environment();
+    let renderer = Renderer::new(mesh);
+    let mut saved = RenderSaved::default();
+    let mut img = Image::default();
+    let mut total = 0.0;
+    for (cam, r) in cams.iter().zip(references) {
+        renderer.forward(&mesh.positions, cam, &sh, p, &mut saved, &mut img);
+        let clamp = |c: Vec3| c.clamp(Vec3::ZERO, Vec3::ONE);
+        let se: f64 = img
+            .data
+            .iter()
+            .zip(&r.data)
+            .map(|(a, b)| f64::from((clamp(*a) - clamp(*b)).length_squared()))
+            .sum();
+        let mse = se / (3 * img.data.len()).max(1) as f64;
+        total += if mse > 0.0 { -10.0 * mse.log10() } else { 100.0 };
+    }
+    total / cams.len().max(1) as f64
+}
+
+/// Renders `original`, `staged` and `optimized` (normalized units) from
+/// `views` seeded held-out views at `resolution`² and says which to keep
+/// (the optimized one on a tie).
+#[must_use]
+pub fn select(
+    original: &TriMesh,
+    staged: &MicroMesh,
+    optimized: &MicroMesh,
+    views: usize,
+    resolution: u32,
+) -> Validation {
+    let p = RenderParams { width: resolution, height: resolution, ..Default::default() };
+    let cams = camera::evaluation_views(views, SEED, &[], 0.0, camera::DEFAULT_FOV)
+        .unwrap_or_else(|| camera::training_views(views, camera::DEFAULT_FOV));
+    let sh = Sh9::default_environment();
+    let references: Vec<Image> = {
+        let renderer = Renderer::new(original);
+        let mut saved = RenderSaved::default();
+        cams.iter()
+            .map(|cam| {
+                let mut img = Image::default();
+                renderer.forward(&original.positions, cam, &sh, &p, &mut saved, &mut img);
+                img
+            })
+            .collect()
+    };
+    let psnr_staged = mean_psnr(&staged.tessellate(), &references, &cams, &p);
+    let psnr_optimized = mean_psnr(&optimized.tessellate(), &references, &cams, &p);
+    let kept = if psnr_optimized >= psnr_staged { Kept::Optimized } else { Kept::Staged };
+    Validation { views: cams.len(), resolution, psnr_staged, psnr_optimized, kept }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use umesh_core::sample;
+
+    #[test]
+    fn the_better_micro_mesh_is_kept() {
+        let original = sample::noisy_sphere(16, 3);
+        let mut unit = original.clone();
+        umesh_core::Normalization::fit(&original).unwrap().apply(&mut unit);
+        let params = umesh_bake::StagedParams { ratio: 16.0, level: 2, ..Default::default() };
+        let staged = umesh_bake::build_staged(&unit, &params, &|_, _, _| {}).unwrap().micro;
+        // A worse candidate: every displacement pushed to the top of the shell.
+        let mut worse = staged.clone();
+        worse.values.iter_mut().for_each(|v| *v = 1.0);
+        let v = select(&unit, &staged, &worse, 4, 64);
+        assert_eq!(v.kept, Kept::Staged, "{v:?}");
+        assert!(v.psnr_staged > v.psnr_optimized + 1.0, "{v:?}");
+        // Equal candidates: the optimized one is kept.
+        let v = select(&unit, &staged, &staged.clone(), 4, 64);
+        assert_eq!((v.kept, v.psnr_staged), (Kept::Optimized, v.psnr_optimized));
+        assert_eq!(v.views, 4);
+    }
+}
