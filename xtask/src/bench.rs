@@ -31,13 +31,7 @@ fn fmt_psnr(x: f64) -> String {
 /// When the data is missing, a mesh cannot be read or built, or an output
 /// cannot be written.
 pub fn staged(data: &Path, out: &Path) -> Result<()> {
-    let meshes = data.join("meshes");
-    let mut files: Vec<_> = std::fs::read_dir(&meshes)
-        .with_context(|| format!("the benchmark needs {}", meshes.display()))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.is_file())
-        .collect();
-    files.sort();
+    let files = crate::table::meshes(data, None)?;
     std::fs::create_dir_all(out)?;
     let mut rows = Vec::new();
     let mut table = String::from(
