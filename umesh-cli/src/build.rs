@@ -20,10 +20,11 @@ use umesh_opt::{BuildParams, BuildReport, Directions, Method, construct_with};
 pub enum MethodArg {
     /// Decimate, bake along directions, fit bounds, quantize.
     Staged,
-    /// Differentiable construction, experimental (better than staged on
-    /// some meshes, worse on others: BENCHMARKS.md): the staged result
+    /// Differentiable construction, experimental: the staged result
     /// optimized end to end through the differentiable renderer (Dou et
-    /// al. 2024).
+    /// al. 2024), then checked on held-out views against the staged one
+    /// and the better written (on most dataset meshes that is still the
+    /// staged one: BENCHMARKS.md).
     Diff,
 }
 
