@@ -289,6 +289,9 @@ struct ReportFile<'a> {
     /// `--no-eval`).
     #[serde(skip_serializing_if = "Option::is_none")]
     evaluation: Option<EvaluationEntry<'a>>,
+    /// Why the evaluation failed, when it did (the build still succeeded).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    evaluation_error: Option<String>,
     /// Files written, relative to the output folder.
     files: Vec<String>,
 }
@@ -466,6 +469,9 @@ pub fn run(args: &BuildArgs) -> Result<()> {
     umesh_io::write_mesh(staging.0.join(&tess_name), &built.tessellation, Overwrite::Yes)?;
     // The evaluation measures the files as written, read back.
     let eval_params = umesh_eval::EvalParams { keep_images: true, ..Default::default() };
+    // A failed evaluation does not fail the build: the files are good, the
+    // report says why it has no figures.
+    let mut evaluation_error = None;
     let evaluation = match &original {
         Some(original) => {
             let back = umesh_io::read_micromesh_with(
@@ -475,10 +481,17 @@ pub fn run(args: &BuildArgs) -> Result<()> {
             let bar = crate::progress::Bar::new();
             let e = umesh_eval::evaluate(original, &back, &eval_params, &|s, d, t| {
                 bar.update(s, d, t);
-            })
-            .with_context(|| crate::input_name(args.input.as_deref()))?;
+            });
             bar.finish();
-            Some(e)
+            match e {
+                Ok(e) => Some(e),
+                Err(e) => {
+                    eprintln!("umesh: warning: the evaluation failed, report without it: {e}");
+                    evaluation_error = Some(e.to_string());
+                    finals.retain(|f| f != crate::html::VIEWS_DIR);
+                    None
+                }
+            }
         }
         None => None,
     };
@@ -502,6 +515,7 @@ pub fn run(args: &BuildArgs) -> Result<()> {
             seed: eval_params.seed,
             figures,
         }),
+        evaluation_error,
         files: finals
             .iter()
             .filter(|f| *f != "report.json" && *f != crate::html::VIEWS_DIR)
