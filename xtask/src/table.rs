@@ -429,15 +429,41 @@ pub fn markdown(results: &Results, title: &str) -> String {
             methods.push(&r.method);
         }
     }
-    for (agg, f) in [("mean", mean as fn(&[f64]) -> f64), ("median", median)] {
-        for m in &methods {
-            let rows: Vec<&Row> = results.rows.iter().filter(|r| r.method == *m).collect();
-            s.push_str(&format!("| **{agg}** ({} meshes) | {m} |", rows.len()));
-            for (_, g, p) in COLUMNS {
-                let v: Vec<f64> = rows.iter().map(|r| g(r)).filter(|x| !x.is_nan()).collect();
-                s.push_str(&format!(" {} |", cell(f(&v), p.max(1))));
+    // The meshes every method (and peer) has: aggregates over them compare
+    // like with like when a peer covers only part of the dataset.
+    let common: Vec<&str> = results
+        .rows
+        .iter()
+        .map(|r| r.mesh.as_str())
+        .filter(|mesh| {
+            methods.iter().all(|m| results.rows.iter().any(|r| r.mesh == *mesh && r.method == *m))
+        })
+        .fold(Vec::new(), |mut v, m| {
+            if !v.contains(&m) {
+                v.push(m);
             }
-            s.push('\n');
+            v
+        });
+    let partial = methods
+        .iter()
+        .any(|m| results.rows.iter().filter(|r| r.method == *m).count() > common.len());
+    let sets: Vec<(&str, Option<&[&str]>)> =
+        if partial { vec![("", None), (", common", Some(&common))] } else { vec![("", None)] };
+    for (label, only) in sets {
+        for (agg, f) in [("mean", mean as fn(&[f64]) -> f64), ("median", median)] {
+            for m in &methods {
+                let rows: Vec<&Row> = results
+                    .rows
+                    .iter()
+                    .filter(|r| r.method == *m && only.is_none_or(|o| o.contains(&r.mesh.as_str())))
+                    .collect();
+                s.push_str(&format!("| **{agg}{label}** ({} meshes) | {m} |", rows.len()));
+                for (_, g, p) in COLUMNS {
+                    let v: Vec<f64> = rows.iter().map(|r| g(r)).filter(|x| !x.is_nan()).collect();
+                    s.push_str(&format!(" {} |", cell(f(&v), p.max(1))));
+                }
+                s.push('\n');
+            }
         }
     }
     for f in &results.failures {
@@ -475,5 +501,54 @@ mod tests {
         assert!(median(&[]).is_nan());
         assert_eq!(stem(Path::new("a/motorBike.obj.gz")), "motorBike");
         assert_eq!(cell(1234.0, usize::MAX), "1.234e3");
+    }
+
+    fn row(mesh: &str, method: &str, psnr: f64) -> Row {
+        Row {
+            mesh: mesh.into(),
+            method: method.into(),
+            build_seconds: None,
+            base_error_avg: 0.0,
+            eval: Evaluation {
+                psnr,
+                psnr_masked: psnr,
+                per_view: vec![(psnr, psnr)],
+                shell_volume: 0.0,
+                inverted_prismoids: 0,
+                error: umesh_eval::GeometryError { avg: 0.0, max: 0.0, percentiles: Vec::new() },
+                isotropy_base: 0.0,
+                isotropy_micro: 0.0,
+                base_faces: 1,
+                micro_faces: 1,
+                level_histogram: [0; 6],
+                images: Vec::new(),
+                level_maps: Vec::new(),
+            },
+            bary_bytes: 0,
+            base_bytes: 0,
+        }
+    }
+
+    #[test]
+    fn a_peer_with_fewer_meshes_gets_aggregates_over_the_common_ones() {
+        let results = Results {
+            rows: vec![
+                row("a", "staged", 40.0),
+                row("b", "staged", 50.0),
+                row("c", "staged", 30.0),
+                row("a", "peer", 41.0),
+                row("b", "peer", 49.0),
+            ],
+            failures: Vec::new(),
+        };
+        let md = markdown(&results, "t");
+        let line = |start: &str| md.lines().find(|l| l.starts_with(start)).unwrap().to_string();
+        assert!(line("| **mean** (3 meshes) | staged |").contains("| 40.00 |"));
+        assert!(line("| **mean, common** (2 meshes) | staged |").contains("| 45.00 |"));
+        assert!(line("| **mean, common** (2 meshes) | peer |").contains("| 45.00 |"));
+        assert!(line("| **median, common** (2 meshes) | staged |").contains("| 45.00 |"));
+        // Every method on every mesh: no common rows.
+        let full = Results { rows: results.rows[..2].to_vec(), failures: Vec::new() };
+        assert!(!markdown(&full, "t").contains("common"));
     }
 }
