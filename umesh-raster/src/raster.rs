@@ -276,16 +276,15 @@ fn fe(a: &Projected, b: &Projected, px: f32, py: f32) -> f32 {
     (b.x - a.x) * (py - a.y) - (b.y - a.y) * (px - a.x)
 }
 
-/// Calls `hit(x, y)` for every pixel centre of the band of rows
-/// `rows` that the triangle covers under the fill rule.
+/// Calls `hit(x, y)` for every pixel centre of the triangle's bounds (which
+/// [`setup_snapped`] clipped to the frame) that it covers under the fill
+/// rule.
 #[inline(always)]
-fn for_each_covered(s: &Setup, rows: (i64, i64), mut hit: impl FnMut(i64, i64)) {
-    let y0 = s.y0.max(rows.0);
-    let y1 = s.y1.min(rows.1);
+fn for_each_covered(s: &Setup, mut hit: impl FnMut(i64, i64)) {
     let [a, b, c] = s.p;
     let (b0, b1, b2) = (bias(b, c), bias(c, a), bias(a, b));
     let sub = SUBPIXEL as i64;
-    for y in y0..=y1 {
+    for y in s.y0..=s.y1 {
         let py = y * sub + sub / 2;
         for x in s.x0..=s.x1 {
             let px = (x * sub + sub / 2, py);
@@ -299,28 +298,18 @@ fn for_each_covered(s: &Setup, rows: (i64, i64), mut hit: impl FnMut(i64, i64)) 
     }
 }
 
-/// Rasterizes one triangle into the band of rows starting at `row0`, in
-/// the order of the scalar reference: a fragment wins if it is strictly
-/// nearer than what the pixel holds.
-fn raster_triangle(
-    id: u32,
-    s: &Setup,
-    v: &[Projected; 3],
-    row0: usize,
-    width: usize,
-    tri: &mut [u32],
-    bary: &mut [[f32; 2]],
-    depth: &mut [f32],
-) {
-    let rows = tri.len() / width;
+/// Rasterizes one triangle into the whole frame, in the order of the scalar
+/// reference: a fragment wins if it is strictly nearer than what the pixel
+/// holds.
+fn raster_triangle(id: u32, s: &Setup, v: &[Projected; 3], width: usize, frame: &mut Frame) {
     let Some(ip) = Interp::new(s.corner, v) else { return };
-    for_each_covered(s, (row0 as i64, (row0 + rows) as i64 - 1), |x, y| {
+    for_each_covered(s, |x, y| {
         let (l, d) = ip.at(x, y);
-        let i = (y as usize - row0) * width + x as usize;
-        if d < depth[i] && d >= -1.0 {
-            depth[i] = d;
-            tri[i] = id;
-            bary[i] = ip.bary(s.corner, l);
+        let i = y as usize * width + x as usize;
+        if d < frame.depth[i] && d >= -1.0 {
+            frame.depth[i] = d;
+            frame.triangle[i] = id;
+            frame.bary[i] = ip.bary(s.corner, l);
         }
     });
 }
@@ -372,7 +361,6 @@ impl Rasterizer {
         let keys = &self.keys[..n];
         keys.par_iter().with_min_len(8192).for_each(|k| k.store(EMPTY_KEY, Ordering::Relaxed));
         let snapped = &self.snapped;
-        let rows = (0, i64::from(height) - 1);
         triangles.par_chunks(4096).enumerate().for_each(|(c, chunk)| {
             for (k, t) in chunk.iter().enumerate() {
                 let sv = [snapped[t[0] as usize], snapped[t[1] as usize], snapped[t[2] as usize]];
@@ -381,7 +369,7 @@ impl Rasterizer {
                 // The corners' floats are loaded only once a pixel is covered:
                 // most sub-pixel triangles cover none.
                 let mut ip = None;
-                for_each_covered(&s, rows, |x, y| {
+                for_each_covered(&s, |x, y| {
                     let Some(ip) = ip.get_or_insert_with(|| {
                         let v = [
                             vertices[t[0] as usize],
@@ -448,16 +436,7 @@ pub fn rasterize_reference(
     for (id, t) in triangles.iter().enumerate() {
         let v = [vertices[t[0] as usize], vertices[t[1] as usize], vertices[t[2] as usize]];
         if let Some(s) = setup(v, width, height, cull) {
-            raster_triangle(
-                id as u32,
-                &s,
-                &v,
-                0,
-                width as usize,
-                &mut frame.triangle,
-                &mut frame.bary,
-                &mut frame.depth,
-            );
+            raster_triangle(id as u32, &s, &v, width as usize, frame);
         }
     }
 }

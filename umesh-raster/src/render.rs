@@ -425,8 +425,8 @@ impl Renderer {
                     (*s, *n) = (Vec3::ZERO, Vec3::ZERO);
                     return;
                 }
-                let range = self.face_offsets[v] as usize..self.face_offsets[v + 1] as usize;
-                *s = self.faces[range]
+                *s = self
+                    .incident(v)
                     .iter()
                     .map(|&f| {
                         let [a, b, d] = self.triangles[f as usize].map(|i| positions[i as usize]);
