@@ -495,7 +495,10 @@ pub fn run(args: &BuildArgs) -> Result<()> {
         }
         None => None,
     };
-    let html_files = html_report_files(evaluation.as_ref());
+    let views = match &evaluation {
+        Some(e) => crate::html::write_views(&staging.0, e, eval_params.resolution, Overwrite::Yes)?,
+        None => Vec::new(),
+    };
     let report = ReportFile {
         input: args
             .input
@@ -520,33 +523,28 @@ pub fn run(args: &BuildArgs) -> Result<()> {
             .iter()
             .filter(|f| *f != "report.json" && *f != crate::html::VIEWS_DIR)
             .cloned()
-            .chain(html_files.iter().filter(|f| *f != "report.html").cloned())
+            .chain(views.iter().flat_map(|v| v.panels.iter().map(|p| p.path.clone())))
             .collect(),
     };
     let json = serde_json::to_value(&report)?;
     let text = serde_json::to_vec_pretty(&json)?;
-    let written_html = crate::html::write(
+    let method = json["parameters"]["method"].as_str().unwrap_or("staged");
+    crate::html::write(
         &staging.0,
         &crate::html::Report {
-            title: format!("{name}: umesh build --method {}", method_name(args.options.method)),
+            title: format!("{name}: umesh build --method {method}"),
             json: &json,
             parameters: json.get("parameters"),
             metrics: build_metrics(&json),
             curve: built.report.optimization.as_ref().map(|o| o.curve.as_slice()),
             evaluation: evaluation.as_ref(),
-            resolution: eval_params.resolution,
+            views: &views,
         },
         Overwrite::Yes,
     )?;
-    debug_assert_eq!(written_html, html_files);
     umesh_io::write_atomic(&staging.0.join("report.json"), Overwrite::Yes, |w| w.write_all(&text))?;
     if args.force && !args.options.no_eval {
-        // A previous build's images; ours replace them as a whole.
-        let old = args.output.join(crate::html::VIEWS_DIR);
-        if old.is_dir() {
-            std::fs::remove_dir_all(&old)
-                .with_context(|| format!("{}: cannot replace the folder", old.display()))?;
-        }
+        crate::html::remove_views(&args.output)?;
     }
     // Everything is written: move it into place, report last.
     if !args.force
@@ -586,35 +584,6 @@ pub fn run(args: &BuildArgs) -> Result<()> {
         r.timings.last().map_or(0.0, |t| t.seconds)
     );
     Ok(())
-}
-
-fn method_name(m: MethodArg) -> &'static str {
-    match m {
-        MethodArg::Staged => "staged",
-        MethodArg::Diff => "diff",
-    }
-}
-
-/// The files report.html and its images will be, relative to the output
-/// folder, in the order [`crate::html::write`] writes them.
-fn html_report_files(e: Option<&umesh_eval::Evaluation>) -> Vec<String> {
-    let mut files = Vec::new();
-    if let Some(e) = e {
-        let count = e.images.len();
-        for v in 0..count {
-            let stem = crate::eval::view_file(v, count);
-            let stem = stem.trim_end_matches(".png").to_string();
-            let mut kinds = vec!["original", "micro", "error"];
-            if e.level_maps.get(v).is_some() {
-                kinds.push("levels");
-            }
-            for kind in kinds {
-                files.push(format!("{}/{stem}_{kind}.png", crate::html::VIEWS_DIR));
-            }
-        }
-    }
-    files.push("report.html".into());
-    files
 }
 
 /// The metrics table of a build's report.html (keys of report.json).

@@ -163,13 +163,9 @@ fn write_html(
         Metric::new("glTF bytes", "base_bytes"),
     ];
     if args.force {
-        // The previous report's images; ours replace them as a whole.
-        let old = dir.join(crate::html::VIEWS_DIR);
-        if old.is_dir() {
-            std::fs::remove_dir_all(&old)
-                .map_err(|err| anyhow::anyhow!("{}: cannot replace: {err}", old.display()))?;
-        }
+        crate::html::remove_views(dir)?;
     }
+    let views = crate::html::write_views(dir, e, args.res, overwrite)?;
     crate::html::write(
         dir,
         &crate::html::Report {
@@ -179,7 +175,7 @@ fn write_html(
             metrics,
             curve: None,
             evaluation: Some(e),
-            resolution: args.res,
+            views: &views,
         },
         overwrite,
     )?;

@@ -70,10 +70,83 @@ pub(crate) struct Report<'a> {
     pub metrics: Vec<Metric>,
     /// Loss curves of a differentiable build.
     pub curve: Option<&'a [CurvePoint]>,
-    /// The evaluation with its images (`keep_images`), if one was run.
+    /// The evaluation, if one was run (its per-view PSNR).
     pub evaluation: Option<&'a Evaluation>,
-    /// The evaluation's resolution.
-    pub resolution: u32,
+    /// Its view images, as [`write_views`] wrote them.
+    pub views: &'a [View],
+}
+
+/// One image of a view in `report-views/`.
+pub(crate) struct Panel {
+    /// `original`, `micro`, `error` or `levels`.
+    pub kind: &'static str,
+    /// Relative to the report's folder.
+    pub path: String,
+    /// Width and height in pixels.
+    pub side: u32,
+}
+
+/// The images of one evaluation view.
+pub(crate) struct View {
+    /// The view's index in the evaluation.
+    pub index: usize,
+    /// Its images, in column order.
+    pub panels: Vec<Panel>,
+}
+
+/// Writes the view images of `e` (rendered at `res`²) into
+/// `dir/report-views/`: original, micro-mesh, heat map and, where the
+/// evaluation kept one, the level map, each shrunk to at most 256².
+pub(crate) fn write_views(
+    dir: &Path,
+    e: &Evaluation,
+    res: u32,
+    overwrite: Overwrite,
+) -> Result<Vec<View>> {
+    let mut views = Vec::new();
+    if e.images.is_empty() {
+        return Ok(views);
+    }
+    std::fs::create_dir_all(dir.join(VIEWS_DIR))
+        .with_context(|| format!("creating {}", dir.join(VIEWS_DIR).display()))?;
+    crate::watch_temporaries(&dir.join(VIEWS_DIR));
+    let n = (res * res) as usize;
+    let count = e.images.len();
+    for (v, (a, b)) in e.images.iter().enumerate() {
+        if a.data.len() != n || b.data.len() != n {
+            continue;
+        }
+        let diff: Vec<Vec3> = a.data.iter().zip(&b.data).map(|(x, y)| heat(*x, *y)).collect();
+        let stem = crate::eval::view_file(v, count);
+        let stem = stem.trim_end_matches(".png");
+        let mut images = vec![
+            ("original", shrink(&a.data, res)),
+            ("micro", shrink(&b.data, res)),
+            ("error", shrink(&diff, res)),
+        ];
+        if let Some(levels) = e.level_maps.get(v).filter(|l| l.len() == n) {
+            images.push(("levels", shrink_levels(levels, res)));
+        }
+        let mut panels = Vec::new();
+        for (kind, (side, px)) in images {
+            let path = format!("{VIEWS_DIR}/{stem}_{kind}.png");
+            umesh_io::write_png(dir.join(&path), side, side, &px, overwrite)?;
+            panels.push(Panel { kind, path, side });
+        }
+        views.push(View { index: v, panels });
+    }
+    Ok(views)
+}
+
+/// Removes `dir/report-views/` left by an earlier report (with `--force`:
+/// the new images replace the old ones as a whole).
+pub(crate) fn remove_views(dir: &Path) -> Result<()> {
+    let old = dir.join(VIEWS_DIR);
+    if old.is_dir() {
+        std::fs::remove_dir_all(&old)
+            .with_context(|| format!("{}: cannot replace the folder", old.display()))?;
+    }
+    Ok(())
 }
 
 /// The value at `key` in `json`.
@@ -210,10 +283,8 @@ fn shrink_levels(levels: &[u8], res: u32) -> (u32, Vec<Vec3>) {
     (o as u32, v)
 }
 
-/// Writes `dir/report.html` and its view images (in `dir/report-views/`);
-/// returns the files written, relative to `dir`.
-pub(crate) fn write(dir: &Path, r: &Report<'_>, overwrite: Overwrite) -> Result<Vec<String>> {
-    let mut files = Vec::new();
+/// Writes `dir/report.html`, showing the view images already written.
+pub(crate) fn write(dir: &Path, r: &Report<'_>, overwrite: Overwrite) -> Result<()> {
     let mut html = String::new();
     let _ = write!(
         html,
@@ -275,10 +346,7 @@ pub(crate) fn write(dir: &Path, r: &Report<'_>, overwrite: Overwrite) -> Result<
         }
     }
     // Views.
-    if let Some(e) = r.evaluation.filter(|e| !e.images.is_empty()) {
-        std::fs::create_dir_all(dir.join(VIEWS_DIR))
-            .with_context(|| format!("creating {}", dir.join(VIEWS_DIR).display()))?;
-        crate::watch_temporaries(&dir.join(VIEWS_DIR));
+    if !r.views.is_empty() {
         html.push_str("<h2 id=\"views\">Evaluation views</h2>\n<p>Level colours:");
         for (l, _) in LEVEL_COLOURS.iter().enumerate() {
             let c = level_colour(l as u8);
@@ -292,35 +360,19 @@ pub(crate) fn write(dir: &Path, r: &Report<'_>, overwrite: Overwrite) -> Result<
             );
         }
         html.push_str(". Heat map: black (no difference) → red → yellow → white (mean |ΔRGB| ≥ 0.75).</p>\n<table class=\"views\"><tr><th>view</th><th>original</th><th>micro-mesh</th><th>error</th><th>levels</th></tr>\n");
-        let res = r.resolution;
-        let count = e.images.len();
-        for (v, (a, b)) in e.images.iter().enumerate() {
-            let n = (res * res) as usize;
-            if a.data.len() != n || b.data.len() != n {
-                continue;
-            }
-            let diff: Vec<Vec3> = a.data.iter().zip(&b.data).map(|(x, y)| heat(*x, *y)).collect();
-            let stem = crate::eval::view_file(v, count);
-            let stem = stem.trim_end_matches(".png");
+        for view in r.views {
+            let v = view.index;
             let mut cells = String::new();
-            let mut panels = vec![
-                ("original", shrink(&a.data, res)),
-                ("micro", shrink(&b.data, res)),
-                ("error", shrink(&diff, res)),
-            ];
-            if let Some(levels) = e.level_maps.get(v).filter(|l| l.len() == n) {
-                panels.push(("levels", shrink_levels(levels, res)));
-            }
-            for (kind, (side, px)) in panels {
-                let rel = format!("{VIEWS_DIR}/{stem}_{kind}.png");
-                umesh_io::write_png(dir.join(&rel), side, side, &px, overwrite)?;
+            for Panel { kind, path, side } in &view.panels {
                 let _ = write!(
                     cells,
-                    "<td><img src=\"{rel}\" width=\"{side}\" height=\"{side}\" alt=\"{kind}, view {v}\"></td>"
+                    "<td><img src=\"{path}\" width=\"{side}\" height=\"{side}\" alt=\"{kind}, view {v}\"></td>"
                 );
-                files.push(rel);
             }
-            let (p, pm) = e.per_view.get(v).copied().unwrap_or((f64::NAN, f64::NAN));
+            let (p, pm) = r
+                .evaluation
+                .and_then(|e| e.per_view.get(v).copied())
+                .unwrap_or((f64::NAN, f64::NAN));
             let _ = writeln!(
                 html,
                 "<tr><td>{v}<br>PSNR {}<br>masked {}</td>{cells}</tr>",
@@ -334,6 +386,5 @@ pub(crate) fn write(dir: &Path, r: &Report<'_>, overwrite: Overwrite) -> Result<
         "<p><small>Written by umesh; the numbers are report.json's.</small></p>\n</body></html>\n",
     );
     umesh_io::write_atomic(&dir.join("report.html"), overwrite, |w| w.write_all(html.as_bytes()))?;
-    files.push("report.html".into());
-    Ok(files)
+    Ok(())
 }
