@@ -363,23 +363,15 @@ pub fn run(args: &BatchArgs) -> Result<bool> {
         let dir = out.join(folder);
         let input = file.display().to_string();
         let t = Instant::now();
-        let entry = if let Some(m) = complete(&dir) {
+        let (status, error, seconds, metrics) = if let Some(m) = complete(&dir) {
             eprintln!("[{}/{}] {input}: complete, skipped", n + 1, mine.len());
-            Entry {
-                index: k,
-                input,
-                folder: folder.clone(),
-                status: Status::Skipped,
-                error: None,
-                seconds: 0.0,
-                metrics: Some(m),
-            }
+            (Status::Skipped, None, 0.0, Some(m))
         } else {
             eprintln!("[{}/{}] {input}", n + 1, mine.len());
             remove_stale_temporaries(&dir);
             // A checkpoint left by a killed diff build is resumed.
             let resume = (args.options.checkpoint_every.is_some()
-                && dir.join(".umesh-checkpoint.json").is_file())
+                && crate::build::checkpoint_path(&dir).is_file())
             .then(|| dir.clone());
             let build = crate::build::BuildArgs {
                 input: Some(file.clone()),
@@ -395,29 +387,15 @@ pub fn run(args: &BatchArgs) -> Result<bool> {
                 });
             let seconds = t.elapsed().as_secs_f64();
             match result {
-                Ok(()) => Entry {
-                    index: k,
-                    input,
-                    folder: folder.clone(),
-                    status: Status::Ok,
-                    error: None,
-                    seconds,
-                    metrics: complete(&dir),
-                },
+                Ok(()) => (Status::Ok, None, seconds, complete(&dir)),
                 Err(e) => {
                     eprintln!("umesh batch: {e:#}");
-                    Entry {
-                        index: k,
-                        input,
-                        folder: folder.clone(),
-                        status: Status::Failed,
-                        error: Some(format!("{e:#}")),
-                        seconds,
-                        metrics: None,
-                    }
+                    (Status::Failed, Some(format!("{e:#}")), seconds, None)
                 }
             }
         };
+        let entry =
+            Entry { index: k, input, folder: folder.clone(), status, error, seconds, metrics };
         entries.push(entry);
         Summary::new(shard, files.len(), entries.clone()).write(out, &stem)?;
     }

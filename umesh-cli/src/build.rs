@@ -232,7 +232,7 @@ pub struct BuildOptions {
 }
 
 /// The checkpoint file of a build into `dir`.
-fn checkpoint_path(dir: &Path) -> PathBuf {
+pub(crate) fn checkpoint_path(dir: &Path) -> PathBuf {
     dir.join(".umesh-checkpoint.json")
 }
 
