@@ -335,7 +335,9 @@ fn psnr_views(
     let params = RenderParams { width: p.resolution, height: p.resolution, ..Default::default() };
     // One mesh at a time: the renderer of a 4M-triangle micro-mesh is large,
     // and two alive at once doubled the peak memory.
-    let render_all = |mesh: &TriMesh, stage: &str| -> Vec<(Image, Vec<u32>)> {
+    // Per view: the image, which pixels are covered, and (for the
+    // micro-mesh when images are kept) the level seen at each pixel.
+    let render_all = |mesh: &TriMesh, levels: Option<&[u8]>, stage: &str| {
         let renderer = Renderer::new(mesh);
         let mut saved = RenderSaved::default();
         progress(stage, 0, cams.len() as u64);
@@ -352,24 +354,28 @@ fn psnr_views(
                     &mut img,
                 );
                 progress(stage, k as u64 + 1, cams.len() as u64);
-                (img, saved.frame.triangle.clone())
+                let triangles = &saved.frame.triangle;
+                let covered: Vec<bool> = triangles.iter().map(|&t| t != EMPTY).collect();
+                let level_map: Vec<u8> = levels.map_or_else(Vec::new, |l| {
+                    triangles
+                        .iter()
+                        .map(|&t| if t == EMPTY { NO_LEVEL } else { l[t as usize] })
+                        .collect()
+                });
+                (img, covered, level_map)
             })
-            .collect()
+            .collect::<Vec<_>>()
     };
-    let a = render_all(orig, "render original");
-    let b = render_all(tess, "render micro-mesh");
+    let a = render_all(orig, None, "render original");
+    let b = render_all(tess, p.keep_images.then_some(level_of), "render micro-mesh");
     let mut out = Vec::with_capacity(cams.len());
     let (mut images, mut level_maps) = (Vec::new(), Vec::new());
-    for ((ia, ta), (ib, tb)) in a.into_iter().zip(b) {
-        let mask: Vec<bool> = ta.iter().zip(&tb).map(|(x, y)| *x != EMPTY || *y != EMPTY).collect();
+    for ((ia, ca, _), (ib, cb, lb)) in a.into_iter().zip(b) {
+        let mask: Vec<bool> = ca.iter().zip(&cb).map(|(x, y)| *x || *y).collect();
         out.push((psnr(&ia, &ib, None), psnr(&ia, &ib, Some(&mask))));
         if p.keep_images {
             images.push((ia, ib));
-            level_maps.push(
-                tb.iter()
-                    .map(|&t| if t == EMPTY { NO_LEVEL } else { level_of[t as usize] })
-                    .collect(),
-            );
+            level_maps.push(lb);
         }
     }
     (out, images, level_maps)
