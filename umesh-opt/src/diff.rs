@@ -380,6 +380,25 @@ pub struct Start<'a> {
 }
 
 /// Directions of `mesh`'s vertices of the kind `kind`.
+/// Renders `mesh` from every camera (one renderer, one saved state).
+pub(crate) fn render_views(
+    mesh: &TriMesh,
+    cameras: &[Camera],
+    sh: &Sh9,
+    params: &RenderParams,
+) -> Vec<Image> {
+    let renderer = Renderer::new(mesh);
+    let mut saved = RenderSaved::default();
+    cameras
+        .iter()
+        .map(|cam| {
+            let mut img = Image::default();
+            renderer.forward(&mesh.positions, cam, sh, params, &mut saved, &mut img);
+            img
+        })
+        .collect()
+}
+
 fn directions_of(mesh: &TriMesh, kind: Directions) -> Vec<Vec3> {
     match kind {
         Directions::MaxVisibility => umesh_bake::max_visibility_directions(mesh),
@@ -630,18 +649,7 @@ pub fn optimize_with(
     // Reference renders of the original, once.
     let t = Instant::now();
     let cameras: Vec<Camera> = camera::training_views(params.views, camera::DEFAULT_FOV);
-    let references: Vec<Image> = {
-        let renderer = Renderer::new(original);
-        let mut saved = RenderSaved::default();
-        cameras
-            .iter()
-            .map(|cam| {
-                let mut img = Image::default();
-                renderer.forward(&original.positions, cam, &sh, &render, &mut saved, &mut img);
-                img
-            })
-            .collect()
-    };
+    let references = render_views(original, &cameras, &sh, &render);
     timings.reference = t.elapsed().as_secs_f64();
 
     // The schedule: milestones that raise the level.

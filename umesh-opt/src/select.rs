@@ -6,9 +6,10 @@
 //! (BENCHMARKS.md, dataset table); with this step `--method diff` is never
 //! worse than `--method staged` on views it did not train on.
 
+use crate::diff::render_views;
 use serde::Serialize;
-use umesh_core::{Camera, MicroMesh, TriMesh, Vec3, camera};
-use umesh_raster::{Image, RenderParams, RenderSaved, Renderer, Sh9};
+use umesh_core::{MicroMesh, TriMesh, Vec3, camera};
+use umesh_raster::{Image, RenderParams, Sh9};
 
 /// Seed of the held-out views (not the evaluation's: `umesh eval` draws
 /// its own).
@@ -39,27 +40,25 @@ pub enum Kept {
     Staged,
 }
 
-/// Mean PSNR (colours clamped to [0, 1], all pixels) of `mesh` against
-/// `reference` over the cameras.
-fn mean_psnr(mesh: &TriMesh, references: &[Image], cams: &[Camera], p: &RenderParams) -> f64 {
-    let sh = Sh9::default_environment();
-    let renderer = Renderer::new(mesh);
-    let mut saved = RenderSaved::default();
-    let mut img = Image::default();
-    let mut total = 0.0;
-    for (cam, r) in cams.iter().zip(references) {
-        renderer.forward(&mesh.positions, cam, &sh, p, &mut saved, &mut img);
-        let clamp = |c: Vec3| c.clamp(Vec3::ZERO, Vec3::ONE);
-        let se: f64 = img
-            .data
-            .iter()
-            .zip(&r.data)
-            .map(|(a, b)| f64::from((clamp(*a) - clamp(*b)).length_squared()))
-            .sum();
-        let mse = se / (3 * img.data.len()).max(1) as f64;
-        total += if mse > 0.0 { -10.0 * mse.log10() } else { 100.0 };
-    }
-    total / cams.len().max(1) as f64
+/// Mean PSNR (colours clamped to [0, 1], all pixels) of `images` against
+/// `references`, view by view.
+fn mean_psnr(images: &[Image], references: &[Image]) -> f64 {
+    let clamp = |c: Vec3| c.clamp(Vec3::ZERO, Vec3::ONE);
+    let total: f64 = images
+        .iter()
+        .zip(references)
+        .map(|(img, r)| {
+            let se: f64 = img
+                .data
+                .iter()
+                .zip(&r.data)
+                .map(|(a, b)| f64::from((clamp(*a) - clamp(*b)).length_squared()))
+                .sum();
+            let mse = se / (3 * img.data.len()).max(1) as f64;
+            if mse > 0.0 { -10.0 * mse.log10() } else { 100.0 }
+        })
+        .sum();
+    total / images.len().max(1) as f64
 }
 
 /// Renders `original`, `staged` and `optimized` (normalized units) from
@@ -77,19 +76,10 @@ pub fn select(
     let cams = camera::evaluation_views(views, SEED, &[], 0.0, camera::DEFAULT_FOV)
         .unwrap_or_else(|| camera::training_views(views, camera::DEFAULT_FOV));
     let sh = Sh9::default_environment();
-    let references: Vec<Image> = {
-        let renderer = Renderer::new(original);
-        let mut saved = RenderSaved::default();
-        cams.iter()
-            .map(|cam| {
-                let mut img = Image::default();
-                renderer.forward(&original.positions, cam, &sh, &p, &mut saved, &mut img);
-                img
-            })
-            .collect()
-    };
-    let psnr_staged = mean_psnr(&staged.tessellate(), &references, &cams, &p);
-    let psnr_optimized = mean_psnr(&optimized.tessellate(), &references, &cams, &p);
+    let render = |mesh: &TriMesh| render_views(mesh, &cams, &sh, &p);
+    let references = render(original);
+    let psnr_staged = mean_psnr(&render(&staged.tessellate()), &references);
+    let psnr_optimized = mean_psnr(&render(&optimized.tessellate()), &references);
     let kept = if psnr_optimized >= psnr_staged { Kept::Optimized } else { Kept::Staged };
     Validation { views: cams.len(), resolution, psnr_staged, psnr_optimized, kept }
 }
