@@ -159,19 +159,20 @@ fn base_error(original: &TriMesh, micro: &MicroMesh) -> f64 {
     geometry_error(&a, &m.base, &|_, _, _| {}).map_or(f64::NAN, |e| e.avg)
 }
 
-/// Writes `micro` under `dir/name.*`, reads it back and measures it.
-fn measure(
-    original: &TriMesh,
-    micro: &MicroMesh,
-    dir: &Path,
-    name: &str,
-) -> Result<(Evaluation, f64, u64, u64)> {
-    std::fs::create_dir_all(dir)?;
-    let written =
-        umesh_io::write_micromesh(dir, name, micro, MicromeshOptions::default(), Overwrite::Yes)?;
-    let back = umesh_io::read_micromesh(dir.join(format!("{name}.gltf")))?;
-    let e = evaluate(original, &back, &EvalParams::default(), &|_, _, _| {})?;
-    Ok((e, base_error(original, &back), written.bary_bytes, written.base_bytes))
+/// Measures the micro-mesh file `path` (ours or a peer's) against
+/// `original`: the evaluation, the base mesh's mean error and the sizes of
+/// its `.bary` and glTF part.
+fn measure(original: &TriMesh, path: &Path) -> Result<(Evaluation, f64, u64, u64)> {
+    let micro = umesh_io::read_micromesh(path)?;
+    let (base, bary) = umesh_io::micromesh_files(path)?;
+    let size = |p: &PathBuf| std::fs::metadata(p).map_or(0, |m| m.len());
+    let e = evaluate(original, &micro, &EvalParams::default(), &|_, _, _| {})?;
+    Ok((
+        e,
+        base_error(original, &micro),
+        bary.as_ref().map_or(0, size),
+        base.iter().map(size).sum(),
+    ))
 }
 
 /// One method (named `label`) over every mesh into `out/<mesh>/<label>/`.
@@ -191,8 +192,11 @@ fn run_method(
             let built = construct(raw, params, &|_, _, _| {})?;
             let build_seconds = t.elapsed().as_secs_f64();
             let dir = out.join(stem(file)).join(label);
+            std::fs::create_dir_all(&dir)?;
+            let options = MicromeshOptions::default();
+            umesh_io::write_micromesh(&dir, &stem(file), &built.micro, options, Overwrite::Yes)?;
             let (eval, base_error_avg, bary_bytes, base_bytes) =
-                measure(original, &built.micro, &dir, &stem(file))?;
+                measure(original, &dir.join(format!("{}.gltf", stem(file))))?;
             Ok(Row {
                 mesh: mesh.clone(),
                 method: label.to_string(),
@@ -273,18 +277,15 @@ pub fn dataset(o: &DatasetOptions) -> Result<Results> {
             let mesh = file.file_name().unwrap_or_default().to_string_lossy().into_owned();
             let attempt = (|| -> Result<Option<Row>> {
                 let Some(path) = peer.file(&stem(file))? else { return Ok(None) };
-                let micro = umesh_io::read_micromesh(&path)?;
-                let (base, bary) = umesh_io::micromesh_files(&path)?;
-                let size = |p: &PathBuf| std::fs::metadata(p).map_or(0, |m| m.len());
-                let e = evaluate(original, &micro, &EvalParams::default(), &|_, _, _| {})?;
+                let (eval, base_error_avg, bary_bytes, base_bytes) = measure(original, &path)?;
                 Ok(Some(Row {
                     mesh: mesh.clone(),
                     method: peer.name.clone(),
                     build_seconds: None,
-                    base_error_avg: base_error(original, &micro),
-                    eval: e,
-                    bary_bytes: bary.as_ref().map_or(0, size),
-                    base_bytes: base.iter().map(size).sum(),
+                    base_error_avg,
+                    eval,
+                    bary_bytes,
+                    base_bytes,
                 }))
             })();
             match attempt {
