@@ -566,8 +566,61 @@ impl MicroTopology {
     }
 }
 
-/// The point `i` steps along edge `k` of a grid of resolution `n`, from
-/// corner k.
+/// Micro-triangles of one face at `level` whose edges in `decimated` (bit
+/// k: edge k) are decimated: `4^L` minus the triangles that the snapped edge
+/// vertices make degenerate, the count [`MicroTopology::triangles_into`]
+/// emits for that face. A table built once by running the snap rule.
+///
+/// # Panics
+/// When `level` exceeds [`MAX_LEVEL`] or `decimated` has bits above 2.
+#[must_use]
+pub fn decimated_triangles_per_face(level: u8, decimated: u8) -> usize {
+    static TABLE: OnceLock<Vec<[usize; 8]>> = OnceLock::new();
+    assert!(level <= MAX_LEVEL && decimated < 8, "level {level}, edge mask {decimated}");
+    let table = TABLE.get_or_init(|| {
+        (0..=MAX_LEVEL)
+            .map(|l| {
+                let mut row = [0usize; 8];
+                for (mask, slot) in row.iter_mut().enumerate() {
+                    *slot = count_snapped(l, mask as u8);
+                }
+                row
+            })
+            .collect()
+    });
+    table[usize::from(level)][usize::from(decimated)]
+}
+
+/// The snap rule of [`MicroTopology::new`] on one face: where each grid
+/// point goes, then the triangles whose corners stay distinct.
+fn count_snapped(level: u8, mask: u8) -> usize {
+    let n = 1u32 << level;
+    let snap = |u: u32, v: u32| -> (u32, u32) {
+        match edge_position(u, v, n) {
+            Some((k, i)) if mask & (1 << k) != 0 && i % 2 == 1 => {
+                edge_point(k, if i > n / 2 { i + 1 } else { i - 1 }, n)
+            }
+            _ => (u, v),
+        }
+    };
+    let mut count = 0;
+    for u in 0..n {
+        for v in 0..n - u {
+            let mut tris = vec![[(u, v), (u + 1, v), (u, v + 1)]];
+            if u + v + 1 < n {
+                tris.push([(u + 1, v), (u + 1, v + 1), (u, v + 1)]);
+            }
+            for t in tris {
+                let [a, b, c] = t.map(|(u, v)| snap(u, v));
+                if a != b && b != c && a != c {
+                    count += 1;
+                }
+            }
+        }
+    }
+    count
+}
+
 /// The base edge that micro-vertex `(u, v)` of a face at resolution
 /// `n = 2^L` lies on, and its position along that edge from the edge's
 /// start corner — the one definition of the `(u, v)` ↔ base-edge mapping:
@@ -589,7 +642,10 @@ pub fn edge_position(u: u32, v: u32, n: u32) -> Option<(usize, u32)> {
     }
 }
 
-fn edge_point(k: usize, i: u32, n: u32) -> (u32, u32) {
+/// The grid point `i` steps along edge `k` of a face at resolution `n`,
+/// from the edge's start corner (the inverse of [`edge_position`]).
+#[must_use]
+pub fn edge_point(k: usize, i: u32, n: u32) -> (u32, u32) {
     match k {
         0 => (i, 0),
         1 => (n - i, i),

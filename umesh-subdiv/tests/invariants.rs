@@ -6,8 +6,9 @@
 use glam::Vec3;
 use proptest::prelude::*;
 use umesh_core::{
-    EdgeTopology, MicroTopology, NONE, TriMesh, micro::vertices_per_face, sample, validate,
-    vertex_normals, zoo,
+    EdgeTopology, MicroTopology, NONE, TriMesh,
+    micro::{decimated_triangles_per_face, vertices_per_face},
+    sample, validate, vertex_normals, zoo,
 };
 use umesh_subdiv::{Saved, Tessellation, repair_levels};
 
@@ -55,6 +56,11 @@ proptest! {
             expect += vertices_per_face(l) - 3 * n;
         }
         prop_assert_eq!(tess.vertex_count(), expect);
+        // Triangles: each face's count from its level and decimated edges.
+        let tris: usize = (0..base.face_count())
+            .map(|f| decimated_triangles_per_face(levels[f], topo.primitive_flags(f)))
+            .sum();
+        prop_assert_eq!(tris, tess.triangles().len());
 
         // Flags: bit k set exactly when the neighbour across edge k is one level lower.
         let nb = edges.face_neighbours();
@@ -100,6 +106,36 @@ proptest! {
                 }
             }
         }
+    }
+
+    /// Resampling between any two level assignments reproduces the flat
+    /// tessellation (an affine field per face is interpolated exactly, on
+    /// decimated edges too), and going to a finer assignment and back
+    /// returns the values unchanged.
+    #[test]
+    fn resampling_is_exact_on_affine_fields_and_round_trips(which in 0usize..5, a in prop::collection::vec(0u8..5, 1..40), b in prop::collection::vec(0u8..5, 1..40), seed in any::<u32>()) {
+        let base = &bases()[which];
+        let (la, lb) = (legal_levels(base, &a), legal_levels(base, &b));
+        let (ta, tb) = (Tessellation::new(base, la.clone()).unwrap(), Tessellation::new(base, lb).unwrap());
+        let flat = |t: &Tessellation| {
+            let mut p = vec![Vec3::ZERO; t.vertex_count()];
+            t.subdivision().apply(&base.positions, &mut p);
+            p
+        };
+        let (pa, pb) = (flat(&ta), flat(&tb));
+        let got = umesh_subdiv::resample(ta.topology(), &pa, tb.topology());
+        for (g, want) in got.iter().zip(&pb) {
+            prop_assert!((*g - *want).length() < 1e-5, "{g} vs {want}");
+        }
+        // Up to the elementwise maximum and back: the same values.
+        let mut hi: Vec<u8> = la.iter().map(|&l| (l + 1).min(5)).collect();
+        repair_levels(base, &mut hi);
+        let th = MicroTopology::new(base, hi).unwrap();
+        let mut rng = umesh_core::SplitMix64::new(u64::from(seed));
+        let values: Vec<f32> = (0..ta.vertex_count()).map(|_| rng.unit() as f32).collect();
+        let up = umesh_subdiv::resample(ta.topology(), &values, &th);
+        let back = umesh_subdiv::resample(&th, &up, ta.topology());
+        prop_assert_eq!(back, values);
     }
 
     #[test]
