@@ -203,6 +203,37 @@ pub fn build_staged(
     params: &StagedParams,
     progress: Progress<'_>,
 ) -> Result<Staged, BakeError> {
+    build_staged_with(input, params, &mut |_| None, progress)
+}
+
+/// What [`build_staged_with`]'s level choice sees: the base mesh, its
+/// directions, and the first cast of the micro-vertices of the assignment
+/// asked for in [`StagedParams`].
+#[derive(Clone, Copy, Debug)]
+pub struct LevelProbe<'a> {
+    /// The base mesh.
+    pub base: &'a TriMesh,
+    /// The displacement directions.
+    pub directions: &'a [Vec3],
+    /// The topology that was baked.
+    pub topology: &'a MicroTopology,
+    /// Its micro-vertices' displacements along `lerp(p) + s · lerp(n)`.
+    pub displacements: &'a [f32],
+}
+
+/// [`build_staged`] with a second look: after the first cast, `choose`
+/// sees it and may return other levels (one per base face, legal), which
+/// are baked instead (timing `relevel`) — how adaptive levels of detail
+/// are measured on the baked micro-mesh.
+///
+/// # Errors
+/// As [`build_staged`]; also chosen levels of the wrong count or illegal.
+pub fn build_staged_with(
+    input: &TriMesh,
+    params: &StagedParams,
+    choose: &mut dyn FnMut(LevelProbe<'_>) -> Option<Vec<u8>>,
+    progress: Progress<'_>,
+) -> Result<Staged, BakeError> {
     params.validate()?;
     let mut timings = Vec::new();
     let t = Instant::now();
@@ -248,6 +279,33 @@ pub fn build_staged(
         progress,
     );
     timings.push(("bake", t.elapsed()));
+
+    let probe =
+        LevelProbe { base: &base, directions: &directions, topology: &topology, displacements: &d };
+    let (topology, d, fallbacks) = match choose(probe) {
+        None => (topology, d, fallbacks),
+        Some(levels) => {
+            let t = Instant::now();
+            if levels.len() != base.face_count() {
+                return Err(BakeError::LevelCount {
+                    given: levels.len(),
+                    faces: base.face_count(),
+                });
+            }
+            let topology = MicroTopology::new(&base, levels)?;
+            let (d, fallbacks) = bake_in(
+                &base,
+                &directions,
+                &topology,
+                &surface,
+                Some(&groups),
+                params.bound_factor,
+                progress,
+            );
+            timings.push(("relevel", t.elapsed()));
+            (topology, d, fallbacks)
+        }
+    };
 
     let t = Instant::now();
     let mut micro = MicroMesh::fit(base, directions, topology, &d);

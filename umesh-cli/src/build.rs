@@ -37,6 +37,20 @@ pub enum InitArg {
     Zero,
 }
 
+/// Level-of-detail criteria.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum LodArg {
+    /// Every base face at --level.
+    Uniform,
+    /// Visual (Dou et al. 2024, Algorithm 1): a face keeps the level below
+    /// the first one that removes less than --lod-threshold of its image
+    /// error over the training views.
+    Visual,
+    /// The same with the Chamfer distance to the input instead of the image
+    /// error.
+    Chamfer,
+}
+
 /// `.bary` value layouts.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Serialize)]
 #[serde(rename_all = "lowercase")]
@@ -90,6 +104,11 @@ fn parse_positive(s: &str) -> Result<f32, String> {
     parse_finite(s, |r| r > 0.0, "> 0")
 }
 
+/// A finite number ≤ 1 (a gain threshold: gains are at most 1).
+fn parse_threshold(s: &str) -> Result<f32, String> {
+    parse_finite(s, |r| r <= 1.0, "≤ 1")
+}
+
 /// A finite number ≥ 0.
 fn parse_non_negative(s: &str) -> Result<f64, String> {
     parse_finite(s, |r| r >= 0.0, "≥ 0")
@@ -130,9 +149,28 @@ pub struct BuildOptions {
     /// Input faces per base face (a number ≥ 1).
     #[arg(long, default_value_t = 64.0, value_parser = parse_ratio)]
     ratio: f32,
-    /// Subdivision level of every base face (0–5).
+    /// Subdivision level of every base face (0–5); with --lod visual or
+    /// chamfer, or --micro-faces, the highest level a face may reach.
     #[arg(long, short, default_value_t = 4, value_parser = clap::value_parser!(u8).range(0..=5))]
     level: u8,
+    /// Adaptive level of detail: how each face's level is chosen (staged
+    /// method). Default: uniform, or visual with --micro-faces.
+    #[arg(long, value_enum)]
+    lod: Option<LodArg>,
+    /// The gain threshold τ of --lod visual or chamfer: a face stops below
+    /// the first level that removes less than this share of its error.
+    #[arg(long, default_value_t = umesh_lod::LodParams::DEFAULT_THRESHOLD, value_parser = parse_threshold)]
+    lod_threshold: f32,
+    /// A micro-face budget: the threshold is found so that the micro-face
+    /// count lands within 3 % of N (visual unless --lod says otherwise).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    micro_faces: Option<u64>,
+    /// Views of the visual LOD criterion.
+    #[arg(long, default_value_t = 48, value_parser = clap::value_parser!(u16).range(1..=1024))]
+    lod_views: u16,
+    /// Image size of the visual LOD criterion.
+    #[arg(long, default_value_t = 512, value_parser = clap::value_parser!(u32).range(16..=4096))]
+    lod_res: u32,
     /// Keep the direction bounds as a directionBounds accessor instead of
     /// folding them into positions and directions (the default: value 0 is
     /// POSITION, value 1 is POSITION + direction, which every reader,
@@ -359,6 +397,17 @@ pub fn run(args: &BuildArgs) -> Result<()> {
         fold_bounds: !args.options.unfolded_bounds,
         allow_dropped_components: args.options.allow_dropped_components,
         diff,
+        lod: umesh_lod::LodParams {
+            criterion: match (args.options.lod, args.options.micro_faces) {
+                (None, Some(_)) | (Some(LodArg::Visual), _) => umesh_lod::LodKind::Visual,
+                (None, None) | (Some(LodArg::Uniform), _) => umesh_lod::LodKind::Uniform,
+                (Some(LodArg::Chamfer), _) => umesh_lod::LodKind::Chamfer,
+            },
+            threshold: args.options.lod_threshold,
+            micro_faces: args.options.micro_faces.map(|n| n as usize),
+            views: usize::from(args.options.lod_views),
+            resolution: args.options.lod_res,
+        },
     };
     params.validate()?;
     let layout = match args.options.layout {

@@ -31,11 +31,13 @@ use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
 use umesh_bake::{Directions, MicroSurface};
 use umesh_core::{
-    Camera, MicroMesh, MicroTopology, Progress, SplitMix64, TriMesh, camera, vertex_normals,
+    Camera, EdgeTopology, MicroMesh, MicroTopology, Progress, SplitMix64, TriMesh, camera,
+    vertex_normals,
 };
 use umesh_laplace::{Form, Reparam, ReparamParams, SolveScratch};
+use umesh_lod::micro_face_count;
 use umesh_raster::{BackwardScratch, Image, RenderParams, RenderSaved, Renderer, Sh9, l1_loss};
-use umesh_subdiv::{Saved, Tessellation, init_new_displacements};
+use umesh_subdiv::{Saved, Tessellation, repair_levels, resample};
 
 /// How the optimization starts.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Default)]
@@ -280,6 +282,41 @@ pub struct DiffOutcome {
     pub curve: Vec<CurvePoint>,
     /// Stage times.
     pub timings: DiffTimings,
+    /// The level-of-detail decisions, in order (empty without LOD).
+    pub lod: Vec<LodStep>,
+}
+
+/// Adaptive levels of detail in the loop (the paper's strategy (i)): at
+/// each milestone, before the level rises, every face still subdividing is
+/// measured between its level and the one below; a face whose gain is
+/// below the threshold goes back to the level below and stops there. Once
+/// more when the final tuning starts (then, with a budget, the threshold
+/// is the one that lands the count nearest to it).
+#[derive(Clone, Copy)]
+pub struct Lod<'a> {
+    /// The criterion.
+    pub criterion: &'a dyn umesh_lod::Criterion,
+    /// The threshold `τ` at the milestones.
+    pub threshold: f32,
+    /// A micro-face budget for the last decision.
+    pub micro_faces: Option<usize>,
+}
+
+/// One level-of-detail decision of the loop.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LodStep {
+    /// The iteration it was taken before.
+    pub iteration: u32,
+    /// The level of the faces measured.
+    pub level: u8,
+    /// Faces measured (those still subdividing).
+    pub measured: usize,
+    /// Faces that went back one level and stopped.
+    pub stopped: usize,
+    /// The threshold applied (`None`: −∞, no face stopped by it).
+    pub threshold: Option<f32>,
+    /// Micro-faces after the decision (and the level rise, at a milestone).
+    pub micro_faces: usize,
 }
 
 /// The state of a run at the start of an iteration: a run resumed from it
@@ -330,11 +367,17 @@ pub struct Checkpoint {
     pub d: Vec<f64>,
     /// The loss curves so far.
     pub curve: Vec<CurvePoint>,
+    /// Per-face levels (adaptive levels of detail; empty: uniform `level`).
+    pub levels: Vec<u8>,
+    /// Faces that stopped subdividing.
+    pub stopped: Vec<bool>,
+    /// Level-of-detail decisions so far.
+    pub lod: Vec<LodStep>,
 }
 
 impl Checkpoint {
     /// The format written by this version.
-    pub const VERSION: u32 = 1;
+    pub const VERSION: u32 = 2;
 }
 
 /// Where a run's checkpoints go: `Err` stops the run with its message.
@@ -377,6 +420,8 @@ pub struct Start<'a> {
     /// exactly on the input's surface. Without them the staged micro-mesh
     /// is cast onto.
     pub displacements: Option<&'a [f32]>,
+    /// Adaptive levels of detail (`None`: every face reaches the level).
+    pub lod: Option<Lod<'a>>,
 }
 
 /// Directions of `mesh`'s vertices of the kind `kind`.
@@ -727,7 +772,24 @@ pub fn optimize_with(
         directions = c.directions.iter().map(|&v| Vec3::from(v)).collect();
     }
     let t = Instant::now();
-    let tess = Tessellation::uniform(base, hooks.resume.map_or(first_level, |c| c.level))?;
+    let tess = match hooks.resume {
+        Some(c) if !c.levels.is_empty() => {
+            if c.levels.len() != base.face_count() {
+                return refuse(format!(
+                    "its levels do not fit this base mesh ({} faces)",
+                    c.levels.len()
+                ));
+            }
+            Tessellation::new(base, c.levels.clone())?
+        }
+        _ => Tessellation::uniform(base, hooks.resume.map_or(first_level, |c| c.level))?,
+    };
+    let mut stopped: Vec<bool> = match hooks.resume {
+        Some(c) if c.stopped.len() == base.face_count() => c.stopped.clone(),
+        _ => vec![false; base.face_count()],
+    };
+    let mut lod_steps: Vec<LodStep> = hooks.resume.map(|c| c.lod.clone()).unwrap_or_default();
+    let edges = EdgeTopology::new(base);
     // What the current level's Laplacians are built from.
     let mut anchor: (Vec<Vec3>, Vec<f64>) = match hooks.resume {
         Some(c) => {
@@ -846,6 +908,13 @@ pub fn optimize_with(
                 positions: v3(&w.positions),
                 d: w.d.clone(),
                 curve: curve.clone(),
+                levels: if start.lod.is_some() {
+                    lvl.tess.topology().levels().to_vec()
+                } else {
+                    Vec::new()
+                },
+                stopped: stopped.clone(),
+                lod: lod_steps.clone(),
             };
             save(&c).map_err(|message| DiffError::Checkpoint { iteration: it, message })?;
         }
@@ -861,21 +930,58 @@ pub fn optimize_with(
             let surface =
                 MicroSurface { topology: lvl.tess.topology(), positions: &now, parts: start.parts };
             let offset_base = TriMesh::new(w.positions.clone(), base.triangles.clone());
+            // Adaptive levels: faces not worth their level go back one and
+            // stop; the others rise.
+            let next_levels = match &start.lod {
+                Some(lod) if lvl.level > 0 => {
+                    let (mut levels, step) = lod_decide(
+                        lod,
+                        &offset_base,
+                        &directions,
+                        lvl.tess.topology(),
+                        &d32,
+                        &mut stopped,
+                        lod.micro_faces.map(|target| Budget {
+                            target,
+                            edges: &edges,
+                            top_level: Some(last_level),
+                        }),
+                        it,
+                    )?;
+                    for (l, &s) in levels.iter_mut().zip(&stopped) {
+                        if !s {
+                            *l += 1;
+                        }
+                    }
+                    repair_levels(base, &mut levels);
+                    lod_steps
+                        .push(LodStep { micro_faces: micro_face_count(&edges, &levels), ..step });
+                    levels
+                }
+                _ => vec![lvl.level + 1; base.face_count()],
+            };
             directions = directions_of(&offset_base, start.directions);
-            let tess = Tessellation::uniform(base, lvl.level + 1)?;
+            let tess = Tessellation::new(base, next_levels)?;
             let topo = tess.topology();
-            let n_old = lvl.tess.vertex_count();
             let mut d_new =
                 umesh_bake::bake_onto(&offset_base, &directions, topo, &surface, STAGED_BOUND);
             // New micro-vertices: the mean of their two parents (the paper),
             // plus, started from the staged bake, the bake's detail at that
             // vertex (its displacement minus its parents' mean there).
-            init_new_displacements(topo, &mut d_new, n_old);
-            if let Some(detail) = &staged_detail
-                && detail.len() >= d_new.len()
-            {
-                for id in n_old..d_new.len() {
-                    d_new[id] += detail[id];
+            let top_level = topo.max_level();
+            for id in topo.vertex_count_at(top_level - 1)..d_new.len() {
+                if let Some([a, b]) = topo.parents(id as u32) {
+                    d_new[id] = 0.5 * (d_new[a as usize] + d_new[b as usize]);
+                }
+                if let (Some(detail), Some((staged_topo, _))) = (&staged_detail, &top) {
+                    let o = topo.origin(id as u32);
+                    let ls = staged_topo.max_level();
+                    if o.level <= ls && o.face != umesh_core::NONE {
+                        let shift = ls - o.level;
+                        let sid =
+                            staged_topo.vertex_id(o.face as usize, o.u << shift, o.v << shift);
+                        d_new[id] += detail[sid as usize];
+                    }
                 }
             }
             let d64: Vec<f64> = d_new.iter().map(|&x| f64::from(x)).collect();
@@ -892,6 +998,37 @@ pub fn optimize_with(
             lr_d *= params.decay_displacements;
             opt_o = make_opt(3 * nb, lr_o);
             opt_d = make_opt(d_bar.len(), lr_d);
+            timings.refactorizations += t.elapsed().as_secs_f64();
+        }
+        // Adaptive levels: the last decision, as the final tuning starts.
+        if it == freeze_at
+            && let Some(lod) = &start.lod
+            && lvl.level > 0
+        {
+            let t = Instant::now();
+            let offset_base = TriMesh::new(w.positions.clone(), base.triangles.clone());
+            let d32 = to_f32(&w.d);
+            let (mut levels, step) = lod_decide(
+                lod,
+                &offset_base,
+                &directions,
+                lvl.tess.topology(),
+                &d32,
+                &mut stopped,
+                lod.micro_faces.map(|target| Budget { target, edges: &edges, top_level: None }),
+                it,
+            )?;
+            repair_levels(base, &mut levels);
+            lod_steps.push(LodStep { micro_faces: micro_face_count(&edges, &levels), ..step });
+            if levels != lvl.tess.topology().levels() {
+                let tess = Tessellation::new(base, levels)?;
+                let d_new = resample(lvl.tess.topology(), &d32, tess.topology());
+                let d64: Vec<f64> = d_new.iter().map(|&x| f64::from(x)).collect();
+                anchor = (w.positions.clone(), d64.clone());
+                (w.d, lvl) = new_level(&w.positions, &directions, tess, d64, params, it)?;
+                d_bar = to_differential(lvl.reparam.as_ref(), &w.d, 1);
+                opt_d = make_opt(d_bar.len(), lr_d);
+            }
             timings.refactorizations += t.elapsed().as_secs_f64();
         }
         let frozen = it >= freeze_at;
@@ -968,7 +1105,123 @@ pub fn optimize_with(
     let onto =
         MicroSurface { topology: lvl.tess.topology(), positions: &exact, parts: start.parts };
     umesh_bake::rebake_onto(&mut micro, &onto);
-    Ok(DiffOutcome { micro, curve, timings })
+    Ok(DiffOutcome { micro, curve, timings, lod: lod_steps })
+}
+
+/// A budget for [`lod_decide`].
+#[derive(Clone, Copy)]
+struct Budget<'a> {
+    target: usize,
+    edges: &'a EdgeTopology,
+    /// At a milestone: the level the faces still subdividing will reach.
+    top_level: Option<u8>,
+}
+
+/// One decision of [`Lod`]: the gains of the faces still subdividing
+/// (all at `topology`'s top level), and the levels with those below the
+/// threshold one lower (now stopped). With a budget, the threshold is the
+/// one whose repaired assignment lands nearest to it.
+#[allow(clippy::too_many_arguments)]
+fn lod_decide(
+    lod: &Lod<'_>,
+    offset_base: &TriMesh,
+    directions: &[Vec3],
+    topology: &MicroTopology,
+    d: &[f32],
+    stopped: &mut [bool],
+    budget: Option<Budget<'_>>,
+    iteration: u32,
+) -> Result<(Vec<u8>, LodStep), DiffError> {
+    let top = topology.max_level();
+    let active: Vec<bool> =
+        topology.levels().iter().zip(stopped.iter()).map(|(&l, &s)| !s && l == top).collect();
+    let gains =
+        umesh_lod::lowering_gains(lod.criterion, offset_base, directions, topology, d, &active)?;
+    let lowered = |threshold: f32| -> Vec<u8> {
+        topology
+            .levels()
+            .iter()
+            .zip(&gains)
+            .map(|(&l, &g)| if g < threshold { l - 1 } else { l })
+            .collect()
+    };
+    let threshold = match budget {
+        None => lod.threshold,
+        Some(Budget { target, edges, top_level }) => {
+            // The count after this decision, or (at a milestone) if every
+            // face still subdividing then reached `top_level`.
+            let count = |t: f32| {
+                let mut l = lowered(t);
+                if let Some(max) = top_level {
+                    for (x, (&a, &g)) in l.iter_mut().zip(active.iter().zip(&gains)) {
+                        if a && g >= t {
+                            *x = max;
+                        }
+                    }
+                }
+                repair_levels(offset_base, &mut l);
+                micro_face_count(edges, &l)
+            };
+            let mut cuts: Vec<f32> = gains.iter().copied().filter(|g| g.is_finite()).collect();
+            cuts.sort_by(f32::total_cmp);
+            cuts.dedup();
+            let mut candidates = vec![f32::NEG_INFINITY];
+            candidates.extend(cuts.into_iter().map(f32::next_up));
+            // The count falls as the threshold rises: the first at or below
+            // the target, or the one before it, whichever is nearer.
+            let (mut lo, mut hi) = (0usize, candidates.len());
+            while lo < hi {
+                let mid = lo + (hi - lo) / 2;
+                if count(candidates[mid]) > target { lo = mid + 1 } else { hi = mid }
+            }
+            let at = lo.min(candidates.len() - 1);
+            let pick = if at > 0
+                && count(candidates[at - 1]).abs_diff(target)
+                    < count(candidates[at]).abs_diff(target)
+            {
+                at - 1
+            } else {
+                at
+            };
+            match top_level {
+                None => candidates[pick],
+                // A milestone's threshold never stops so many faces that
+                // the budget could no longer be met: the given one, or the
+                // largest below it whose projected count still reaches it.
+                Some(_) if count(lod.threshold) >= target => lod.threshold,
+                Some(_) => {
+                    // candidates[0] = −∞; the count falls along the list.
+                    let (mut lo, mut hi) = (0usize, candidates.len());
+                    while hi - lo > 1 {
+                        let mid = lo + (hi - lo) / 2;
+                        if candidates[mid] < lod.threshold && count(candidates[mid]) >= target {
+                            lo = mid;
+                        } else {
+                            hi = mid;
+                        }
+                    }
+                    candidates[lo]
+                }
+            }
+        }
+    };
+    let levels = lowered(threshold);
+    let mut n = 0;
+    for (f, (&a, &g)) in active.iter().zip(&gains).enumerate() {
+        if a && g < threshold {
+            stopped[f] = true;
+            n += 1;
+        }
+    }
+    let step = LodStep {
+        iteration,
+        level: top,
+        measured: active.iter().filter(|&&a| a).count(),
+        stopped: n,
+        threshold: threshold.is_finite().then_some(threshold),
+        micro_faces: 0,
+    };
+    Ok((levels, step))
 }
 
 /// The state of a new level: its renderer, shell sets and micro-mesh
@@ -1067,6 +1320,7 @@ mod tests {
             directions,
             parts: Some(&staged.parts),
             displacements: Some(&staged.displacements),
+            lod: None,
         }
     }
 

@@ -10,10 +10,11 @@ use crate::diff::{
 use crate::select::{Kept, Validation};
 use serde::Serialize;
 use std::time::Instant;
-use umesh_bake::{BakeError, Directions, StagedParams, build_staged};
+use umesh_bake::{BakeError, Directions, StagedParams, build_staged_with};
 use umesh_core::{
     CleanupParams, CleanupReport, MicroMesh, Normalization, Progress, TriMesh, cleanup,
 };
+use umesh_lod::{BudgetError, GainTable, LodKind, LodParamError, LodParams, uniform_level_errors};
 
 /// Construction methods.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize)]
@@ -48,6 +49,9 @@ pub struct BuildParams {
     pub allow_dropped_components: bool,
     /// Options of the differentiable method (used with [`Method::Diff`]).
     pub diff: DiffParams,
+    /// Adaptive levels of detail: with a criterion other than uniform (or a
+    /// budget), `level` is the highest level a face may reach.
+    pub lod: LodParams,
 }
 
 impl Default for BuildParams {
@@ -61,6 +65,7 @@ impl Default for BuildParams {
             fold_bounds: true,
             allow_dropped_components: false,
             diff: DiffParams::default(),
+            lod: LodParams::default(),
         }
     }
 }
@@ -91,6 +96,7 @@ impl BuildParams {
         if self.method == Method::Diff {
             self.diff.validate().map_err(BuildError::Diff)?;
         }
+        self.lod.validate().map_err(BuildError::LodParameter)?;
         Ok(())
     }
 }
@@ -126,6 +132,12 @@ pub enum BuildError {
     /// The differentiable optimization failed.
     #[error(transparent)]
     Diff(DiffError),
+    /// An adaptive level-of-detail option is out of range.
+    #[error(transparent)]
+    LodParameter(LodParamError),
+    /// The micro-face budget cannot be met.
+    #[error(transparent)]
+    Budget(BudgetError),
 }
 
 /// Wall time of one stage.
@@ -216,6 +228,8 @@ pub struct BuildReport {
     pub inverted_prismoids: usize,
     /// The differentiable optimization (for [`Method::Diff`]).
     pub optimization: Option<OptimizationReport>,
+    /// The adaptive level choice (absent with uniform levels).
+    pub lod: Option<LodReport>,
     /// Things the user should know although the build succeeded.
     pub warnings: Vec<String>,
 }
@@ -230,6 +244,28 @@ pub struct OptimizationReport {
     /// The held-out comparison with the staged start (absent with
     /// `validation_views: 0`).
     pub validation: Option<Validation>,
+}
+
+/// What the adaptive level choice did.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct LodReport {
+    /// The criterion.
+    pub criterion: LodKind,
+    /// The threshold used (given, or found for the budget; `None`: −∞, no
+    /// face stopped below the top level).
+    pub threshold: Option<f32>,
+    /// The micro-face budget, if one was given.
+    pub micro_faces_target: Option<usize>,
+    /// Micro-faces of the chosen assignment.
+    pub micro_faces: usize,
+    /// Micro-faces with every face at the top level.
+    pub micro_faces_uniform: usize,
+    /// Seconds spent measuring the criterion and choosing (staged: the
+    /// whole choice; diff: the staged prediction of the threshold, the
+    /// decisions being in the loop's refactorization time).
+    pub seconds: f64,
+    /// The differentiable method's decisions (empty for staged).
+    pub steps: Vec<crate::diff::LodStep>,
 }
 
 /// The result of [`construct`].
@@ -290,14 +326,71 @@ pub fn construct_with(
     timings.push(Timing { stage: "clean", seconds: start.elapsed().as_secs_f64() });
 
     // The staged construction is the differentiable method's start too.
-    let staged = build_staged(&mesh, &params.staged(), progress).map_err(BuildError::Bake)?;
+    // With adaptive levels (staged method), the first cast at the top level
+    // gives every level's micro-mesh (level-major prefixes), the criterion
+    // measures each face's gain per level, and the chosen levels are baked.
+    // The differentiable method keeps the staged start uniform and decides
+    // in its loop; with a budget, its milestones' threshold is the one the
+    // staged micro-mesh would need (the last decision meets the budget).
+    let mut lod_result: Option<Result<LodReport, BuildError>> = None;
+    let mut choose = |probe: umesh_bake::LevelProbe<'_>| -> Option<Vec<u8>> {
+        if !params.lod.adaptive() {
+            return None;
+        }
+        let t = Instant::now();
+        progress("lod", 0, 1);
+        let uniform = probe.base.face_count() * umesh_core::micro::triangles_per_face(params.level);
+        let predicted = if params.method == Method::Diff && params.lod.micro_faces.is_none() {
+            let none = umesh_lod::Choice {
+                threshold: params.lod.threshold,
+                levels: Vec::new(),
+                micro_faces: uniform,
+            };
+            Ok((none, uniform))
+        } else {
+            choose_levels(&mesh, &params.lod, params.level, probe)
+        };
+        let (choice, uniform) = match predicted {
+            Ok(x) => x,
+            Err(e) => {
+                lod_result = Some(Err(e));
+                return None;
+            }
+        };
+        progress("lod", 1, 1);
+        lod_result = Some(Ok(LodReport {
+            criterion: params.lod.criterion,
+            threshold: choice.threshold.is_finite().then_some(choice.threshold),
+            micro_faces_target: params.lod.micro_faces,
+            micro_faces: choice.micro_faces,
+            micro_faces_uniform: uniform,
+            seconds: t.elapsed().as_secs_f64(),
+            steps: Vec::new(),
+        }));
+        (params.method == Method::Staged).then_some(choice.levels)
+    };
+    let staged = build_staged_with(&mesh, &params.staged(), &mut choose, progress)
+        .map_err(BuildError::Bake)?;
+    let mut lod = lod_result.transpose()?;
     timings
         .extend(staged.timings.iter().map(|(stage, d)| Timing { stage, seconds: d.as_secs_f64() }));
     let (mut micro, optimization) = match params.method {
         Method::Staged => (staged.micro, None),
         Method::Diff => {
             let t = Instant::now();
+            let criterion = params.lod.adaptive().then(|| params.lod.criterion_for(&mesh));
             let start = Start {
+                lod: criterion.as_deref().map(|c| crate::diff::Lod {
+                    criterion: c,
+                    threshold: lod.as_ref().and_then(|r| r.threshold).unwrap_or(
+                        if params.lod.micro_faces.is_some() {
+                            f32::NEG_INFINITY
+                        } else {
+                            params.lod.threshold
+                        },
+                    ),
+                    micro_faces: params.lod.micro_faces,
+                }),
                 base: &staged.micro.base,
                 staged: (params.diff.init == Init::Staged).then_some(&staged.micro),
                 directions: params.directions,
@@ -307,12 +400,30 @@ pub fn construct_with(
             let out = optimize_with(&mesh, &start, params.level, &params.diff, progress, hooks)
                 .map_err(BuildError::Diff)?;
             timings.push(Timing { stage: "optimize", seconds: t.elapsed().as_secs_f64() });
+            if let Some(r) = lod.as_mut() {
+                r.steps.clone_from(&out.lod);
+                r.micro_faces = out.lod.last().map_or(r.micro_faces, |s| s.micro_faces);
+                if let Some(s) = out.lod.last() {
+                    r.threshold = s.threshold;
+                }
+            }
+            // With adaptive levels the staged alternative is baked at the
+            // optimized levels, so that either file has the same size.
+            let relevelled = match &lod {
+                Some(_) if params.diff.validation_views > 0 => {
+                    let levels = out.micro.topology.levels().to_vec();
+                    let p = StagedParams { levels: Some(levels), ..params.staged() };
+                    Some(umesh_bake::build_staged(&mesh, &p, progress).map_err(BuildError::Bake)?)
+                }
+                _ => None,
+            };
+            let staged_alt = relevelled.as_ref().map_or(&staged.micro, |s| &s.micro);
             let (micro, validation) = if params.diff.validation_views > 0 {
                 let t = Instant::now();
                 progress("validate", 0, 1);
                 let v = crate::select::select(
                     &mesh,
-                    &staged.micro,
+                    staged_alt,
                     &out.micro,
                     params.diff.validation_views,
                     params.diff.train_res,
@@ -321,7 +432,7 @@ pub fn construct_with(
                 timings.push(Timing { stage: "validate", seconds: t.elapsed().as_secs_f64() });
                 let micro = match v.kept {
                     Kept::Optimized => out.micro,
-                    Kept::Staged => staged.micro.clone(),
+                    Kept::Staged => staged_alt.clone(),
                 };
                 (micro, Some(v))
             } else {
@@ -391,6 +502,19 @@ pub fn construct_with(
             "the optimized micro-mesh rendered worse than its staged start on {} held-out views ({:.2} dB against {:.2} dB): the staged result is kept (validation_views 0 keeps the optimized one)",
             v.views, v.psnr_optimized, v.psnr_staged
         ));
+        if lod.is_some() {
+            warnings.push("the staged micro-mesh kept is baked at the optimized levels".into());
+        }
+    }
+    if let Some(r) = &lod
+        && let Some(target) = r.micro_faces_target
+        && r.micro_faces.abs_diff(target) as f64 > LodParams::BUDGET_TOLERANCE * target as f64
+    {
+        warnings.push(format!(
+            "the micro-face budget of {target} was missed: {} micro-faces (the optimization's milestones stopped {} faces before its last decision)",
+            r.micro_faces,
+            if r.micro_faces < target { "too many" } else { "too few" }
+        ));
     }
     let report = BuildReport {
         parameters: params.clone(),
@@ -427,9 +551,38 @@ pub fn construct_with(
         shell_volume_input_units: shell_volume / unit.scale.powi(3),
         inverted_prismoids,
         optimization,
+        lod,
         warnings,
     };
     Ok(Built { micro, tessellation, report })
+}
+
+/// The levels of `params` for the first cast in `probe` (uniform at
+/// `level`), and the micro-face count of that uniform assignment.
+fn choose_levels(
+    mesh: &TriMesh,
+    params: &LodParams,
+    level: u8,
+    probe: umesh_bake::LevelProbe<'_>,
+) -> Result<(umesh_lod::Choice, usize), BuildError> {
+    let criterion = params.criterion_for(mesh);
+    let errors = uniform_level_errors(
+        criterion.as_ref(),
+        probe.base,
+        probe.directions,
+        probe.displacements,
+        level,
+    )
+    .map_err(|e| BuildError::Bake(BakeError::from(e)))?;
+    let table = GainTable::from_level_errors(&errors);
+    let uniform = probe.base.face_count() * umesh_core::micro::triangles_per_face(level);
+    let choice = match params.micro_faces {
+        Some(n) => table
+            .for_budget(probe.base, n, LodParams::BUDGET_TOLERANCE)
+            .map_err(BuildError::Budget)?,
+        None => table.choose(probe.base, params.threshold),
+    };
+    Ok((choice, uniform))
 }
 
 #[cfg(test)]
