@@ -43,12 +43,21 @@ pub enum LodArg {
     /// Every base face at --level.
     Uniform,
     /// Visual (Dou et al. 2024, Algorithm 1): a face keeps the level below
-    /// the first one that removes less than --lod-threshold of its image
-    /// error over the training views.
+    /// the first one whose gain in image error over the training views is
+    /// below --lod-threshold.
     Visual,
     /// The same with the Chamfer distance to the input instead of the image
     /// error.
     Chamfer,
+}
+
+/// How LOD gains are measured.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum LodGainArg {
+    /// The error a level removes per micro-triangle it adds.
+    PerTriangle,
+    /// The share of the face's error it removes (the paper's r_f).
+    Relative,
 }
 
 /// `.bary` value layouts.
@@ -157,8 +166,13 @@ pub struct BuildOptions {
     /// method). Default: uniform, or visual with --micro-faces.
     #[arg(long, value_enum)]
     lod: Option<LodArg>,
+    /// How a level's gain is measured for --lod visual or chamfer.
+    #[arg(long, value_enum, default_value_t = LodGainArg::PerTriangle)]
+    lod_gain: LodGainArg,
     /// The gain threshold τ of --lod visual or chamfer: a face stops below
-    /// the first level that removes less than this share of its error.
+    /// the first level whose gain is less (per-triangle: error removed per
+    /// added micro-triangle, in units of the mean error per pixel or
+    /// distance per area; relative: the share of the face's error).
     #[arg(long, default_value_t = umesh_lod::LodParams::DEFAULT_THRESHOLD, value_parser = parse_threshold)]
     lod_threshold: f32,
     /// A micro-face budget: the threshold is found so that the micro-face
@@ -402,6 +416,10 @@ pub fn run(args: &BuildArgs) -> Result<()> {
                 (None, Some(_)) | (Some(LodArg::Visual), _) => umesh_lod::LodKind::Visual,
                 (None, None) | (Some(LodArg::Uniform), _) => umesh_lod::LodKind::Uniform,
                 (Some(LodArg::Chamfer), _) => umesh_lod::LodKind::Chamfer,
+            },
+            gain: match args.options.lod_gain {
+                LodGainArg::PerTriangle => umesh_lod::Gain::PerTriangle,
+                LodGainArg::Relative => umesh_lod::Gain::Relative,
             },
             threshold: args.options.lod_threshold,
             micro_faces: args.options.micro_faces.map(|n| n as usize),

@@ -10,10 +10,21 @@ use umesh_raster::{EMPTY, Image, RenderParams, RenderSaved, Renderer, Sh9};
 /// Algorithm 1: per base face, the L1 image error (summed over RGB) of the
 /// pixels that show it, over the training views, against the original's
 /// renders; hard rasterization (no antialiasing), the training lighting.
+/// One addition: a pixel the original covers and the micro-mesh misses (a
+/// silhouette that a coarse level pulls in) counts for the base face
+/// nearest to the original's triangle there; Algorithm 1 counts only the
+/// face's own pixels, so a coarse face whose silhouette shrinks looked
+/// better than it was (+0.3 dB on nefertiti at equal size, BENCHMARKS.md).
 #[derive(Clone, Debug)]
 pub struct Visual {
     cameras: Vec<Camera>,
     references: Vec<Image>,
+    /// The original's triangle id at each reference pixel.
+    reference_ids: Vec<Vec<u32>>,
+    /// The original's triangle centroids.
+    centroids: Vec<Vec3>,
+    /// Pixels the original covers, over all views.
+    covered: usize,
     sh: Sh9,
     params: RenderParams,
 }
@@ -42,15 +53,23 @@ impl Visual {
         };
         let renderer = Renderer::new(original);
         let mut saved = RenderSaved::default();
+        let mut reference_ids = Vec::new();
         let references = cameras
             .iter()
             .map(|cam| {
                 let mut img = Image::default();
                 renderer.forward(&original.positions, cam, &sh, &params, &mut saved, &mut img);
+                reference_ids.push(saved.frame.triangle.clone());
                 img
             })
             .collect();
-        Self { cameras, references, sh, params }
+        let covered = reference_ids.iter().flatten().filter(|&&t| t != EMPTY).count();
+        let centroids = original
+            .triangles
+            .iter()
+            .map(|t| t.iter().map(|&i| original.positions[i as usize]).sum::<Vec3>() / 3.0)
+            .collect();
+        Self { cameras, references, reference_ids, centroids, covered, sh, params }
     }
 
     /// The views.
@@ -65,12 +84,29 @@ impl Criterion for Visual {
         "visual"
     }
 
+    /// The pixels the original covers (an error of 1 per pixel).
+    fn scale(&self) -> f64 {
+        self.covered.max(1) as f64
+    }
+
     fn face_errors(&self, micro: &Tessellated<'_>) -> Vec<f64> {
         let renderer = Renderer::new(micro.mesh);
         let mut saved = RenderSaved::default();
         let mut img = Image::default();
         let mut errors = vec![0.0f64; micro.base_faces];
-        for (cam, reference) in self.cameras.iter().zip(&self.references) {
+        // The base face nearest to each of the original's triangles, for the
+        // pixels the micro-mesh misses.
+        let onto = Surface::new(micro.mesh);
+        let nearest: Vec<u32> = self
+            .centroids
+            .par_iter()
+            .map_init(Scratch::default, |scratch, &p| {
+                onto.closest_point(p, scratch).map_or(u32::MAX, |h| micro.faces[h.face as usize])
+            })
+            .collect();
+        for ((cam, reference), ids) in
+            self.cameras.iter().zip(&self.references).zip(&self.reference_ids)
+        {
             renderer.forward(
                 &micro.mesh.positions,
                 cam,
@@ -79,10 +115,16 @@ impl Criterion for Visual {
                 &mut saved,
                 &mut img,
             );
-            for ((&t, c), r) in saved.frame.triangle.iter().zip(&img.data).zip(&reference.data) {
-                if t != EMPTY {
-                    errors[micro.faces[t as usize] as usize] +=
-                        f64::from((*c - *r).abs().element_sum());
+            let pixels =
+                saved.frame.triangle.iter().zip(ids).zip(img.data.iter().zip(&reference.data));
+            for ((&t, &r), (c, want)) in pixels {
+                let face = match (t, r) {
+                    (EMPTY, EMPTY) => continue,
+                    (EMPTY, r) => nearest[r as usize],
+                    (t, _) => micro.faces[t as usize],
+                };
+                if let Some(x) = errors.get_mut(face as usize) {
+                    *x += f64::from((*c - *want).abs().element_sum());
                 }
             }
         }
@@ -124,6 +166,11 @@ impl Chamfer {
 impl Criterion for Chamfer {
     fn name(&self) -> &'static str {
         "chamfer"
+    }
+
+    /// The original's area (a distance of 1 everywhere).
+    fn scale(&self) -> f64 {
+        self.samples.iter().map(|&(_, w)| f64::from(w)).sum::<f64>().max(f64::MIN_POSITIVE)
     }
 
     fn face_errors(&self, micro: &Tessellated<'_>) -> Vec<f64> {
@@ -202,6 +249,10 @@ pub struct Uniform;
 impl Criterion for Uniform {
     fn name(&self) -> &'static str {
         "uniform"
+    }
+
+    fn scale(&self) -> f64 {
+        1.0
     }
 
     fn face_errors(&self, micro: &Tessellated<'_>) -> Vec<f64> {

@@ -3,10 +3,12 @@
 //! DESIGN.md §6).
 //!
 //! A [`Criterion`] measures an error per base face of a tessellated
-//! micro-mesh. Measured at two levels, it gives each face a *gain*
-//! `r_f = (δ^{ℓ−1} − δ^ℓ) / δ^{ℓ−1}`: the share of the face's error that
-//! level ℓ removes. A face whose gain from ℓ − 1 to ℓ is below the
-//! threshold `τ` is not worth level ℓ: it keeps ℓ − 1 and stops there.
+//! micro-mesh. Measured at two levels, it gives each face a *gain*: by
+//! default the error that level ℓ removes per micro-triangle it adds
+//! ([`Gain::PerTriangle`]), or the paper's `r_f = (δ^{ℓ−1} − δ^ℓ) /
+//! δ^{ℓ−1}`, the share of the face's error it removes ([`Gain::Relative`]).
+//! A face whose gain from ℓ − 1 to ℓ is below the threshold `τ` is not worth
+//! level ℓ: it keeps ℓ − 1 and stops there.
 //! Three criteria implement the trait:
 //!
 //! - [`Visual`] (Algorithm 1): the micro-mesh is hard-rasterized from the
@@ -30,7 +32,7 @@
 //!
 //! ```
 //! use umesh_core::{sample::icosphere, vertex_normals, MicroTopology};
-//! use umesh_lod::{uniform_level_errors, Chamfer, GainTable};
+//! use umesh_lod::{uniform_level_errors, Chamfer, Criterion, Gain, GainTable};
 //!
 //! // A faceted base of a sphere, with zero displacement: finer levels do
 //! // not bring it closer to the sphere, so no face needs them.
@@ -38,9 +40,9 @@
 //! let sphere = icosphere(4);
 //! let topo = MicroTopology::uniform(&base, 3).unwrap();
 //! let d = vec![0.0f32; topo.vertex_count()];
-//! let errors =
-//!     uniform_level_errors(&Chamfer::new(&sphere), &base, &vertex_normals(&base), &d, 3).unwrap();
-//! let table = GainTable::from_level_errors(&errors);
+//! let chamfer = Chamfer::new(&sphere);
+//! let errors = uniform_level_errors(&chamfer, &base, &vertex_normals(&base), &d, 3).unwrap();
+//! let table = GainTable::from_level_errors(&errors, Gain::Relative, chamfer.scale());
 //! assert!(table.levels(&base, 0.05).iter().all(|&l| l == 0));
 //! ```
 #![deny(missing_docs)]
@@ -76,6 +78,69 @@ pub trait Criterion: Sync {
     /// The error of every base face of `micro` (`micro.base_faces`
     /// entries, each ≥ 0).
     fn face_errors(&self, micro: &Tessellated<'_>) -> Vec<f64>;
+
+    /// The error of a micro-mesh wrong by one unit everywhere (the
+    /// original's covered pixels, its area): what [`Gain::PerTriangle`]
+    /// divides by, so that thresholds mean the same on every mesh.
+    fn scale(&self) -> f64;
+}
+
+/// How a face's improvement from one level to the next is measured.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Gain {
+    /// The error removed per added micro-triangle,
+    /// `(δ^{ℓ−1} − δ^ℓ) · F / (scale · added)` (F base faces): thresholds
+    /// then compare the same thing at every level and on every face, so a
+    /// budget goes where it removes the most error per micro-triangle. The
+    /// default: at equal size it measured 0.1–0.9 dB above the paper's
+    /// relative gain (BENCHMARKS.md, LOD).
+    #[default]
+    PerTriangle,
+    /// The paper's `r_f = (δ^{ℓ−1} − δ^ℓ) / δ^{ℓ−1}` (Algorithm 1).
+    Relative,
+}
+
+impl Gain {
+    /// The name used on the command line and in reports.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::PerTriangle => "per-triangle",
+            Self::Relative => "relative",
+        }
+    }
+
+    /// Each face's gain from errors `coarse` to `fine` with `added` more
+    /// micro-triangles, for a criterion of `scale`. A face with no error at
+    /// either level (not seen, or exact) gets `f32::MIN`: nothing shows it
+    /// gains, so it stops at any threshold above `-∞` rather than moving
+    /// with every face whose gain is exactly 0.
+    ///
+    /// # Panics
+    /// When the lengths differ.
+    #[must_use]
+    pub fn of(self, coarse: &[f64], fine: &[f64], added: &[f64], scale: f64) -> Vec<f32> {
+        assert!(
+            coarse.len() == fine.len() && fine.len() == added.len(),
+            "one error and count per face at both levels"
+        );
+        let faces = coarse.len() as f64;
+        coarse
+            .iter()
+            .zip(fine)
+            .zip(added)
+            .map(|((&c, &f), &a)| {
+                if !(c > 0.0 && c.is_finite() && f.is_finite()) {
+                    return f32::MIN;
+                }
+                match self {
+                    Self::Relative => ((c - f) / c) as f32,
+                    Self::PerTriangle => ((c - f) * faces / (scale * a.max(1.0))) as f32,
+                }
+            })
+            .collect()
+    }
 }
 
 /// The criteria, for configuration.
@@ -101,23 +166,6 @@ impl LodKind {
             Self::Chamfer => "chamfer",
         }
     }
-}
-
-/// `r_f = (coarse_f − fine_f) / coarse_f` per face; `f32::MIN` where the
-/// coarse error is 0 (nothing to gain: the face is not seen, or already
-/// exact), so that such faces stop at any threshold above `-∞` instead of
-/// moving together with every face whose gain is 0.
-///
-/// # Panics
-/// When the two do not have the same length.
-#[must_use]
-pub fn gains(coarse: &[f64], fine: &[f64]) -> Vec<f32> {
-    assert_eq!(coarse.len(), fine.len(), "one error per face at both levels");
-    coarse
-        .iter()
-        .zip(fine)
-        .map(|(&c, &f)| if c > 0.0 && c.is_finite() { ((c - f) / c) as f32 } else { f32::MIN })
-        .collect()
 }
 
 /// The micro-mesh of `topology` with displacements `d`, tessellated:
@@ -181,6 +229,7 @@ pub fn uniform_level_errors(
 /// When `lower` or `d` do not match `topology`.
 pub fn lowering_gains(
     criterion: &dyn Criterion,
+    gain: Gain,
     base: &TriMesh,
     directions: &[Vec3],
     topology: &MicroTopology,
@@ -193,17 +242,21 @@ pub fn lowering_gains(
         levels.iter().zip(lower).map(|(&l, &x)| if x { l.saturating_sub(1) } else { l }).collect();
     let coarse = MicroTopology::new(base, coarse_levels)?;
     let dc = resample(topology, d, &coarse);
+    let nf = base.face_count();
+    // Errors and micro-triangles per face.
     let errors = |topo: MicroTopology, d: &[f32]| {
         let (mesh, faces) = tessellate(base, directions, topo, d);
-        criterion.face_errors(&Tessellated {
-            mesh: &mesh,
-            faces: &faces,
-            base_faces: base.face_count(),
-        })
+        let mut count = vec![0.0f64; nf];
+        for &f in &faces {
+            count[f as usize] += 1.0;
+        }
+        let e = criterion.face_errors(&Tessellated { mesh: &mesh, faces: &faces, base_faces: nf });
+        (e, count)
     };
-    let fine = errors(topology.clone(), d);
-    let coarse = errors(coarse, &dc);
-    let mut g = gains(&coarse, &fine);
+    let (fine, n_fine) = errors(topology.clone(), d);
+    let (coarse, n_coarse) = errors(coarse, &dc);
+    let added: Vec<f64> = n_fine.iter().zip(&n_coarse).map(|(a, b)| a - b).collect();
+    let mut g = gain.of(&coarse, &fine, &added, criterion.scale());
     for (f, gain) in g.iter_mut().enumerate() {
         if !lower[f] || levels[f] == 0 {
             *gain = f32::INFINITY;
@@ -217,6 +270,8 @@ pub fn lowering_gains(
 pub struct LodParams {
     /// The criterion ([`LodKind::Uniform`]: every face at the top level).
     pub criterion: LodKind,
+    /// How gains are measured.
+    pub gain: Gain,
     /// The threshold `τ` on a face's gain (used without `micro_faces`).
     pub threshold: f32,
     /// A micro-face budget: the threshold is the one whose assignment lands
@@ -232,6 +287,7 @@ impl Default for LodParams {
     fn default() -> Self {
         Self {
             criterion: LodKind::Uniform,
+            gain: Gain::PerTriangle,
             threshold: Self::DEFAULT_THRESHOLD,
             micro_faces: None,
             views: Visual::DEFAULT_VIEWS,
@@ -264,7 +320,7 @@ pub enum LodParamError {
 
 impl LodParams {
     /// Default threshold `τ` (BENCHMARKS.md, LOD).
-    pub const DEFAULT_THRESHOLD: f32 = 0.1;
+    pub const DEFAULT_THRESHOLD: f32 = 1e-5;
     /// How far the micro-face count may land from a budget (relative).
     pub const BUDGET_TOLERANCE: f64 = 0.03;
 

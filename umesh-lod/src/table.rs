@@ -72,14 +72,15 @@ pub struct GainTable {
 }
 
 impl GainTable {
-    /// The table of `errors[ℓ][f]`, the face errors at levels
-    /// `0..errors.len()` (from [`crate::uniform_level_errors`]).
+    /// The table of `errors[ℓ][f]`, the face errors of the uniform levels
+    /// `0..errors.len()` (from [`crate::uniform_level_errors`]), measured
+    /// as `gain` for a criterion of `scale`.
     ///
     /// # Panics
     /// When `errors` is empty, longer than the maximum level + 1, or its
     /// entries differ in length.
     #[must_use]
-    pub fn from_level_errors(errors: &[Vec<f64>]) -> Self {
+    pub fn from_level_errors(errors: &[Vec<f64>], gain: crate::Gain, scale: f64) -> Self {
         assert!(
             !errors.is_empty() && errors.len() <= usize::from(umesh_core::micro::MAX_LEVEL) + 1,
             "errors at levels 0..=max"
@@ -87,8 +88,15 @@ impl GainTable {
         let faces = errors[0].len();
         assert!(errors.iter().all(|e| e.len() == faces), "one error per face at every level");
         let max_level = (errors.len() - 1) as u8;
-        let per_level: Vec<Vec<f32>> =
-            errors.windows(2).map(|w| crate::gains(&w[0], &w[1])).collect();
+        let per_level: Vec<Vec<f32>> = errors
+            .windows(2)
+            .enumerate()
+            .map(|(l, w)| {
+                // Level l + 1 adds 3 · 4^l micro-triangles to each face.
+                let added = vec![3.0 * 4f64.powi(l as i32); faces];
+                gain.of(&w[0], &w[1], &added, scale)
+            })
+            .collect();
         let mut gains = Vec::with_capacity(faces * usize::from(max_level));
         for f in 0..faces {
             gains.extend(per_level.iter().map(|g| g[f]));

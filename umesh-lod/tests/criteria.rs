@@ -5,7 +5,7 @@
 use glam::Vec3;
 use umesh_core::{MicroTopology, TriMesh, sample::icosphere, vertex_normals};
 use umesh_lod::{
-    Chamfer, Criterion, GainTable, Uniform, Visual, lowering_gains, uniform_level_errors,
+    Chamfer, Criterion, Gain, GainTable, Uniform, Visual, lowering_gains, uniform_level_errors,
 };
 use umesh_subdiv::Tessellation;
 
@@ -46,21 +46,25 @@ fn original() -> TriMesh {
 /// `flat_gain`: the largest gain a level may show without displacement
 /// (the renderer's normals change with the level even on a flat face, so the
 /// visual criterion sees a small difference).
-fn check(criterion: &dyn Criterion, flat_gain: f32) {
+/// `gaining`: the gain every face must show at levels 1 and 2 on the
+/// sphere.
+fn check(criterion: &dyn Criterion, gain: Gain, gaining: f32, flat_gain: f32) {
     let (base, normals, d) = sphere_case(3);
     let errors = uniform_level_errors(criterion, &base, &normals, &d, 3).unwrap();
-    let table = GainTable::from_level_errors(&errors);
+    let table = GainTable::from_level_errors(&errors, gain, criterion.scale());
     let nf = base.face_count();
     // Approaching the sphere: every face gains from levels 1 and 2.
     for level in 1..=2 {
-        let gaining = (0..nf).filter(|&f| table.gain(f, level) > 0.3).count();
-        assert!(gaining * 10 >= nf * 9, "{} level {level}: {gaining} of {nf}", criterion.name());
+        let n = (0..nf).filter(|&f| table.gain(f, level) > gaining).count();
+        assert!(n * 10 >= nf * 9, "{} level {level}: {n} of {nf}", criterion.name());
     }
-    assert!(table.levels(&base, 0.3).iter().all(|&l| l >= 2));
+    assert!(table.levels(&base, gaining).iter().all(|&l| l >= 2));
     // Without displacement, no level brings the faces closer.
     let zero = vec![0.0f32; d.len()];
     let flat = GainTable::from_level_errors(
         &uniform_level_errors(criterion, &base, &normals, &zero, 3).unwrap(),
+        gain,
+        criterion.scale(),
     );
     for f in 0..nf {
         for level in 1..=3 {
@@ -72,14 +76,14 @@ fn check(criterion: &dyn Criterion, flat_gain: f32) {
 
     // Lowering every face of the level-3 topology is the level-2 prefix.
     let topo = MicroTopology::uniform(&base, 3).unwrap();
-    let g = lowering_gains(criterion, &base, &normals, &topo, &d, &vec![true; nf]).unwrap();
+    let g = lowering_gains(criterion, gain, &base, &normals, &topo, &d, &vec![true; nf]).unwrap();
     for (f, x) in g.iter().enumerate() {
         assert!((x - table.gain(f, 3)).abs() < 1e-4, "face {f}: {x} vs {}", table.gain(f, 3));
     }
     // One face lowered: only it is measured (the others are infinite).
     let mut one = vec![false; nf];
     one[0] = true;
-    let g = lowering_gains(criterion, &base, &normals, &topo, &d, &one).unwrap();
+    let g = lowering_gains(criterion, gain, &base, &normals, &topo, &d, &one).unwrap();
     assert!(g[0].is_finite() && g[1..].iter().all(|x| x.is_infinite()));
     // Lowering a face next to a lowered one's neighbour at level 3 and
     // another two below is refused: lower a level-2 field's face twice.
@@ -89,25 +93,28 @@ fn check(criterion: &dyn Criterion, flat_gain: f32) {
         MicroTopology::new(&base, l).unwrap()
     };
     let dm = umesh_subdiv::resample(&topo, &d, &mixed);
-    assert!(lowering_gains(criterion, &base, &normals, &mixed, &dm, &one).is_err());
+    assert!(lowering_gains(criterion, gain, &base, &normals, &mixed, &dm, &one).is_err());
 }
 
 #[test]
 fn visual_gains_follow_the_image_error() {
-    check(&Visual::new(&original(), 12, 128), 0.3);
+    let visual = Visual::new(&original(), 12, 128);
+    check(&visual, Gain::Relative, 0.3, 0.3);
+    check(&visual, Gain::PerTriangle, 1e-3, 1e-3);
 }
 
 #[test]
 fn chamfer_gains_follow_the_distance() {
-    check(&Chamfer::new(&original()), 0.02);
+    let chamfer = Chamfer::new(&original());
+    check(&chamfer, Gain::Relative, 0.3, 0.02);
+    check(&chamfer, Gain::PerTriangle, 1e-3, 1e-4);
 }
 
 #[test]
 fn uniform_gains_are_the_same_everywhere() {
     let (base, normals, d) = sphere_case(3);
-    let table = GainTable::from_level_errors(
-        &uniform_level_errors(&Uniform, &base, &normals, &d, 3).unwrap(),
-    );
+    let errors = uniform_level_errors(&Uniform, &base, &normals, &d, 3).unwrap();
+    let table = GainTable::from_level_errors(&errors, Gain::Relative, Uniform.scale());
     for f in 0..base.face_count() {
         for level in 1..=3 {
             assert_eq!(table.gain(f, level), 0.75);

@@ -296,6 +296,8 @@ pub struct DiffOutcome {
 pub struct Lod<'a> {
     /// The criterion.
     pub criterion: &'a dyn umesh_lod::Criterion,
+    /// How its gains are measured.
+    pub gain: umesh_lod::Gain,
     /// The threshold `τ` at the milestones.
     pub threshold: f32,
     /// A micro-face budget for the last decision.
@@ -1135,8 +1137,15 @@ fn lod_decide(
     let top = topology.max_level();
     let active: Vec<bool> =
         topology.levels().iter().zip(stopped.iter()).map(|(&l, &s)| !s && l == top).collect();
-    let gains =
-        umesh_lod::lowering_gains(lod.criterion, offset_base, directions, topology, d, &active)?;
+    let gains = umesh_lod::lowering_gains(
+        lod.criterion,
+        lod.gain,
+        offset_base,
+        directions,
+        topology,
+        d,
+        &active,
+    )?;
     let lowered = |threshold: f32| -> Vec<u8> {
         topology
             .levels()

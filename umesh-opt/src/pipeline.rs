@@ -382,6 +382,7 @@ pub fn construct_with(
             let start = Start {
                 lod: criterion.as_deref().map(|c| crate::diff::Lod {
                     criterion: c,
+                    gain: params.lod.gain,
                     threshold: lod.as_ref().and_then(|r| r.threshold).unwrap_or(
                         if params.lod.micro_faces.is_some() {
                             f32::NEG_INFINITY
@@ -574,7 +575,7 @@ fn choose_levels(
         level,
     )
     .map_err(|e| BuildError::Bake(BakeError::from(e)))?;
-    let table = GainTable::from_level_errors(&errors);
+    let table = GainTable::from_level_errors(&errors, params.gain, criterion.scale());
     let uniform = probe.base.face_count() * umesh_core::micro::triangles_per_face(level);
     let choice = match params.micro_faces {
         Some(n) => table
