@@ -176,10 +176,11 @@ pub fn run(data: &Path, umesh: &Path) -> Result<()> {
     }
     let builds = check_builds(data, umesh, &rows, &objects, &mut failures)?;
     let peers = check_peer_outputs(data, &mut failures)?;
+    let lod = check_lod_build(data, umesh, &rows, &objects, &mut failures)?;
     if !failures.is_empty() {
         bail!("dataset check: {} failure(s):\n  {}", failures.len(), failures.join("\n  "));
     }
-    println!("dataset check: {} passed, 0 failed", rows.len() + builds + peers);
+    println!("dataset check: {} passed, 0 failed", rows.len() + builds + peers + lod);
     Ok(())
 }
 
@@ -250,6 +251,69 @@ fn check_builds(
     Ok(count)
 }
 
+/// `umesh build --micro-faces` of nefertiti at the uniform level-4 count
+/// with levels up to 5: within 3 % of the budget, more than one level, and
+/// the file loads back and tessellates as closed as the input.
+fn check_lod_build(
+    data: &Path,
+    umesh: &Path,
+    rows: &[Expected],
+    info: &[Value],
+    failures: &mut Vec<String>,
+) -> Result<usize> {
+    let file = "nefertiti.obj";
+    let Some(k) = rows.iter().position(|r| r.file == file) else {
+        failures.push(format!("{file} is not in MANIFEST.md"));
+        return Ok(0);
+    };
+    let out = std::env::temp_dir().join(format!("umesh-dataset-lod-{}", std::process::id()));
+    let budget: usize = 1560 * 256;
+    let run = std::process::Command::new(umesh)
+        .arg("build")
+        .arg(data.join("meshes").join(file))
+        .arg("-o")
+        .arg(&out)
+        .args(["--name", "m", "--force", "--no-eval", "--level", "5"])
+        .args(["--micro-faces", &budget.to_string()])
+        .output()
+        .with_context(|| format!("running {} build", umesh.display()))?;
+    if !run.status.success() {
+        failures
+            .push(format!("{file}: LOD build failed: {}", String::from_utf8_lossy(&run.stderr)));
+        return Ok(1);
+    }
+    match umesh_io::read_micromesh(out.join("m.gltf")) {
+        Err(e) => failures.push(format!("{file}: the LOD micro-mesh does not load: {e}")),
+        Ok(m) => {
+            let mut tess = m.tessellate();
+            umesh_core::weld(&mut tess, None);
+            let r = umesh_core::validate(&tess);
+            let levels = m.topology.levels();
+            let distinct = (0..=5u8).filter(|l| levels.contains(l)).count();
+            let closed = info[k]["boundary_edges"].as_u64() == Some(0)
+                && info[k]["non_manifold_edges"].as_u64() == Some(0);
+            let n = tess.face_count();
+            if n.abs_diff(budget) * 100 > budget * 3
+                || distinct < 2
+                || (closed && !r.is_watertight())
+                || !r.non_manifold_edges.is_empty()
+            {
+                failures.push(format!(
+                    "{file}: LOD build has {n} micro-faces for a budget of {budget}, {distinct} levels, {} boundary and {} non-manifold edges",
+                    r.boundary_edges.len(),
+                    r.non_manifold_edges.len()
+                ));
+            } else {
+                println!(
+                    "ok    {file:<20} LOD build: {n} micro-faces for {budget}, {distinct} levels"
+                );
+            }
+        }
+    }
+    let _ = std::fs::remove_dir_all(&out);
+    Ok(1)
+}
+
 /// A build's report.html has its metrics, parameters and views sections,
 /// every image it shows exists as a PNG, and every number of its metrics
 /// table is report.json's to the digits shown.
@@ -309,6 +373,13 @@ fn check_peer_outputs(data: &Path, failures: &mut Vec<String>) -> Result<usize> 
                 let mut t = m.tessellate();
                 umesh_core::weld(&mut t, None);
                 let r = umesh_core::validate(&t);
+                // The reader refuses flags that disagree with the levels; the
+                // count of our decimation rule is the tool's.
+                let edges = umesh_core::EdgeTopology::new(&m.base);
+                let ours = umesh_lod::micro_face_count(&edges, m.topology.levels());
+                if ours != micro_faces {
+                    failures.push(format!("{file}: umesh-lod counts {ours} micro-faces for its levels, the tool wrote {micro_faces}"));
+                }
                 if m.base.face_count() != base
                     || t.face_count() != micro_faces
                     || !r.is_watertight()
