@@ -8,7 +8,11 @@
 //! ([`Gain::PerTriangle`]), or the paper's `r_f = (δ^{ℓ−1} − δ^ℓ) /
 //! δ^{ℓ−1}`, the share of the face's error it removes ([`Gain::Relative`]).
 //! A face whose gain from ℓ − 1 to ℓ is below the threshold `τ` is not worth
-//! level ℓ: it keeps ℓ − 1 and stops there.
+//! level ℓ: it keeps ℓ − 1 and stops there. Where every level's gain is
+//! known ([`GainTable`]), gains per micro-triangle go one step further: a
+//! face takes the level that minimizes its error plus `τ` per
+//! micro-triangle, which looks past a level that gains little before one
+//! that gains much.
 //! Three criteria implement the trait:
 //!
 //! - [`Visual`] (Algorithm 1): the micro-mesh is hard-rasterized from the
@@ -320,7 +324,7 @@ pub enum LodParamError {
 
 impl LodParams {
     /// Default threshold `τ` (BENCHMARKS.md, LOD).
-    pub const DEFAULT_THRESHOLD: f32 = 1e-5;
+    pub const DEFAULT_THRESHOLD: f32 = 3e-6;
     /// How far the micro-face count may land from a budget (relative).
     pub const BUDGET_TOLERANCE: f64 = 0.03;
 

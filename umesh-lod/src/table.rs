@@ -63,10 +63,16 @@ pub enum BudgetError {
     },
 }
 
+/// Micro-triangles that level `k + 1` adds to a face at level `k`.
+fn added(k: usize) -> f64 {
+    3.0 * 4f64.powi(k as i32)
+}
+
 /// Per face, the gain of each level `1..=max_level` over the one below.
 #[derive(Clone, Debug, PartialEq)]
 pub struct GainTable {
     max_level: u8,
+    gain: crate::Gain,
     /// Face-major: face f's gain of level ℓ at `f · max_level + ℓ − 1`.
     gains: Vec<f32>,
 }
@@ -91,17 +97,13 @@ impl GainTable {
         let per_level: Vec<Vec<f32>> = errors
             .windows(2)
             .enumerate()
-            .map(|(l, w)| {
-                // Level l + 1 adds 3 · 4^l micro-triangles to each face.
-                let added = vec![3.0 * 4f64.powi(l as i32); faces];
-                gain.of(&w[0], &w[1], &added, scale)
-            })
+            .map(|(l, w)| gain.of(&w[0], &w[1], &vec![added(l); faces], scale))
             .collect();
         let mut gains = Vec::with_capacity(faces * usize::from(max_level));
         for f in 0..faces {
             gains.extend(per_level.iter().map(|g| g[f]));
         }
-        Self { max_level, gains }
+        Self { max_level, gain, gains }
     }
 
     /// The top level.
@@ -128,17 +130,75 @@ impl GainTable {
         if self.max_level == 0 { 0 } else { self.gains.len() / usize::from(self.max_level) }
     }
 
-    /// Each face's level before repair: one below the first level whose gain
-    /// is below `threshold`, or the top level.
+    /// Each face's level before repair. Relative gains (the paper): one
+    /// below the first level whose gain is below `threshold`, or the top
+    /// level. Gains per micro-triangle: the level that minimizes the face's
+    /// error plus `threshold` per micro-triangle — the same as the first
+    /// rule where gains fall with the level, and where they do not (a level
+    /// that gains little before one that gains much) it looks past the
+    /// small one (+0.2 to +0.4 dB at equal size, BENCHMARKS.md). `-∞`:
+    /// every face at the top level.
     fn raw_levels(&self, threshold: f32) -> Vec<u8> {
         let m = usize::from(self.max_level);
         if m == 0 {
             return Vec::new();
         }
+        if threshold == f32::NEG_INFINITY {
+            return vec![self.max_level; self.faces()];
+        }
+        let t = f64::from(threshold);
         self.gains
             .chunks_exact(m)
-            .map(|g| g.iter().position(|&x| x < threshold).map_or(self.max_level, |l| l as u8))
+            .map(|g| match self.gain {
+                crate::Gain::Relative => {
+                    g.iter().position(|&x| x < threshold).map_or(self.max_level, |l| l as u8)
+                }
+                crate::Gain::PerTriangle => {
+                    // Σ_{k ≤ ℓ} (τ − g_k) · added_k: the change of
+                    // error + τ · triangles from level 0 to ℓ.
+                    let (mut best, mut at, mut acc) = (0.0f64, 0u8, 0.0f64);
+                    for (k, &x) in g.iter().enumerate() {
+                        acc += (t - f64::from(x)) * added(k);
+                        if acc < best {
+                            (best, at) = (acc, k as u8 + 1);
+                        }
+                    }
+                    at
+                }
+            })
             .collect()
+    }
+
+    /// The thresholds where some face's level can change: its gains
+    /// (relative), or the slopes between any two of its levels' points
+    /// (micro-triangles, error) (per micro-triangle).
+    fn cuts(&self) -> Vec<f32> {
+        let m = usize::from(self.max_level);
+        let mut cuts = Vec::new();
+        if m == 0 {
+            return cuts;
+        }
+        match self.gain {
+            crate::Gain::Relative => cuts.extend_from_slice(&self.gains),
+            crate::Gain::PerTriangle => {
+                let (mut e, mut n) = (vec![0.0f64; m + 1], vec![0.0f64; m + 1]);
+                for g in self.gains.chunks_exact(m) {
+                    for (k, &x) in g.iter().enumerate() {
+                        e[k + 1] = e[k] - f64::from(x) * added(k);
+                        n[k + 1] = n[k] + added(k);
+                    }
+                    for a in 0..m {
+                        for b in a + 1..=m {
+                            cuts.push(((e[a] - e[b]) / (n[b] - n[a])) as f32);
+                        }
+                    }
+                }
+            }
+        }
+        cuts.retain(|c| c.is_finite());
+        cuts.sort_by(f32::total_cmp);
+        cuts.dedup();
+        cuts
     }
 
     /// The assignment of `threshold` on `mesh` (the table's base mesh):
@@ -182,11 +242,8 @@ impl GainTable {
     ) -> Result<Choice, BudgetError> {
         let edges = EdgeTopology::new(mesh);
         // Thresholds where the assignment can change: just above each gain.
-        let mut cuts: Vec<f32> = self.gains.iter().copied().filter(|g| g.is_finite()).collect();
-        cuts.sort_by(f32::total_cmp);
-        cuts.dedup();
         let mut thresholds = vec![f32::NEG_INFINITY];
-        thresholds.extend(cuts.into_iter().map(f32::next_up));
+        thresholds.extend(self.cuts().into_iter().map(f32::next_up));
         let count = |i: usize| {
             let mut levels = self.raw_levels(thresholds[i]);
             if !levels.is_empty() {
@@ -245,11 +302,39 @@ mod tests {
     use umesh_core::{MicroTopology, zoo};
 
     fn table_of(faces: usize, max_level: u8, gain: impl Fn(usize, u8) -> f32) -> GainTable {
+        kind_of(crate::Gain::Relative, faces, max_level, gain)
+    }
+
+    fn kind_of(
+        kind: crate::Gain,
+        faces: usize,
+        max_level: u8,
+        gain: impl Fn(usize, u8) -> f32,
+    ) -> GainTable {
         let mut gains = Vec::new();
         for f in 0..faces {
             gains.extend((1..=max_level).map(|l| gain(f, l)));
         }
-        GainTable { max_level, gains }
+        GainTable { max_level, gain: kind, gains }
+    }
+
+    #[test]
+    fn per_triangle_gains_look_past_a_small_one() {
+        let mesh = zoo::torus(6, 5);
+        let nf = mesh.face_count();
+        // Level 1 gains little, level 2 much: per micro-triangle the face
+        // reaches level 2 at a price both levels together pay for; first-stop
+        // (relative) stops it at 0.
+        let g = |_, l| if l == 1 { 0.1 } else { 1.0 };
+        let per = kind_of(crate::Gain::PerTriangle, nf, 2, g);
+        assert!(per.levels(&mesh, 0.5).iter().all(|&l| l == 2));
+        assert!(table_of(nf, 2, g).levels(&mesh, 0.5).iter().all(|&l| l == 0));
+        // Above the mean gain of both levels, level 0.
+        assert!(per.levels(&mesh, 0.9).iter().all(|&l| l == 0));
+        // Unseen faces (f32::MIN) stop at level 0 at any finite threshold.
+        let unseen = kind_of(crate::Gain::PerTriangle, nf, 2, |_, _| f32::MIN);
+        assert!(unseen.levels(&mesh, -1e30).iter().all(|&l| l == 0));
+        assert!(unseen.levels(&mesh, f32::NEG_INFINITY).iter().all(|&l| l == 2));
     }
 
     #[test]
@@ -274,15 +359,21 @@ mod tests {
 
     #[test]
     fn budgets_land_within_tolerance_or_are_refused() {
+        for kind in [crate::Gain::Relative, crate::Gain::PerTriangle] {
+            budgets_of(kind);
+        }
+    }
+
+    fn budgets_of(kind: crate::Gain) {
         let mesh = zoo::torus(8, 6);
         let nf = mesh.face_count();
         // Gains spread so that thresholds sweep levels face by face.
-        let t = table_of(nf, 4, |f, l| ((f * 37 + usize::from(l) * 11) % 97) as f32 / 97.0);
+        let t = kind_of(kind, nf, 4, |f, l| ((f * 37 + usize::from(l) * 11) % 97) as f32 / 97.0);
         let edges = EdgeTopology::new(&mesh);
         // Every count any threshold gives, by brute force.
         let mut counts: Vec<usize> = [f32::NEG_INFINITY]
             .into_iter()
-            .chain(t.gains.iter().map(|g| g.next_up()))
+            .chain(t.cuts().iter().map(|g| g.next_up()))
             .map(|x| t.choose(&mesh, x).micro_faces)
             .collect();
         counts.sort_unstable();
@@ -311,7 +402,7 @@ mod tests {
         }
         assert!(t.for_budget(&mesh, nf / 2, 0.03).is_err());
         // Uniform gains: all or nothing.
-        let u = table_of(nf, 4, |_, _| 0.75);
+        let u = kind_of(kind, nf, 4, |_, _| 0.75);
         assert_eq!(u.for_budget(&mesh, all, 0.03).unwrap().micro_faces, all);
         assert!(u.for_budget(&mesh, all / 3, 0.03).is_err());
     }
