@@ -1,6 +1,6 @@
 //! `cargo xtask`: project automation — `tidy`, `dataset`, `ci`.
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result, bail, ensure};
 use std::path::PathBuf;
 use std::process::{Command, ExitCode};
 
@@ -52,6 +52,7 @@ fn bench_table(which: &str, rest: &[&str]) -> Result<()> {
     let root = xtask::workspace_root();
     let mut data = root.join("../shared/data");
     let (mut meshes, mut methods, mut peers) = (None, None, Vec::new());
+    let mut level = 3u8;
     let mut it = rest.iter();
     while let Some(&flag) = it.next() {
         let mut value = || it.next().copied().with_context(|| format!("{flag} needs a value"));
@@ -71,6 +72,13 @@ fn bench_table(which: &str, rest: &[&str]) -> Result<()> {
                 );
             }
             "--peer" if which == "dataset" => peers.push(xtask::table::Peer::parse(value()?)?),
+            "--level" if which == "lod" => {
+                level = value()?.parse().context("--level: a level 0..=4")?;
+                ensure!(
+                    level <= 4,
+                    "--level: the uniform level must be 0..=4 (LOD goes one above)"
+                );
+            }
             _ => bail!("bench {which}: unknown option {flag:?}"),
         }
     }
@@ -82,6 +90,8 @@ fn bench_table(which: &str, rest: &[&str]) -> Result<()> {
             peers,
             out: root.join("target/bench/dataset"),
         })?
+    } else if which == "lod" {
+        xtask::table::lod(&data, meshes.as_deref(), level, &root.join("target/bench/lod"))?
     } else {
         xtask::table::ablation(&data, meshes.as_deref(), &root.join("target/bench/ablation"))?
     };
@@ -111,7 +121,7 @@ fn run() -> Result<()> {
             println!("README check: {n} passed, 0 failed");
             Ok(())
         }
-        ["bench", which @ ("dataset" | "ablation"), rest @ ..] => bench_table(which, rest),
+        ["bench", which @ ("dataset" | "ablation" | "lod"), rest @ ..] => bench_table(which, rest),
         ["bench", "staged"] => {
             let root = xtask::workspace_root();
             xtask::bench::staged(&root.join("../shared/data"), &root.join("target/bench/staged"))
@@ -133,6 +143,8 @@ fn run() -> Result<()> {
              bench staged         build + eval every dataset mesh; table in target/bench/staged/\n  \
              bench dataset [--data DIR] [--meshes a,b] [--methods staged,diff] [--peer NAME=PATH]…\n                       \
              Table 1: every method and peer under one eval; target/bench/dataset/\n  \
+             bench lod [--data DIR] [--meshes a,b] [--level L]\n                       \
+             adaptive levels against uniform L at equal size; target/bench/lod/\n  \
              bench ablation [--data DIR] [--meshes a,b]\n                       \
              Table 2: diff with one part off at a time (default: nefertiti); target/bench/ablation/\n  \
              sample FREQ OUT      write the noisy sphere with 20·FREQ² faces (benchmark inputs)"

@@ -349,6 +349,65 @@ pub fn ablation(data: &Path, only: Option<&[String]>, out: &Path) -> Result<Resu
     Ok(results)
 }
 
+/// The LOD table: per mesh, uniform level `level`, then adaptive levels up
+/// to `level + 1` at its micro-face count ("100 %": visual, Chamfer, the
+/// paper's relative gain) and at 80 % and 60 % of it (visual), then uniform
+/// `level + 1` and visual at the default threshold up to it. Meshes in
+/// `only` (default: nefertiti, ogre, igea).
+///
+/// # Errors
+/// As [`dataset`].
+pub fn lod(data: &Path, only: Option<&[String]>, level: u8, out: &Path) -> Result<Results> {
+    use umesh_lod::{Gain, LodKind, LodParams};
+    let default = ["nefertiti".to_string(), "ogre".to_string(), "igea".to_string()];
+    let files = meshes(data, Some(only.unwrap_or(&default)))?;
+    let originals = originals(&files)?;
+    let mut results = Results::default();
+    let top = level + 1;
+    let at = |level: u8, lod: LodParams| BuildParams { level, lod, ..BuildParams::default() };
+    let budget = |criterion, gain, n: usize| LodParams {
+        criterion,
+        gain,
+        micro_faces: Some(n),
+        ..LodParams::default()
+    };
+    for (file, original) in files.iter().zip(&originals) {
+        let (file, original) = (std::slice::from_ref(file), std::slice::from_ref(original));
+        let uniform = format!("uniform L{level}");
+        run_method(file, original, &uniform, &at(level, LodParams::default()), out, &mut results);
+        let Some(n) =
+            results.rows.last().filter(|r| r.method == uniform).map(|r| r.eval.micro_faces)
+        else {
+            continue;
+        };
+        let visual = |n| budget(LodKind::Visual, Gain::PerTriangle, n);
+        let runs = [
+            (format!("visual ≤L{top}, 100 %"), visual(n)),
+            (format!("chamfer ≤L{top}, 100 %"), budget(LodKind::Chamfer, Gain::PerTriangle, n)),
+            (format!("visual relative ≤L{top}, 100 %"), budget(LodKind::Visual, Gain::Relative, n)),
+            (format!("visual ≤L{top}, 80 %"), visual(n * 4 / 5)),
+            (format!("visual ≤L{top}, 60 %"), visual(n * 3 / 5)),
+            (format!("uniform L{top}"), LodParams::default()),
+            (
+                format!("visual ≤L{top}, τ {}", LodParams::DEFAULT_THRESHOLD),
+                LodParams { criterion: LodKind::Visual, ..LodParams::default() },
+            ),
+        ];
+        for (label, lod) in runs {
+            let folder = label.replace([',', ' ', '%', '≤', 'τ'], "-");
+            let mut part = Results::default();
+            run_method(file, original, &folder, &at(top, lod), out, &mut part);
+            for mut r in part.rows {
+                r.method.clone_from(&label);
+                results.rows.push(r);
+            }
+            results.failures.extend(part.failures);
+        }
+    }
+    write(out, &results, "LOD table (adaptive levels at equal size)")?;
+    Ok(results)
+}
+
 fn method_name(m: Method) -> &'static str {
     match m {
         Method::Diff => "diff",
