@@ -657,7 +657,7 @@ pub fn run(args: &BuildArgs) -> Result<()> {
 fn build_metrics(json: &serde_json::Value) -> Vec<crate::html::Metric> {
     use crate::html::Metric;
     let last = json.get("timings").and_then(|t| t.as_array()).map_or(0, |t| t.len().max(1) - 1);
-    vec![
+    let mut metrics = vec![
         Metric::new("PSNR (dB)", "evaluation.psnr"),
         Metric::new("PSNR, covered pixels (dB)", "evaluation.psnr_masked"),
         Metric::new("geometry error, mean (/ diagonal)", "evaluation.error_avg"),
@@ -674,7 +674,35 @@ fn build_metrics(json: &serde_json::Value) -> Vec<crate::html::Metric> {
         Metric::new(".bary bytes", "sizes_bytes.bary"),
         Metric::new("glTF bytes", "sizes_bytes.base"),
         Metric::new("build time (s)", format!("timings.{last}.seconds")),
-    ]
+    ];
+    // Adaptive levels: how many faces got each level, and the choice.
+    if json.get("lod").is_some_and(serde_json::Value::is_object) {
+        const LABELS: [&str; 6] = [
+            "base faces at level 0",
+            "base faces at level 1",
+            "base faces at level 2",
+            "base faces at level 3",
+            "base faces at level 4",
+            "base faces at level 5",
+        ];
+        for (level, label) in LABELS.iter().enumerate() {
+            let key = format!("counts.level_histogram.{level}");
+            if crate::html::lookup(json, &key).and_then(serde_json::Value::as_u64).unwrap_or(0) > 0
+            {
+                metrics.push(Metric::new(label, key));
+            }
+        }
+        metrics
+            .push(Metric::new("micro-faces with every face at --level", "lod.micro_faces_uniform"));
+        for (label, key) in
+            [("LOD threshold τ", "lod.threshold"), ("micro-face budget", "lod.micro_faces_target")]
+        {
+            if crate::html::lookup(json, key).is_some_and(serde_json::Value::is_number) {
+                metrics.push(Metric::new(label, key));
+            }
+        }
+    }
+    metrics
 }
 
 /// Whether two paths name the same existing file.

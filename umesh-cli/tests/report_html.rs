@@ -131,6 +131,19 @@ fn no_eval_builds_have_a_report_without_views() {
 }
 
 #[test]
+fn an_lod_build_report_shows_its_levels() {
+    let dir = scratch("lod");
+    let args = ["build", "--no-eval", "-l", "3", "--micro-faces", "30000", "--lod-views", "8"];
+    let out = umesh().args(args).args(["--lod-res", "64", "-o"]).arg(&dir).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let json: Value =
+        serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();
+    let html = check(&dir, &json, &["metrics", "parameters"]);
+    assert!(html.contains("counts.level_histogram.") && html.contains("lod.micro_faces_uniform"));
+    assert!(html.contains("lod.micro_faces_target"));
+}
+
+#[test]
 fn a_diff_build_report_has_its_loss_curves() {
     let dir = scratch("diff");
     let out = umesh()
