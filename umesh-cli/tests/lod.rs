@@ -164,4 +164,34 @@ fn the_differentiable_method_meets_a_budget() {
     assert_eq!(steps.len(), 3, "{steps:?}");
     assert_eq!(steps.last().unwrap()["micro_faces"], got);
     check_file(&dir, &r);
+
+    // At the final level from the start (the default schedule): the run
+    // starts from the staged bake's adaptive levels.
+    let dir = temp("diff-final");
+    let r = build(
+        &dir,
+        &[
+            "--method",
+            "diff",
+            "--level",
+            "3",
+            "--iterations",
+            "16",
+            "--views",
+            "8",
+            "--train-res",
+            "64",
+            "--lod-views",
+            "8",
+            "--lod-res",
+            "64",
+            "--micro-faces",
+            "40000",
+        ],
+    );
+    let got = r["counts"]["micro_faces"].as_u64().unwrap();
+    assert!(got.abs_diff(40000) * 100 <= 40000 * 3, "{got}");
+    assert_eq!(r["lod"]["steps"].as_array().unwrap().len(), 1);
+    let levels = check_file(&dir, &r);
+    assert!((0..=3u8).filter(|l| levels.contains(l)).count() >= 2);
 }

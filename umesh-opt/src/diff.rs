@@ -302,6 +302,9 @@ pub struct Lod<'a> {
     pub threshold: f32,
     /// A micro-face budget for the last decision.
     pub micro_faces: Option<usize>,
+    /// The levels to start from when the run starts at the final level
+    /// (`None`: every face at it).
+    pub levels: Option<&'a [u8]>,
 }
 
 /// One level-of-detail decision of the loop.
@@ -685,7 +688,9 @@ pub fn optimize_with(
     hooks: &Hooks<'_>,
 ) -> Result<DiffOutcome, DiffError> {
     params.validate()?;
-    let fingerprint = format!("{params:?} level {level}");
+    let lod_options =
+        start.lod.map(|l| (l.criterion.name(), l.gain, l.threshold, l.micro_faces, l.levels));
+    let fingerprint = format!("{params:?} level {level} lod {lod_options:?}");
     let mut timings = DiffTimings::default();
     let base = start.base;
     let nb = base.vertex_count();
@@ -784,7 +789,12 @@ pub fn optimize_with(
             }
             Tessellation::new(base, c.levels.clone())?
         }
-        _ => Tessellation::uniform(base, hooks.resume.map_or(first_level, |c| c.level))?,
+        _ => match start.lod.and_then(|l| l.levels) {
+            Some(levels) if hooks.resume.is_none() && first_level == level => {
+                Tessellation::new(base, levels.to_vec())?
+            }
+            _ => Tessellation::uniform(base, hooks.resume.map_or(first_level, |c| c.level))?,
+        },
     };
     let mut stopped: Vec<bool> = match hooks.resume {
         Some(c) if c.stopped.len() == base.face_count() => c.stopped.clone(),
@@ -804,6 +814,15 @@ pub fn optimize_with(
             let d = match &top {
                 // Level-major ids: the first level's vertices are a prefix of
                 // the staged topology's when it is at least as fine.
+                Some((staged_topo, d))
+                    if staged_topo.levels() != tess.topology().levels()
+                        && tess.topology().levels().iter().any(|&l| l != first_level) =>
+                {
+                    // Adaptive start levels: the staged values at their points.
+                    let d32 = to_f32(d);
+                    let r = resample(staged_topo, &d32, tess.topology());
+                    r.into_iter().map(f64::from).collect()
+                }
                 Some((staged_topo, d)) if staged_topo.max_level() >= first_level => {
                     d[..tess.vertex_count()].to_vec()
                 }

@@ -329,10 +329,13 @@ pub fn construct_with(
     // With adaptive levels (staged method), the first cast at the top level
     // gives every level's micro-mesh (level-major prefixes), the criterion
     // measures each face's gain per level, and the chosen levels are baked.
-    // The differentiable method keeps the staged start uniform and decides
-    // in its loop; with a budget, its milestones' threshold is the one the
-    // staged micro-mesh would need (the last decision meets the budget).
+    // The differentiable method keeps the staged start uniform: run at the
+    // final level (the default), it starts from the levels the staged bake
+    // would get; progressive, it decides at its milestones with the
+    // threshold the staged bake needs for a budget. Either way the last
+    // decision, as the final tuning starts, meets the budget.
     let mut lod_result: Option<Result<LodReport, BuildError>> = None;
+    let mut start_levels: Option<Vec<u8>> = None;
     let mut choose = |probe: umesh_bake::LevelProbe<'_>| -> Option<Vec<u8>> {
         if !params.lod.adaptive() {
             return None;
@@ -340,7 +343,8 @@ pub fn construct_with(
         let t = Instant::now();
         progress("lod", 0, 1);
         let uniform = probe.base.face_count() * umesh_core::micro::triangles_per_face(params.level);
-        let predicted = if params.method == Method::Diff && params.lod.micro_faces.is_none() {
+        let progressive = params.method == Method::Diff && params.diff.progressive;
+        let predicted = if progressive && params.lod.micro_faces.is_none() {
             let none = umesh_lod::Choice {
                 threshold: params.lod.threshold,
                 levels: Vec::new(),
@@ -367,7 +371,13 @@ pub fn construct_with(
             seconds: t.elapsed().as_secs_f64(),
             steps: Vec::new(),
         }));
-        (params.method == Method::Staged).then_some(choice.levels)
+        if params.method == Method::Staged {
+            return Some(choice.levels);
+        }
+        if !progressive {
+            start_levels = Some(choice.levels);
+        }
+        None
     };
     let staged = build_staged_with(&mesh, &params.staged(), &mut choose, progress)
         .map_err(BuildError::Bake)?;
@@ -383,6 +393,7 @@ pub fn construct_with(
                 lod: criterion.as_deref().map(|c| crate::diff::Lod {
                     criterion: c,
                     gain: params.lod.gain,
+                    levels: start_levels.as_deref(),
                     threshold: lod.as_ref().and_then(|r| r.threshold).unwrap_or(
                         if params.lod.micro_faces.is_some() {
                             f32::NEG_INFINITY
