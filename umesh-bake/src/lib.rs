@@ -269,15 +269,18 @@ pub fn build_staged_with(
     timings.push(("bvh", t.elapsed()));
 
     let t = Instant::now();
-    let (d, fallbacks) = bake_in(
-        &base,
-        &directions,
-        &topology,
-        &surface,
-        Some(&groups),
-        params.bound_factor,
-        progress,
-    );
+    let bake = |topology: &MicroTopology| {
+        bake_in(
+            &base,
+            &directions,
+            topology,
+            &surface,
+            Some(&groups),
+            params.bound_factor,
+            progress,
+        )
+    };
+    let (d, fallbacks) = bake(&topology);
     timings.push(("bake", t.elapsed()));
 
     let probe =
@@ -293,15 +296,7 @@ pub fn build_staged_with(
                 });
             }
             let topology = MicroTopology::new(&base, levels)?;
-            let (d, fallbacks) = bake_in(
-                &base,
-                &directions,
-                &topology,
-                &surface,
-                Some(&groups),
-                params.bound_factor,
-                progress,
-            );
+            let (d, fallbacks) = bake(&topology);
             timings.push(("relevel", t.elapsed()));
             (topology, d, fallbacks)
         }
