@@ -1471,6 +1471,53 @@ mod tests {
         assert!(matches!(e, DiffError::Resume(_)), "{e}");
     }
 
+    /// The same with adaptive levels and a budget: decisions at the second
+    /// milestone and at the final tuning; a run resumed after either has
+    /// the same levels and ends with the same micro-mesh.
+    #[test]
+    fn a_resumed_lod_run_ends_where_an_uninterrupted_one_does() {
+        let original = unit_sphere();
+        let staged = staged_of(&original, 16.0, 2, Directions::MaxVisibility);
+        let params = DiffParams {
+            iterations: 24,
+            milestones: vec![400, 1000],
+            progressive: true,
+            final_iterations: 4,
+            views: 5,
+            batch: 2,
+            train_res: 32,
+            ..Default::default()
+        };
+        let visual = umesh_lod::Visual::new(&original, 6, 48);
+        let target = staged.micro.base.face_count() * 16 * 3 / 5;
+        let lod = Lod {
+            criterion: &visual,
+            gain: umesh_lod::Gain::PerTriangle,
+            threshold: 1e-5,
+            micro_faces: Some(target),
+            levels: None,
+        };
+        let start = Start { lod: Some(lod), ..start_of(&staged, Directions::MaxVisibility) };
+        let saved = std::cell::RefCell::new(Vec::new());
+        let save = |c: &Checkpoint| -> Result<(), String> {
+            saved.borrow_mut().push(serde_json::to_string(c).map_err(|e| e.to_string())?);
+            Ok(())
+        };
+        let hooks = Hooks { checkpoint_every: 4, save: Some(&save), resume: None };
+        let full = optimize_with(&original, &start, 2, &params, &|_, _, _| {}, &hooks).unwrap();
+        assert_eq!(full.lod.len(), 2, "{:?}", full.lod);
+        let got = full.micro.tessellate().face_count();
+        assert!(got.abs_diff(target) * 100 <= target * 3, "{got} for {target}");
+        assert!(full.micro.topology.levels().iter().any(|&l| l < 2));
+        for json in saved.into_inner() {
+            let c: Checkpoint = serde_json::from_str(&json).unwrap();
+            let hooks = Hooks { resume: Some(&c), ..Hooks::default() };
+            let out = optimize_with(&original, &start, 2, &params, &|_, _, _| {}, &hooks).unwrap();
+            assert_eq!(out.micro, full.micro, "resumed at iteration {}", c.iteration);
+            assert_eq!(out.lod, full.lod);
+        }
+    }
+
     /// Two nested spheres 0.5 % apart as separate parts: re-expressing the
     /// staged micro-mesh (cast onto, without its displacements) and the
     /// final recast keep every part on its own sphere.
