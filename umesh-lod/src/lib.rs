@@ -56,7 +56,7 @@ mod criteria;
 mod table;
 
 pub use criteria::{Chamfer, Uniform, Visual};
-pub use table::{BudgetError, Choice, GainTable, micro_face_count};
+pub use table::{BudgetError, Choice, GainTable, micro_face_count, nearest, thresholds};
 
 use glam::Vec3;
 use serde::Serialize;

@@ -2,7 +2,7 @@
 //! assignments.
 
 use umesh_core::{EdgeTopology, NONE, TriMesh, micro::decimated_triangles_per_face};
-use umesh_subdiv::repair_levels;
+use umesh_subdiv::repair_levels_on;
 
 /// Micro-triangles of a legal level assignment: per face, its level's count
 /// less the triangles its decimated edges (a neighbour one level lower)
@@ -27,6 +27,42 @@ pub fn micro_face_count(edges: &EdgeTopology, levels: &[u8]) -> usize {
             decimated_triangles_per_face(l, mask)
         })
         .sum()
+}
+
+/// The thresholds where an assignment over `cuts` can change: `-∞`, then
+/// just above each finite cut, ascending.
+#[must_use]
+pub fn thresholds(cuts: impl IntoIterator<Item = f32>) -> Vec<f32> {
+    let mut cuts: Vec<f32> = cuts.into_iter().filter(|c| c.is_finite()).collect();
+    cuts.sort_by(f32::total_cmp);
+    cuts.dedup();
+    let mut out = vec![f32::NEG_INFINITY];
+    out.extend(cuts.into_iter().map(f32::next_up));
+    out
+}
+
+/// The index of the threshold whose `count` is nearest to `target`, for a
+/// count that falls as the threshold rises along `thresholds` (bisection:
+/// the first at or below the target, or the one before it if nearer; the
+/// one at or below on a tie).
+///
+/// # Panics
+/// When `thresholds` is empty.
+pub fn nearest(thresholds: &[f32], target: usize, count: impl Fn(f32) -> usize) -> usize {
+    assert!(!thresholds.is_empty(), "at least one threshold");
+    let (mut lo, mut hi) = (0usize, thresholds.len());
+    while lo < hi {
+        let mid = lo + (hi - lo) / 2;
+        if count(thresholds[mid]) > target {
+            lo = mid + 1;
+        } else {
+            hi = mid;
+        }
+    }
+    let at = lo.min(thresholds.len() - 1);
+    let nearer_before = at > 0
+        && count(thresholds[at - 1]).abs_diff(target) < count(thresholds[at]).abs_diff(target);
+    if nearer_before { at - 1 } else { at }
 }
 
 /// A level assignment picked by a threshold.
@@ -169,7 +205,7 @@ impl GainTable {
             .collect()
     }
 
-    /// The thresholds where some face's level can change: its gains
+    /// The values where some face's level can change (unsorted): its gains
     /// (relative), or the slopes between any two of its levels' points
     /// (micro-triangles, error) (per micro-triangle).
     fn cuts(&self) -> Vec<f32> {
@@ -195,9 +231,6 @@ impl GainTable {
                 }
             }
         }
-        cuts.retain(|c| c.is_finite());
-        cuts.sort_by(f32::total_cmp);
-        cuts.dedup();
         cuts
     }
 
@@ -210,12 +243,18 @@ impl GainTable {
     /// 0 only gives every face level 0).
     #[must_use]
     pub fn levels(&self, mesh: &TriMesh, threshold: f32) -> Vec<u8> {
+        self.levels_on(&EdgeTopology::new(mesh), threshold)
+    }
+
+    /// [`GainTable::levels`] on the base mesh's edge topology.
+    fn levels_on(&self, edges: &EdgeTopology, threshold: f32) -> Vec<u8> {
+        let faces = edges.face_edges.len();
         if self.max_level == 0 {
-            return vec![0; mesh.face_count()];
+            return vec![0; faces];
         }
-        assert_eq!(self.faces(), mesh.face_count(), "a table of this base mesh");
+        assert_eq!(self.faces(), faces, "a table of this base mesh");
         let mut levels = self.raw_levels(threshold);
-        repair_levels(mesh, &mut levels);
+        repair_levels_on(edges, &mut levels);
         levels
     }
 
@@ -223,7 +262,7 @@ impl GainTable {
     #[must_use]
     pub fn choose(&self, mesh: &TriMesh, threshold: f32) -> Choice {
         let edges = EdgeTopology::new(mesh);
-        let levels = self.levels(mesh, threshold);
+        let levels = self.levels_on(&edges, threshold);
         let micro_faces = micro_face_count(&edges, &levels);
         Choice { threshold, levels, micro_faces }
     }
@@ -241,42 +280,13 @@ impl GainTable {
         tolerance: f64,
     ) -> Result<Choice, BudgetError> {
         let edges = EdgeTopology::new(mesh);
-        // Thresholds where the assignment can change: just above each gain.
-        let mut thresholds = vec![f32::NEG_INFINITY];
-        thresholds.extend(self.cuts().into_iter().map(f32::next_up));
+        let thresholds = thresholds(self.cuts());
         let count = |i: usize| {
-            let mut levels = self.raw_levels(thresholds[i]);
-            if !levels.is_empty() {
-                repair_levels(mesh, &mut levels);
-            } else {
-                levels = vec![0; mesh.face_count()];
-            }
-            let n = micro_face_count(&edges, &levels);
-            (n, levels)
+            let levels = self.levels_on(&edges, thresholds[i]);
+            (micro_face_count(&edges, &levels), levels)
         };
-        // The first threshold whose count is at or below the target.
-        let (mut lo, mut hi) = (0usize, thresholds.len() - 1);
-        let (n_lo, _) = count(lo);
-        let pick = if n_lo <= target {
-            0
-        } else {
-            let (n_hi, _) = count(hi);
-            if n_hi > target {
-                hi
-            } else {
-                // count(lo) > target ≥ count(hi)
-                while hi - lo > 1 {
-                    let mid = lo + (hi - lo) / 2;
-                    if count(mid).0 > target {
-                        lo = mid;
-                    } else {
-                        hi = mid;
-                    }
-                }
-                let (a, b) = (count(lo).0, count(hi).0);
-                if a.abs_diff(target) < b.abs_diff(target) { lo } else { hi }
-            }
-        };
+        let pick =
+            nearest(&thresholds, target, |t| micro_face_count(&edges, &self.levels_on(&edges, t)));
         let (n, levels) = count(pick);
         if n.abs_diff(target) as f64 > tolerance * target as f64 {
             let (below, above) = if n <= target {
@@ -352,7 +362,7 @@ mod tests {
     fn counts_match_the_tessellation() {
         let mesh = zoo::torus(6, 5);
         let mut levels: Vec<u8> = (0..mesh.face_count()).map(|f| (f * 7 % 5) as u8).collect();
-        repair_levels(&mesh, &mut levels);
+        umesh_subdiv::repair_levels(&mesh, &mut levels);
         let topo = MicroTopology::new(&mesh, levels.clone()).unwrap();
         assert_eq!(micro_face_count(&EdgeTopology::new(&mesh), &levels), topo.triangles().len());
     }

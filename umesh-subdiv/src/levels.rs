@@ -14,11 +14,19 @@ use umesh_core::{
 /// # Panics
 /// When `levels` does not have one entry per face or an index is out of range.
 pub fn repair_levels(mesh: &TriMesh, levels: &mut [u8]) -> usize {
-    assert_eq!(levels.len(), mesh.triangles.len(), "one level per face");
+    repair_levels_on(&EdgeTopology::new(mesh), levels)
+}
+
+/// [`repair_levels`] on a mesh's edge topology, built once by a caller
+/// that repairs many assignments of the same mesh.
+///
+/// # Panics
+/// When `levels` does not have one entry per face of `topo`.
+pub fn repair_levels_on(topo: &EdgeTopology, levels: &mut [u8]) -> usize {
+    assert_eq!(levels.len(), topo.face_edges.len(), "one level per face");
     for l in levels.iter_mut() {
         *l = (*l).min(MAX_LEVEL);
     }
-    let topo = EdgeTopology::new(mesh);
     let mut raised = vec![false; levels.len()];
     // Worklist of edges to re-check; a raise re-queues the face's edges.
     let mut work: Vec<u32> = (0..topo.edge_count() as u32).collect();

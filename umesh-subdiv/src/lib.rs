@@ -45,5 +45,5 @@
 mod levels;
 mod tessellate;
 
-pub use levels::{init_new_displacements, repair_levels, resample};
+pub use levels::{init_new_displacements, repair_levels, repair_levels_on, resample};
 pub use tessellate::{Saved, Subdivision, Tessellation};
