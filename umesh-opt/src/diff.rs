@@ -37,7 +37,7 @@ use umesh_core::{
 use umesh_laplace::{Form, Reparam, ReparamParams, SolveScratch};
 use umesh_lod::micro_face_count;
 use umesh_raster::{BackwardScratch, Image, RenderParams, RenderSaved, Renderer, Sh9, l1_loss};
-use umesh_subdiv::{Saved, Tessellation, repair_levels, resample};
+use umesh_subdiv::{Saved, Tessellation, init_new_displacements, repair_levels_on, resample};
 
 /// How the optimization starts.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Default)]
@@ -955,28 +955,17 @@ pub fn optimize_with(
             // stop; the others rise.
             let next_levels = match &start.lod {
                 Some(lod) if lvl.level > 0 => {
-                    let (mut levels, step) = lod_decide(
+                    let now = Decision { topology: lvl.tess.topology(), d: &d32, edges: &edges };
+                    let (levels, step) = lod_decide(
                         lod,
                         &offset_base,
                         &directions,
-                        lvl.tess.topology(),
-                        &d32,
+                        &now,
                         &mut stopped,
-                        lod.micro_faces.map(|target| Budget {
-                            target,
-                            edges: &edges,
-                            top_level: Some(last_level),
-                        }),
+                        Some(last_level),
                         it,
                     )?;
-                    for (l, &s) in levels.iter_mut().zip(&stopped) {
-                        if !s {
-                            *l += 1;
-                        }
-                    }
-                    repair_levels(base, &mut levels);
-                    lod_steps
-                        .push(LodStep { micro_faces: micro_face_count(&edges, &levels), ..step });
+                    lod_steps.push(step);
                     levels
                 }
                 _ => vec![lvl.level + 1; base.face_count()],
@@ -989,19 +978,19 @@ pub fn optimize_with(
             // New micro-vertices: the mean of their two parents (the paper),
             // plus, started from the staged bake, the bake's detail at that
             // vertex (its displacement minus its parents' mean there).
-            let top_level = topo.max_level();
-            for id in topo.vertex_count_at(top_level - 1)..d_new.len() {
-                if let Some([a, b]) = topo.parents(id as u32) {
-                    d_new[id] = 0.5 * (d_new[a as usize] + d_new[b as usize]);
-                }
-                if let (Some(detail), Some((staged_topo, _))) = (&staged_detail, &top) {
+            let first_new = topo.vertex_count_at(topo.max_level() - 1);
+            init_new_displacements(topo, &mut d_new, first_new);
+            if let (Some(detail), Some((staged_topo, _))) = (&staged_detail, &top) {
+                // Found by its point: with adaptive levels the staged
+                // topology's numbering is not this one's.
+                let ls = staged_topo.max_level();
+                for (id, x) in d_new.iter_mut().enumerate().skip(first_new) {
                     let o = topo.origin(id as u32);
-                    let ls = staged_topo.max_level();
                     if o.level <= ls && o.face != umesh_core::NONE {
                         let shift = ls - o.level;
                         let sid =
                             staged_topo.vertex_id(o.face as usize, o.u << shift, o.v << shift);
-                        d_new[id] += detail[sid as usize];
+                        *x += detail[sid as usize];
                     }
                 }
             }
@@ -1029,18 +1018,10 @@ pub fn optimize_with(
             let t = Instant::now();
             let offset_base = TriMesh::new(w.positions.clone(), base.triangles.clone());
             let d32 = to_f32(&w.d);
-            let (mut levels, step) = lod_decide(
-                lod,
-                &offset_base,
-                &directions,
-                lvl.tess.topology(),
-                &d32,
-                &mut stopped,
-                lod.micro_faces.map(|target| Budget { target, edges: &edges, top_level: None }),
-                it,
-            )?;
-            repair_levels(base, &mut levels);
-            lod_steps.push(LodStep { micro_faces: micro_face_count(&edges, &levels), ..step });
+            let now = Decision { topology: lvl.tess.topology(), d: &d32, edges: &edges };
+            let (levels, step) =
+                lod_decide(lod, &offset_base, &directions, &now, &mut stopped, None, it)?;
+            lod_steps.push(step);
             if levels != lvl.tess.topology().levels() {
                 let tess = Tessellation::new(base, levels)?;
                 let d_new = resample(lvl.tess.topology(), &d32, tess.topology());
@@ -1129,30 +1110,31 @@ pub fn optimize_with(
     Ok(DiffOutcome { micro, curve, timings, lod: lod_steps })
 }
 
-/// A budget for [`lod_decide`].
-#[derive(Clone, Copy)]
-struct Budget<'a> {
-    target: usize,
+/// The micro-mesh a [`lod_decide`] measures: its topology, displacements,
+/// and the base mesh's edges.
+struct Decision<'a> {
+    topology: &'a MicroTopology,
+    d: &'a [f32],
     edges: &'a EdgeTopology,
-    /// At a milestone: the level the faces still subdividing will reach.
-    top_level: Option<u8>,
 }
 
 /// One decision of [`Lod`]: the gains of the faces still subdividing
-/// (all at `topology`'s top level), and the levels with those below the
-/// threshold one lower (now stopped). With a budget, the threshold is the
-/// one whose repaired assignment lands nearest to it.
-#[allow(clippy::too_many_arguments)]
+/// (all at the top level of `now`), those below the threshold one level
+/// lower and stopped, and at a `milestone` (the run's last level) the
+/// others one level higher; the levels repaired. With a budget the
+/// threshold is the one whose count lands nearest to it (at a milestone:
+/// the given one, unless the budget could then no longer be met when
+/// every remaining face reaches the last level).
 fn lod_decide(
     lod: &Lod<'_>,
     offset_base: &TriMesh,
     directions: &[Vec3],
-    topology: &MicroTopology,
-    d: &[f32],
+    now: &Decision<'_>,
     stopped: &mut [bool],
-    budget: Option<Budget<'_>>,
+    milestone: Option<u8>,
     iteration: u32,
 ) -> Result<(Vec<u8>, LodStep), DiffError> {
+    let (topology, edges) = (now.topology, now.edges);
     let top = topology.max_level();
     let active: Vec<bool> =
         topology.levels().iter().zip(stopped.iter()).map(|(&l, &s)| !s && l == top).collect();
@@ -1162,7 +1144,7 @@ fn lod_decide(
         offset_base,
         directions,
         topology,
-        d,
+        now.d,
         &active,
     )?;
     let lowered = |threshold: f32| -> Vec<u8> {
@@ -1173,46 +1155,26 @@ fn lod_decide(
             .map(|(&l, &g)| if g < threshold { l - 1 } else { l })
             .collect()
     };
-    let threshold = match budget {
+    let threshold = match lod.micro_faces {
         None => lod.threshold,
-        Some(Budget { target, edges, top_level }) => {
+        Some(target) => {
             // The count after this decision, or (at a milestone) if every
-            // face still subdividing then reached `top_level`.
+            // face still subdividing then reached the last level.
             let count = |t: f32| {
                 let mut l = lowered(t);
-                if let Some(max) = top_level {
+                if let Some(max) = milestone {
                     for (x, (&a, &g)) in l.iter_mut().zip(active.iter().zip(&gains)) {
                         if a && g >= t {
                             *x = max;
                         }
                     }
                 }
-                repair_levels(offset_base, &mut l);
+                repair_levels_on(edges, &mut l);
                 micro_face_count(edges, &l)
             };
-            let mut cuts: Vec<f32> = gains.iter().copied().filter(|g| g.is_finite()).collect();
-            cuts.sort_by(f32::total_cmp);
-            cuts.dedup();
-            let mut candidates = vec![f32::NEG_INFINITY];
-            candidates.extend(cuts.into_iter().map(f32::next_up));
-            // The count falls as the threshold rises: the first at or below
-            // the target, or the one before it, whichever is nearer.
-            let (mut lo, mut hi) = (0usize, candidates.len());
-            while lo < hi {
-                let mid = lo + (hi - lo) / 2;
-                if count(candidates[mid]) > target { lo = mid + 1 } else { hi = mid }
-            }
-            let at = lo.min(candidates.len() - 1);
-            let pick = if at > 0
-                && count(candidates[at - 1]).abs_diff(target)
-                    < count(candidates[at]).abs_diff(target)
-            {
-                at - 1
-            } else {
-                at
-            };
-            match top_level {
-                None => candidates[pick],
+            let candidates = umesh_lod::thresholds(gains.iter().copied());
+            match milestone {
+                None => candidates[umesh_lod::nearest(&candidates, target, count)],
                 // A milestone's threshold never stops so many faces that
                 // the budget could no longer be met: the given one, or the
                 // largest below it whose projected count still reaches it.
@@ -1233,7 +1195,7 @@ fn lod_decide(
             }
         }
     };
-    let levels = lowered(threshold);
+    let mut levels = lowered(threshold);
     let mut n = 0;
     for (f, (&a, &g)) in active.iter().zip(&gains).enumerate() {
         if a && g < threshold {
@@ -1241,13 +1203,21 @@ fn lod_decide(
             n += 1;
         }
     }
+    if milestone.is_some() {
+        for (l, &s) in levels.iter_mut().zip(stopped.iter()) {
+            if !s {
+                *l += 1;
+            }
+        }
+    }
+    repair_levels_on(edges, &mut levels);
     let step = LodStep {
         iteration,
         level: top,
         measured: active.iter().filter(|&&a| a).count(),
         stopped: n,
         threshold: threshold.is_finite().then_some(threshold),
-        micro_faces: 0,
+        micro_faces: micro_face_count(edges, &levels),
     };
     Ok((levels, step))
 }
