@@ -336,6 +336,8 @@ pub fn construct_with(
     // decision, as the final tuning starts, meets the budget.
     let mut lod_result: Option<Result<LodReport, BuildError>> = None;
     let mut start_levels: Option<Vec<u8>> = None;
+    // Built once, when first needed, for the staged choice and the loop.
+    let mut criterion: Option<Box<dyn umesh_lod::Criterion>> = None;
     let mut choose = |probe: umesh_bake::LevelProbe<'_>| -> Option<Vec<u8>> {
         if !params.lod.adaptive() {
             return None;
@@ -344,38 +346,36 @@ pub fn construct_with(
         progress("lod", 0, 1);
         let uniform = probe.base.face_count() * umesh_core::micro::triangles_per_face(params.level);
         let progressive = params.method == Method::Diff && params.diff.progressive;
-        let predicted = if progressive && params.lod.micro_faces.is_none() {
-            let none = umesh_lod::Choice {
-                threshold: params.lod.threshold,
-                levels: Vec::new(),
-                micro_faces: uniform,
-            };
-            Ok((none, uniform))
+        // A progressive run without a budget decides all in its loop.
+        let choice = if progressive && params.lod.micro_faces.is_none() {
+            None
         } else {
-            choose_levels(&mesh, &params.lod, params.level, probe)
-        };
-        let (choice, uniform) = match predicted {
-            Ok(x) => x,
-            Err(e) => {
-                lod_result = Some(Err(e));
-                return None;
+            let c = criterion.get_or_insert_with(|| params.lod.criterion_for(&mesh));
+            match choose_levels(c.as_ref(), &params.lod, params.level, probe) {
+                Ok(choice) => Some(choice),
+                Err(e) => {
+                    lod_result = Some(Err(e));
+                    return None;
+                }
             }
         };
         progress("lod", 1, 1);
+        let threshold = choice.as_ref().map_or(params.lod.threshold, |c| c.threshold);
         lod_result = Some(Ok(LodReport {
             criterion: params.lod.criterion,
-            threshold: choice.threshold.is_finite().then_some(choice.threshold),
+            threshold: threshold.is_finite().then_some(threshold),
             micro_faces_target: params.lod.micro_faces,
-            micro_faces: choice.micro_faces,
+            micro_faces: choice.as_ref().map_or(uniform, |c| c.micro_faces),
             micro_faces_uniform: uniform,
             seconds: t.elapsed().as_secs_f64(),
             steps: Vec::new(),
         }));
+        let levels = choice?.levels;
         if params.method == Method::Staged {
-            return Some(choice.levels);
+            return Some(levels);
         }
         if !progressive {
-            start_levels = Some(choice.levels);
+            start_levels = Some(levels);
         }
         None
     };
@@ -388,7 +388,9 @@ pub fn construct_with(
         Method::Staged => (staged.micro, None),
         Method::Diff => {
             let t = Instant::now();
-            let criterion = params.lod.adaptive().then(|| params.lod.criterion_for(&mesh));
+            if params.lod.adaptive() && criterion.is_none() {
+                criterion = Some(params.lod.criterion_for(&mesh));
+            }
             let start = Start {
                 lod: criterion.as_deref().map(|c| crate::diff::Lod {
                     criterion: c,
@@ -414,8 +416,8 @@ pub fn construct_with(
             timings.push(Timing { stage: "optimize", seconds: t.elapsed().as_secs_f64() });
             if let Some(r) = lod.as_mut() {
                 r.steps.clone_from(&out.lod);
-                r.micro_faces = out.lod.last().map_or(r.micro_faces, |s| s.micro_faces);
                 if let Some(s) = out.lod.last() {
+                    r.micro_faces = s.micro_faces;
                     r.threshold = s.threshold;
                 }
             }
@@ -569,32 +571,24 @@ pub fn construct_with(
     Ok(Built { micro, tessellation, report })
 }
 
-/// The levels of `params` for the first cast in `probe` (uniform at
-/// `level`), and the micro-face count of that uniform assignment.
+/// The levels of `params` by `criterion` for the first cast in `probe`
+/// (uniform at `level`).
 fn choose_levels(
-    mesh: &TriMesh,
+    criterion: &dyn umesh_lod::Criterion,
     params: &LodParams,
     level: u8,
     probe: umesh_bake::LevelProbe<'_>,
-) -> Result<(umesh_lod::Choice, usize), BuildError> {
-    let criterion = params.criterion_for(mesh);
-    let errors = uniform_level_errors(
-        criterion.as_ref(),
-        probe.base,
-        probe.directions,
-        probe.displacements,
-        level,
-    )
-    .map_err(|e| BuildError::Bake(BakeError::from(e)))?;
+) -> Result<umesh_lod::Choice, BuildError> {
+    let errors =
+        uniform_level_errors(criterion, probe.base, probe.directions, probe.displacements, level)
+            .map_err(|e| BuildError::Bake(BakeError::from(e)))?;
     let table = GainTable::from_level_errors(&errors, params.gain, criterion.scale());
-    let uniform = probe.base.face_count() * umesh_core::micro::triangles_per_face(level);
-    let choice = match params.micro_faces {
-        Some(n) => table
-            .for_budget(probe.base, n, LodParams::BUDGET_TOLERANCE)
-            .map_err(BuildError::Budget)?,
-        None => table.choose(probe.base, params.threshold),
-    };
-    Ok((choice, uniform))
+    match params.micro_faces {
+        Some(n) => {
+            table.for_budget(probe.base, n, LodParams::BUDGET_TOLERANCE).map_err(BuildError::Budget)
+        }
+        None => Ok(table.choose(probe.base, params.threshold)),
+    }
 }
 
 #[cfg(test)]
