@@ -5,6 +5,8 @@
 use anyhow::{Context, Result, bail, ensure};
 use serde_json::Value;
 use std::path::Path;
+use std::process::Output;
+use umesh_core::{MicroMesh, TriMesh};
 
 /// One row of the MANIFEST table.
 #[derive(Debug, Clone, PartialEq)]
@@ -184,6 +186,36 @@ pub fn run(data: &Path, umesh: &Path) -> Result<()> {
     Ok(())
 }
 
+/// `umesh build INPUT -o OUT --name m --force EXTRA…`.
+fn run_build(umesh: &Path, input: &Path, out: &Path, extra: &[&str]) -> Result<Output> {
+    std::process::Command::new(umesh)
+        .arg("build")
+        .arg(input)
+        .arg("-o")
+        .arg(out)
+        .args(["--name", "m", "--force"])
+        .args(extra)
+        .output()
+        .with_context(|| format!("running {} build", umesh.display()))
+}
+
+/// The micro-mesh a build wrote into `out`, and its tessellation welded
+/// and validated.
+fn read_back(
+    out: &Path,
+) -> Result<(MicroMesh, TriMesh, umesh_core::ValidationReport), umesh_io::Error> {
+    let micro = umesh_io::read_micromesh(out.join("m.gltf"))?;
+    let mut tess = micro.tessellate();
+    umesh_core::weld(&mut tess, None);
+    let report = umesh_core::validate(&tess);
+    Ok((micro, tess, report))
+}
+
+/// Whether `umesh info` found the input closed (no boundary, manifold).
+fn closed(info: &Value) -> bool {
+    info["boundary_edges"].as_u64() == Some(0) && info["non_manifold_edges"].as_u64() == Some(0)
+}
+
 /// `umesh build` of every mesh: the files must load back, and the
 /// tessellation must be watertight where the input was.
 fn check_builds(
@@ -197,14 +229,7 @@ fn check_builds(
     let mut count = 0;
     for (row, obj) in rows.iter().zip(info) {
         let input = data.join("meshes").join(&row.file);
-        let run = std::process::Command::new(umesh)
-            .arg("build")
-            .arg(&input)
-            .arg("-o")
-            .arg(&out)
-            .args(["--name", "m", "--force"])
-            .output()
-            .with_context(|| format!("running {} build", umesh.display()))?;
+        let run = run_build(umesh, &input, &out, &[])?;
         count += 1;
         if !run.status.success() {
             let err = String::from_utf8_lossy(&run.stderr);
@@ -219,19 +244,14 @@ fn check_builds(
         if let Err(e) = check_report_html(&out) {
             failures.push(format!("{}: report.html: {e}", row.file));
         }
-        let micro = match umesh_io::read_micromesh(out.join("m.gltf")) {
-            Ok(m) => m,
+        let (micro, tess, r) = match read_back(&out) {
+            Ok(x) => x,
             Err(e) => {
                 failures.push(format!("{}: the built micro-mesh does not load: {e}", row.file));
                 continue;
             }
         };
-        let mut tess = micro.tessellate();
-        umesh_core::weld(&mut tess, None);
-        let r = umesh_core::validate(&tess);
-        let closed_input = obj["boundary_edges"].as_u64() == Some(0)
-            && obj["non_manifold_edges"].as_u64() == Some(0);
-        if closed_input && r.boundary_edges.len() + r.non_manifold_edges.len() > 0 {
+        if closed(obj) && r.boundary_edges.len() + r.non_manifold_edges.len() > 0 {
             failures.push(format!(
                 "{}: closed input, but the tessellation has {} boundary and {} non-manifold edges",
                 row.file,
@@ -268,34 +288,22 @@ fn check_lod_build(
     };
     let out = std::env::temp_dir().join(format!("umesh-dataset-lod-{}", std::process::id()));
     let budget: usize = 1560 * 256;
-    let run = std::process::Command::new(umesh)
-        .arg("build")
-        .arg(data.join("meshes").join(file))
-        .arg("-o")
-        .arg(&out)
-        .args(["--name", "m", "--force", "--no-eval", "--level", "5"])
-        .args(["--micro-faces", &budget.to_string()])
-        .output()
-        .with_context(|| format!("running {} build", umesh.display()))?;
+    let extra = ["--no-eval", "--level", "5", "--micro-faces", &budget.to_string()];
+    let run = run_build(umesh, &data.join("meshes").join(file), &out, &extra)?;
     if !run.status.success() {
         failures
             .push(format!("{file}: LOD build failed: {}", String::from_utf8_lossy(&run.stderr)));
         return Ok(1);
     }
-    match umesh_io::read_micromesh(out.join("m.gltf")) {
+    match read_back(&out) {
         Err(e) => failures.push(format!("{file}: the LOD micro-mesh does not load: {e}")),
-        Ok(m) => {
-            let mut tess = m.tessellate();
-            umesh_core::weld(&mut tess, None);
-            let r = umesh_core::validate(&tess);
+        Ok((m, tess, r)) => {
             let levels = m.topology.levels();
             let distinct = (0..=5u8).filter(|l| levels.contains(l)).count();
-            let closed = info[k]["boundary_edges"].as_u64() == Some(0)
-                && info[k]["non_manifold_edges"].as_u64() == Some(0);
             let n = tess.face_count();
             if n.abs_diff(budget) * 100 > budget * 3
                 || distinct < 2
-                || (closed && !r.is_watertight())
+                || (closed(&info[k]) && !r.is_watertight())
                 || !r.non_manifold_edges.is_empty()
             {
                 failures.push(format!(
