@@ -20,6 +20,18 @@
 //! first hit onto that line would move it off the surface wherever the
 //! bounds vary across a face.
 //!
+//! Last, the micro-mesh is pulled onto the input vertices it misses most
+//! (farther from it than twice the 99th percentile of all input vertices'
+//! distances: sharp creases, narrow ridges and grooves that every
+//! micro-vertex steps over when cast along its line). For each, farthest
+//! first, up to three micro-vertices around the nearest micro-triangle move
+//! along their lines toward it, each move kept only if it brings the
+//! micro-mesh at least 10 % closer to that vertex, leaves the moved
+//! micro-vertex no farther from the input surface than that, and puts no
+//! other input vertex nearby beyond the outlier limit. It lowers the
+//! largest distance on 8 of the 11 dataset meshes, by up to half, with
+//! PSNR unchanged (BENCHMARKS.md).
+//!
 //! # Example
 //!
 //! ```
@@ -133,6 +145,10 @@ pub struct StagedParams {
     pub directions: Directions,
     /// Let decimation drop components it collapses.
     pub allow_dropped_components: bool,
+    /// Pull the micro-mesh onto the input vertices it misses most (sharp
+    /// creases, narrow ridges and grooves between micro-vertices; see
+    /// the crate docs).
+    pub snap_outliers: bool,
 }
 
 impl Default for StagedParams {
@@ -144,6 +160,7 @@ impl Default for StagedParams {
             bound_factor: 0.5,
             directions: Directions::MaxVisibility,
             allow_dropped_components: false,
+            snap_outliers: true,
         }
     }
 }
@@ -187,13 +204,16 @@ pub struct Staged {
     /// `lerp(p) + s · lerp(directions)` of `micro`'s base and directions
     /// (on the input's surface, unquantized).
     pub displacements: Vec<f32>,
+    /// Micro-vertices moved onto input vertices the micro-mesh missed.
+    pub snapped: usize,
 }
 
 /// Staged construction of a micro-mesh from `input` (normalized, welded
 /// and cleaned).
 ///
 /// Progress stages: `"decimate"`, `"bvh"`, `"bake"` (micro-vertices).
-/// Timings: `decimate`, `topology`, `bvh`, `bake`, `quantize`, `rebake`.
+/// Timings: `decimate`, `topology`, `bvh`, `bake`, `quantize`, `rebake`,
+/// `snap`.
 ///
 /// # Errors
 /// Bad parameters (checked before any work), an empty base mesh, or
@@ -313,7 +333,195 @@ pub fn build_staged_with(
     let t = Instant::now();
     rebake_in(&mut micro, &surface, Some(&groups));
     timings.push(("rebake", t.elapsed()));
-    Ok(Staged { micro, decimation, fallbacks, timings, parts: groups, displacements })
+
+    let t = Instant::now();
+    let snapped = if params.snap_outliers {
+        let snapped = snap_outliers(&mut micro, input, &surface, &parts.input, &groups);
+        timings.push(("snap", t.elapsed()));
+        snapped
+    } else {
+        0
+    };
+    Ok(Staged { micro, decimation, fallbacks, timings, parts: groups, displacements, snapped })
+}
+
+/// Input vertices farther from the micro-mesh than this many times the
+/// 99th percentile of all input vertices' distances are outliers.
+const OUTLIER_FACTOR: f32 = 2.0;
+
+/// Micro-vertices moved at most per outlier.
+const SNAP_MOVES: usize = 3;
+
+/// A move is kept only if it brings the micro-mesh at least this much
+/// closer to the outlier (relative).
+const SNAP_GAIN: f32 = 0.9;
+
+/// Lists of `u32` per key, in one buffer.
+struct Lists {
+    start: Vec<u32>,
+    items: Vec<u32>,
+}
+
+impl Lists {
+    /// From `(key, item)` pairs, keys below `keys`; items keep their order.
+    fn new(keys: usize, pairs: impl Iterator<Item = (u32, u32)> + Clone) -> Self {
+        let mut start = vec![0u32; keys + 1];
+        for (k, _) in pairs.clone() {
+            start[k as usize + 1] += 1;
+        }
+        for i in 0..keys {
+            start[i + 1] += start[i];
+        }
+        let mut fill = start.clone();
+        let mut items = vec![0u32; start[keys] as usize];
+        for (k, x) in pairs {
+            items[fill[k as usize] as usize] = x;
+            fill[k as usize] += 1;
+        }
+        Self { start, items }
+    }
+
+    fn of(&self, key: u32) -> &[u32] {
+        &self.items[self.start[key as usize] as usize..self.start[key as usize + 1] as usize]
+    }
+}
+
+/// Pulls the micro-mesh onto the input vertices it misses most (see the
+/// crate docs); each micro-vertex moves at most once, along its shell line,
+/// to the UNORM11 step nearest the outlier. Returns how many moved.
+fn snap_outliers(
+    micro: &mut MicroMesh,
+    input: &TriMesh,
+    input_surface: &Surface,
+    input_parts: &[u32],
+    parts: &[u32],
+) -> usize {
+    let (mut tris, mut faces) = (Vec::new(), Vec::new());
+    micro.topology.triangles_into(&mut tris, &mut faces);
+    let groups: Vec<u32> =
+        faces.iter().map(|&f| parts.get(f as usize).copied().unwrap_or(u32::MAX)).collect();
+    let mesh = TriMesh::new(micro.positions(), tris);
+    let surface = Surface::with_groups(&mesh, &groups);
+    let mut vertex_part = vec![u32::MAX; input.vertex_count()];
+    for (t, &g) in input.triangles.iter().zip(input_parts) {
+        for &v in t {
+            vertex_part[v as usize] = g;
+        }
+    }
+    // Every input vertex's distance to the micro-mesh of its part, and the
+    // micro-triangle where it is nearest.
+    let near: Vec<Option<(f32, u32)>> = input
+        .positions
+        .par_iter()
+        .zip(&vertex_part)
+        .map_init(Scratch::default, |scratch, (&p, &g)| {
+            let q = surface.closest_point_in(p, scratch, (g != u32::MAX).then_some(g))?;
+            Some((q.distance_squared.sqrt(), q.face))
+        })
+        .collect();
+    let mut dist: Vec<f32> = near.iter().flatten().map(|x| x.0).collect();
+    if dist.is_empty() {
+        return 0;
+    }
+    let k = (dist.len() - 1) * 99 / 100;
+    let limit = OUTLIER_FACTOR * *dist.select_nth_unstable_by(k, f32::total_cmp).1;
+    let mut outliers: Vec<(f32, usize, u32)> = near
+        .iter()
+        .enumerate()
+        .filter_map(|(v, x)| x.filter(|x| x.0 > limit).map(|x| (x.0, v, x.1)))
+        .collect();
+    outliers.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+
+    let nv = micro.topology.vertex_count();
+    let fans = Lists::new(
+        nv,
+        mesh.triangles.iter().enumerate().flat_map(|(ti, t)| t.map(|v| (v, ti as u32))),
+    );
+    let owners = Lists::new(
+        mesh.triangles.len(),
+        near.iter().enumerate().filter_map(|(v, x)| x.map(|x| (x.1, v as u32))),
+    );
+    let (bottom, thick) = micro.shell_vectors();
+    let max = f32::from(umesh_core::shell::UNORM11_MAX);
+    let mut pos = mesh.positions.clone();
+    let mut moved = vec![false; nv];
+    let mut count = 0;
+    let mut scratch = Scratch::default();
+    // The distance of `p` to the triangles `tris` at positions `pos`.
+    let dist_to = |pos: &[Vec3], p: Vec3, tris: &mut dyn Iterator<Item = &u32>| {
+        tris.map(|&ti| {
+            let [a, b, c] = mesh.triangles[ti as usize].map(|i| pos[i as usize]);
+            umesh_query::closest_on_triangle(p, a, b, c).distance(p)
+        })
+        .fold(f32::INFINITY, f32::min)
+    };
+    for (_, v, tri) in outliers {
+        let q = input.positions[v];
+        let g = vertex_part[v];
+        // The micro-triangles around the nearest one, and their vertices.
+        let mut region: Vec<u32> = mesh.triangles[tri as usize]
+            .iter()
+            .flat_map(|&id| fans.of(id).iter().copied())
+            .collect();
+        region.sort_unstable();
+        region.dedup();
+        let mut candidates: Vec<u32> =
+            region.iter().flat_map(|&ti| mesh.triangles[ti as usize]).collect();
+        candidates.sort_unstable();
+        candidates.dedup();
+        let mut current = dist_to(&pos, q, &mut region.iter());
+        for _ in 0..SNAP_MOVES {
+            let mut best: Option<(f32, u32, f32)> = None;
+            for &id in candidates.iter().filter(|&&id| !moved[id as usize]) {
+                let o = micro.topology.interpolate(id, &bottom);
+                let s = micro.topology.interpolate(id, &thick);
+                let ss = s.length_squared();
+                if ss <= 0.0 {
+                    continue;
+                }
+                let t = (((q - o).dot(s) / ss).clamp(0.0, 1.0) * max).round() / max;
+                if t == micro.values[id as usize] {
+                    continue;
+                }
+                let old = pos[id as usize];
+                pos[id as usize] = o + s * t;
+                let around = || region.iter().chain(fans.of(id));
+                let to_q = dist_to(&pos, q, &mut around());
+                // No other input vertex near the moved micro-vertex may end
+                // up beyond the outlier limit (or farther than it was).
+                let spoils = to_q < current
+                    && fans.of(id).iter().flat_map(|&ti| owners.of(ti)).any(|&w| {
+                        let p = input.positions[w as usize];
+                        let before = near[w as usize].map_or(0.0, |x| x.0);
+                        w as usize != v && dist_to(&pos, p, &mut around()) > before.max(limit)
+                    });
+                let x = pos[id as usize];
+                pos[id as usize] = old;
+                if to_q >= current || spoils {
+                    continue;
+                }
+                let off = input_surface
+                    .closest_point_in(x, &mut scratch, (g != u32::MAX).then_some(g))
+                    .map_or(f32::INFINITY, |c| c.distance_squared.sqrt());
+                let score = to_q.max(off);
+                if best.is_none_or(|b| score < b.0) {
+                    best = Some((score, id, t));
+                }
+            }
+            match best {
+                Some((score, id, t)) if score < SNAP_GAIN * current => {
+                    micro.values[id as usize] = t;
+                    pos[id as usize] = micro.topology.interpolate(id, &bottom)
+                        + micro.topology.interpolate(id, &thick) * t;
+                    moved[id as usize] = true;
+                    count += 1;
+                    current = score;
+                }
+                _ => break,
+            }
+        }
+    }
+    count
 }
 
 /// Casts every micro-vertex again, along the line it has in the file's
@@ -595,6 +803,55 @@ mod tests {
         }
         assert_eq!(target.len(), 2);
         assert_ne!(target.values().next(), target.values().nth(1));
+    }
+
+    /// A sphere with a sharp ridge around its equator, narrower than the
+    /// micro-vertex spacing: the cast micro-vertices step over its crest.
+    fn ridged_sphere() -> TriMesh {
+        let mut mesh = sample::icosphere(48);
+        for p in &mut mesh.positions {
+            let ridge = (1.0 - p.y.abs() / 0.03).max(0.0);
+            *p *= 1.0 + 0.06 * ridge;
+        }
+        mesh
+    }
+
+    /// The largest distance of `input`'s vertices to `micro`, and of
+    /// `micro`'s micro-vertices to `input`.
+    fn distances(input: &TriMesh, micro: &MicroMesh) -> (f32, f32) {
+        let tess = micro.tessellate();
+        let mut scratch = Scratch::default();
+        let far = |from: &TriMesh, to: &TriMesh, scratch: &mut Scratch| {
+            let surface = Surface::new(to);
+            from.positions
+                .iter()
+                .map(|p| surface.closest_point(*p, scratch).unwrap().distance_squared.sqrt())
+                .fold(0.0f32, f32::max)
+        };
+        (far(input, &tess, &mut scratch), far(&tess, input, &mut scratch))
+    }
+
+    #[test]
+    fn snapping_pulls_the_micro_mesh_onto_a_sharp_ridge() {
+        let input = ridged_sphere();
+        let params = StagedParams { ratio: 64.0, level: 2, ..Default::default() };
+        let snapped = build_staged(&input, &params, &|_, _, _| {}).unwrap();
+        let plain =
+            build_staged(&input, &StagedParams { snap_outliers: false, ..params }, &|_, _, _| {})
+                .unwrap();
+        assert_eq!(plain.snapped, 0);
+        assert!(snapped.snapped > 0);
+        let (miss_snapped, off_snapped) = distances(&input, &snapped.micro);
+        let (miss_plain, off_plain) = distances(&input, &plain.micro);
+        // The input vertices the micro-mesh missed most come closer, and no
+        // micro-vertex is moved farther from the input than they were.
+        assert!(miss_snapped < 0.8 * miss_plain, "{miss_snapped} vs {miss_plain}");
+        assert!(off_snapped <= off_plain.max(miss_plain), "{off_snapped} vs {off_plain}");
+        // Only values change, and only of the micro-vertices counted.
+        assert_eq!(snapped.micro.base, plain.micro.base);
+        let changed =
+            snapped.micro.values.iter().zip(&plain.micro.values).filter(|(a, b)| a != b).count();
+        assert_eq!(changed, snapped.snapped);
     }
 
     #[test]

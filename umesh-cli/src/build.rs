@@ -213,6 +213,11 @@ pub struct BuildOptions {
     /// every component keeps faces, even past the face budget).
     #[arg(long)]
     allow_dropped_components: bool,
+    /// Keep every staged micro-vertex where its cast hit the input: do not
+    /// pull the micro-mesh onto the input vertices it misses most (sharp
+    /// creases, narrow ridges and grooves).
+    #[arg(long)]
+    no_snap: bool,
     /// diff: iterations in all (the paper: 1600).
     #[arg(long, default_value_t = 400, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
     iterations: u32,
@@ -410,6 +415,7 @@ pub fn run(args: &BuildArgs) -> Result<()> {
         },
         fold_bounds: !args.options.unfolded_bounds,
         allow_dropped_components: args.options.allow_dropped_components,
+        snap_outliers: !args.options.no_snap,
         diff,
         lod: umesh_lod::LodParams {
             criterion: match (args.options.lod, args.options.micro_faces) {

@@ -47,6 +47,9 @@ pub struct BuildParams {
     /// Let decimation drop components it collapses (by default every
     /// component of the input keeps faces).
     pub allow_dropped_components: bool,
+    /// Pull the staged micro-mesh onto the input vertices it misses most
+    /// (sharp creases, narrow ridges and grooves; `umesh_bake` docs).
+    pub snap_outliers: bool,
     /// Options of the differentiable method (used with [`Method::Diff`]).
     pub diff: DiffParams,
     /// Adaptive levels of detail: with a criterion other than uniform (or a
@@ -64,6 +67,7 @@ impl Default for BuildParams {
             directions: Directions::MaxVisibility,
             fold_bounds: true,
             allow_dropped_components: false,
+            snap_outliers: true,
             diff: DiffParams::default(),
             lod: LodParams::default(),
         }
@@ -84,6 +88,7 @@ impl BuildParams {
             bound_factor: self.bound,
             directions: self.directions,
             allow_dropped_components: self.allow_dropped_components,
+            snap_outliers: self.snap_outliers,
         }
     }
 
@@ -172,6 +177,8 @@ pub struct Counts {
     pub level_histogram: [usize; 6],
     /// Micro-vertices that fell back to the closest point.
     pub bake_fallbacks: usize,
+    /// Staged micro-vertices pulled onto input vertices they missed.
+    pub outliers_snapped: usize,
     /// Faces dropped to repair non-manifold edges of the base.
     pub non_manifold_faces_dropped: usize,
     /// Base vertex copies added to repair non-manifold vertices.
@@ -544,6 +551,7 @@ pub fn construct_with(
             micro_vertices: tessellation.vertex_count(),
             level_histogram: micro.topology.level_histogram(),
             bake_fallbacks: staged.fallbacks,
+            outliers_snapped: staged.snapped,
             non_manifold_faces_dropped: d.non_manifold_faces_dropped,
             vertices_split: d.vertices_split,
             components_restored: d.components_restored,
