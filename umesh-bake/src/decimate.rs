@@ -16,6 +16,12 @@
 //! spheres beside a large one, or a huge ratio); such a component is
 //! decimated again on its own to its share of the budget, or kept whole
 //! when it is too small for that, unless the caller allows dropping it.
+//! A component that global decimation leaves non-manifold (the two sides
+//! of a thin part collapsed onto each other) with fewer faces than its
+//! share is decimated again on its own with more faces, up to its share,
+//! until it is manifold: repair would otherwise cut its faces away and
+//! leave holes (the ogre's loincloth: +0.7 dB, BENCHMARKS.md). The faces
+//! restored and mended components take come out of the global budget.
 
 use crate::BakeError;
 use glam::Vec3;
@@ -60,6 +66,9 @@ pub struct DecimateReport {
     /// Components that have no face in the base mesh (only when dropping is
     /// allowed).
     pub components_dropped: usize,
+    /// Components decimated again on their own, with more faces, because
+    /// global decimation left them non-manifold.
+    pub components_mended: usize,
     /// Whether boundaries had to be freed to meet the budget (locked, the
     /// base stayed more than 3 % above it): boundary vertices then moved
     /// along their boundary and the smallest holes closed.
@@ -83,6 +92,7 @@ struct Candidate {
     non_manifold: usize,
     /// Made with boundaries free to move.
     freed: bool,
+    mended: usize,
 }
 
 impl Candidate {
@@ -93,6 +103,13 @@ impl Candidate {
         key(self) < key(other)
     }
 }
+
+/// The ratio between successive face counts [`Components::mend`] tries.
+const MEND_STEP: f64 = 1.15;
+
+/// Rounds of decimation that bring the base, restored and mended
+/// components included, to its target.
+const BUDGET_ROUNDS: usize = 3;
 
 /// Smallest face count a component keeps (a tetrahedron), or all its faces
 /// when it has fewer.
@@ -166,16 +183,26 @@ pub fn decimate_parts(
         ];
         for (options, factor) in attempts {
             let target = ((target_faces as f32 * factor) as usize).clamp(1, faces);
-            let mut s = simplify(&positions, &indices, target, options)?;
-            let (mut restored, mut dropped, added) =
-                components.restore(&positions, &mut s, ratio, options, allow)?;
-            if added > 0 && target > added {
-                // Restored components cost faces: take them from the global
-                // budget so that the base still lands near the target.
-                s = simplify(&positions, &indices, target - added, options)?;
-                (restored, dropped, _) =
+            // Restored and mended components cost faces: take them from the
+            // global budget (a fixed-point iteration on the global target)
+            // so that the base still lands near the target.
+            let mut global = target;
+            let mut round = 0;
+            let (s, restored, dropped, mended) = loop {
+                let mut s = simplify(&positions, &indices, global, options)?;
+                let (restored, dropped, restored_faces) =
                     components.restore(&positions, &mut s, ratio, options, allow)?;
-            }
+                let (mended, mended_faces) = components.mend(&positions, &mut s, ratio, options)?;
+                let got = s.indices.len() / 3;
+                round += 1;
+                if round == BUDGET_ROUNDS
+                    || restored_faces + mended_faces == 0
+                    || got.abs_diff(target) * 100 <= target * 2
+                {
+                    break (s, restored, dropped, mended);
+                }
+                global = (global + target).saturating_sub(got).clamp(1, faces);
+            };
             let error = s.error;
             // The input component of every kept vertex, by position: cleanup
             // renumbers vertices but copies positions bit for bit.
@@ -200,6 +227,7 @@ pub fn decimate_parts(
                 restored,
                 dropped,
                 freed: lock == O::None,
+                mended,
             };
             let done = c.non_manifold == 0;
             if best.as_ref().is_none_or(|b| c.better_than(b)) {
@@ -213,7 +241,7 @@ pub fn decimate_parts(
             break;
         }
     }
-    let Candidate { mut base, part_at, error, restored, dropped, freed, .. } =
+    let Candidate { mut base, part_at, error, restored, dropped, freed, mended, .. } =
         best.ok_or(BakeError::EmptyBase)?;
     let (non_manifold_faces_dropped, vertices_split) = make_manifold(&mut base);
     // No welding now: it would merge the copies of split vertices again.
@@ -238,6 +266,7 @@ pub fn decimate_parts(
         components: components.count,
         components_restored: restored,
         components_dropped: dropped,
+        components_mended: mended,
         boundaries_freed: freed,
         input_boundary_loops: validate(mesh).boundary_loops,
         boundary_loops: report.boundary_loops,
@@ -417,6 +446,101 @@ impl Components {
     }
 }
 
+impl Components {
+    /// Decimates again, on its own, every component that `out` leaves with
+    /// non-manifold edges (a thin part's two sides, a cloth's, collapse onto
+    /// each other) and fewer faces than its share of the budget (its input
+    /// faces / `ratio`) by more than a step, keeping the first manifold result of the face
+    /// counts `k`, `1.15 k`, `1.15² k`, … (`k` its faces in `out`) up to
+    /// its share: the alternative is to cut faces away, which leaves holes
+    /// in the micro-mesh (the ogre's loincloth, 17,152 faces that global
+    /// decimation gives 68, is manifold at 246; its share is 268). Returns
+    /// the components mended and the faces added.
+    fn mend(
+        &self,
+        positions: &[[f32; 3]],
+        out: &mut Simplified,
+        ratio: f32,
+        options: meshopt::SimplifyOptions,
+    ) -> Result<(usize, usize), BakeError> {
+        let (mut mended, mut added) = (0, 0);
+        let bad = non_manifold_labels(&out.positions, &out.indices, |v| self.of_vertex[v as usize]);
+        for c in bad {
+            let kept = out
+                .indices
+                .chunks_exact(3)
+                .filter(|t| self.of_vertex[t[0] as usize] == c && proper(&out.positions, t))
+                .count();
+            let vertices = &self.vertices[c as usize];
+            let local = |v: u32| vertices.binary_search(&v).map_or(u32::MAX, |i| i as u32);
+            let own: Vec<[f32; 3]> = vertices.iter().map(|&v| positions[v as usize]).collect();
+            let own_indices: Vec<u32> =
+                self.indices[c as usize].iter().map(|&v| local(v)).collect();
+            let share = (own_indices.len() / 3) as f64 / f64::from(ratio);
+            let k = kept as f64;
+            if k * MEND_STEP > share {
+                // Not short of faces (a mesh of one part never is): more
+                // would come out of the others'.
+                continue;
+            }
+            let most = share;
+            let mut targets: Vec<usize> = std::iter::successors(Some(k), |t| Some(t * MEND_STEP))
+                .take_while(|&t| t <= most)
+                .chain([most])
+                .map(|t| (t.ceil() as usize).max(MIN_COMPONENT_FACES))
+                .collect();
+            targets.sort_unstable();
+            targets.dedup();
+            for target in targets {
+                let mine = simplify(&own, &own_indices, target, options)?;
+                if !non_manifold_labels(&mine.positions, &mine.indices, |_| 0).is_empty() {
+                    continue;
+                }
+                retain_triangles(&mut out.indices, |t| self.of_vertex[t[0] as usize] != c);
+                added += (mine.indices.len() / 3).saturating_sub(kept);
+                out.indices.extend(mine.indices.iter().map(|&i| vertices[i as usize]));
+                for (&v, p) in vertices.iter().zip(&mine.positions) {
+                    out.positions[v as usize] = *p;
+                }
+                mended += 1;
+                break;
+            }
+        }
+        Ok((mended, added))
+    }
+}
+
+/// The labels (`label` of a face's first corner; `u32::MAX` for none) of
+/// the faces on a non-manifold edge (more than two faces, vertices told
+/// apart by position, as cleanup will weld them) among the proper,
+/// distinct triangles `indices` over `positions`, ascending.
+fn non_manifold_labels(
+    positions: &[[f32; 3]],
+    indices: &[u32],
+    label: impl Fn(u32) -> u32,
+) -> Vec<u32> {
+    let key = |v: u32| positions[v as usize].map(f32::to_bits);
+    let mut faces = std::collections::HashSet::new();
+    let mut edges: std::collections::HashMap<([u32; 3], [u32; 3]), (u32, u32)> =
+        std::collections::HashMap::new();
+    for t in indices.chunks_exact(3) {
+        let mut k = [key(t[0]), key(t[1]), key(t[2])];
+        k.sort_unstable();
+        if !proper(positions, t) || !faces.insert(k) {
+            continue;
+        }
+        let c = label(t[0]);
+        for (a, b) in [(k[0], k[1]), (k[1], k[2]), (k[0], k[2])] {
+            edges.entry((a, b)).or_insert((0, c)).0 += 1;
+        }
+    }
+    let mut bad: Vec<u32> =
+        edges.values().filter(|&&(n, c)| n > 2 && c != u32::MAX).map(|&(_, c)| c).collect();
+    bad.sort_unstable();
+    bad.dedup();
+    bad
+}
+
 /// Whether triangle `t` has three distinct corners and a non-zero area.
 fn proper(positions: &[[f32; 3]], t: &[u32]) -> bool {
     if t[0] == t[1] || t[1] == t[2] || t[0] == t[2] {
@@ -584,6 +708,39 @@ mod tests {
                 .unwrap();
         assert!(validate(&base).components < 11);
         assert!(rep.components_dropped > 0 && rep.components_restored == 0, "{rep:?}");
+    }
+
+    const SHEET_FREQUENCY: u32 = 64;
+
+    /// A bumpy sphere and, beside it, a thin closed sheet (a sphere
+    /// flattened to 0.05 % of its width, a cloth with two sides), whose
+    /// sides global decimation collapses onto each other.
+    fn sphere_and_sheet() -> TriMesh {
+        let mut mesh = sample::noisy_sphere(48, 2);
+        let sheet = sample::icosphere(SHEET_FREQUENCY);
+        let off = mesh.vertex_count() as u32;
+        let shift = Vec3::new(2.5, 0.0, 0.0);
+        mesh.positions
+            .extend(sheet.positions.iter().map(|p| *p * Vec3::new(1.0, 5e-4, 1.0) + shift));
+        mesh.triangles.extend(sheet.triangles.iter().map(|t| t.map(|i| i + off)));
+        mesh
+    }
+
+    #[test]
+    fn thin_parts_are_mended_not_holed() {
+        let mesh = sphere_and_sheet();
+        let (base, parts, r) = decimate_parts(&mesh, &ratio(64.0)).unwrap();
+        let v = validate(&base);
+        assert!(v.is_watertight() && v.is_manifold(), "{r:?} {v:?}");
+        assert_eq!(r.non_manifold_faces_dropped, 0, "{r:?}");
+        assert!(r.components_mended >= 1, "{r:?}");
+        let n = base.face_count();
+        assert!(n * 100 <= r.target_faces * 103 && n * 100 >= r.target_faces * 97, "{r:?}");
+        // The sheet keeps no more than its share of the budget.
+        let sheet = parts.input[mesh.face_count() - 1];
+        let sheet_faces = parts.base.iter().filter(|&&p| p == sheet).count();
+        let share = (sample::icosphere(SHEET_FREQUENCY).face_count() as f32 / 64.0).ceil() as usize;
+        assert!(sheet_faces <= share, "{sheet_faces} faces for a share of {share}");
     }
 
     #[test]

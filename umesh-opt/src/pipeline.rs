@@ -187,6 +187,9 @@ pub struct Counts {
     pub components_restored: usize,
     /// Components without a face in the base mesh.
     pub components_dropped: usize,
+    /// Components decimated again on their own, with more faces, because
+    /// global decimation left them non-manifold.
+    pub components_mended: usize,
     /// Boundary loops (holes and open borders) of the cleaned input.
     pub input_boundary_loops: usize,
     /// Boundary loops of the base mesh.
@@ -556,6 +559,7 @@ pub fn construct_with(
             vertices_split: d.vertices_split,
             components_restored: d.components_restored,
             components_dropped: d.components_dropped,
+            components_mended: d.components_mended,
             input_boundary_loops: d.input_boundary_loops,
             base_boundary_loops: d.boundary_loops,
             boundaries_freed: d.boundaries_freed,
