@@ -1,9 +1,11 @@
 //! The base mesh: QEM decimation with meshoptimizer (Garland & Heckbert
 //! 1997; Kapoulkine's meshoptimizer simplifier) to 1/ratio of the faces,
 //! with its `RegularizeLight` option (more even triangles, which suits
-//! micro-mesh base meshes) and `LockBorder` (the input's boundaries are kept), then
-//! checked and, where meshopt left them, non-manifold edges and vertices
-//! repaired.
+//! micro-mesh base meshes), the input's boundaries locked or free to move
+//! along themselves ([`Boundaries`]), then checked and, where meshopt left
+//! them, non-manifold edges and vertices repaired. Restored and mended
+//! components (below) are paid for from the global target by a secant
+//! iteration, so that the base lands within 2 % of the budget.
 //!
 //! Kept vertices move to the position that minimizes their quadric
 //! (meshopt's `simplifyWithUpdate`), not stay on an input vertex: a base
@@ -35,12 +37,30 @@ pub struct DecimateParams {
     /// Let components that decimation collapses disappear instead of
     /// restoring them.
     pub allow_dropped_components: bool,
+    /// Whether boundary vertices are locked or free to move along their
+    /// boundary first.
+    pub boundaries: Boundaries,
 }
 
 impl Default for DecimateParams {
     fn default() -> Self {
-        Self { ratio: 64.0, allow_dropped_components: false }
+        Self { ratio: 64.0, allow_dropped_components: false, boundaries: Boundaries::default() }
     }
+}
+
+/// How decimation treats the input's boundaries (holes and open borders).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Boundaries {
+    /// Locked (an open scan keeps its outline exactly); freed only where
+    /// the locked boundary vertices keep the base more than 3 % above the
+    /// budget.
+    #[default]
+    LockedFirst,
+    /// Free to move along their boundary (meshopt collapses along them and
+    /// closes the smallest holes); locked only where that misses the
+    /// budget.
+    FreeFirst,
 }
 
 /// What decimation achieved.
@@ -89,6 +109,8 @@ struct Candidate {
     dropped: usize,
     /// Faces more than 3 % above the target.
     over: bool,
+    /// The target.
+    target: usize,
     non_manifold: usize,
     /// Made with boundaries free to move.
     freed: bool,
@@ -96,10 +118,14 @@ struct Candidate {
 }
 
 impl Candidate {
-    /// Within the budget first (or, above it, fewer faces), then fewer
-    /// non-manifold edges.
+    /// Within the budget first (or, above it, fewer faces; below it, more),
+    /// then fewer non-manifold edges.
     fn better_than(&self, other: &Self) -> bool {
-        let key = |c: &Self| (c.over, if c.over { c.base.face_count() } else { 0 }, c.non_manifold);
+        let key = |c: &Self| {
+            let n = c.base.face_count();
+            let under = (c.target * 97 / 100).saturating_sub(n);
+            (c.over, if c.over { n } else { 0 }, under, c.non_manifold)
+        };
         key(self) < key(other)
     }
 }
@@ -108,8 +134,9 @@ impl Candidate {
 const MEND_STEP: f64 = 1.15;
 
 /// Rounds of decimation that bring the base, restored and mended
-/// components included, to its target.
-const BUDGET_ROUNDS: usize = 3;
+/// components included, to its target (within 2 %, or 3 % where nothing
+/// was restored or mended).
+const BUDGET_ROUNDS: usize = 5;
 
 /// Smallest face count a component keeps (a tetrahedron), or all its faces
 /// when it has fewer.
@@ -167,14 +194,21 @@ pub fn decimate_parts(
     // stronger regularization trades too much geometry for shape (−1.6 dB
     // on armadillo, −1.5 dB on ogre, measured in BENCHMARKS.md).
     //
-    // Boundaries are locked first (an open scan keeps its outline exactly);
-    // where the locked boundary vertices keep the base above the budget (a
-    // range scan with hundreds of small holes stops at several times the
-    // target), the boundaries are freed: meshopt then collapses along them
-    // and closes the smallest holes, and the budget is met.
+    // `LockedFirst`: boundaries are locked first (an open scan keeps its
+    // outline exactly); where the locked boundary vertices keep the base
+    // above the budget (a range scan with hundreds of small holes stops at
+    // several times the target), the boundaries are freed: meshopt then
+    // collapses along them and closes the smallest holes, and the budget is
+    // met. `FreeFirst` the other way round. Neither is better on every open
+    // mesh (BENCHMARKS.md); umesh-opt's pipeline bakes both and compares
+    // renders.
     let allow = params.allow_dropped_components;
     let mut best: Option<Candidate> = None;
-    for lock in [O::LockBorder, O::None] {
+    let locks = match params.boundaries {
+        Boundaries::LockedFirst => [O::LockBorder, O::None],
+        Boundaries::FreeFirst => [O::None, O::LockBorder],
+    };
+    for lock in locks {
         let attempts = [
             (O::RegularizeLight | lock, 1.0f32),
             (O::RegularizeLight | lock, 1.03),
@@ -187,21 +221,32 @@ pub fn decimate_parts(
             // global budget (a fixed-point iteration on the global target)
             // so that the base still lands near the target.
             let mut global = target;
+            let mut last: Option<(usize, usize)> = None;
             let mut round = 0;
             let (s, restored, dropped, mended) = loop {
                 let mut s = simplify(&positions, &indices, global, options)?;
                 let (restored, dropped, restored_faces) =
                     components.restore(&positions, &mut s, ratio, options, allow)?;
                 let (mended, mended_faces) = components.mend(&positions, &mut s, ratio, options)?;
-                let got = s.indices.len() / 3;
+                // What cleanup will keep: holes that freed boundaries close
+                // leave degenerate and duplicate faces behind.
+                let got = faces_kept(&s.positions, &s.indices);
                 round += 1;
-                if round == BUDGET_ROUNDS
-                    || restored_faces + mended_faces == 0
-                    || got.abs_diff(target) * 100 <= target * 2
-                {
+                let band = if restored_faces + mended_faces > 0 { 2 } else { 3 };
+                if round == BUDGET_ROUNDS || got.abs_diff(target) * 100 <= target * band {
                     break (s, restored, dropped, mended);
                 }
-                global = (global + target).saturating_sub(got).clamp(1, faces);
+                // A secant step: restored and mended faces do not grow
+                // one for one with the global target.
+                let slope = match last {
+                    Some((g, n)) if g != global => {
+                        ((got as f64 - n as f64) / (global as f64 - g as f64)).clamp(0.3, 2.0)
+                    }
+                    _ => 1.0,
+                };
+                last = Some((global, got));
+                let step = (target as f64 - got as f64) / slope;
+                global = ((global as f64 + step).round().max(1.0) as usize).min(faces);
             };
             let error = s.error;
             // The input component of every kept vertex, by position: cleanup
@@ -220,6 +265,7 @@ pub fn decimate_parts(
             cleanup(&mut base, &CleanupParams::default());
             let c = Candidate {
                 over: base.face_count() * 100 > target_faces * 103,
+                target: target_faces,
                 non_manifold: validate(&base).non_manifold_edges.len(),
                 base,
                 part_at,
@@ -541,6 +587,21 @@ fn non_manifold_labels(
     bad
 }
 
+/// The proper triangles of `indices` over `positions` that are distinct
+/// with vertices told apart by position (what cleanup keeps).
+fn faces_kept(positions: &[[f32; 3]], indices: &[u32]) -> usize {
+    let key = |v: u32| positions[v as usize].map(f32::to_bits);
+    let mut faces = std::collections::HashSet::new();
+    indices
+        .chunks_exact(3)
+        .filter(|t| {
+            let mut k = [key(t[0]), key(t[1]), key(t[2])];
+            k.sort_unstable();
+            proper(positions, t) && faces.insert(k)
+        })
+        .count()
+}
+
 /// Whether triangle `t` has three distinct corners and a non-zero area.
 fn proper(positions: &[[f32; 3]], t: &[u32]) -> bool {
     if t[0] == t[1] || t[1] == t[2] || t[0] == t[2] {
@@ -703,9 +764,11 @@ mod tests {
                 assert!(rep.faces * 10 <= rep.target_faces * 11, "{rep:?}");
             }
         }
-        let (base, rep) =
-            decimate(&mesh, &DecimateParams { ratio: 1e6, allow_dropped_components: true })
-                .unwrap();
+        let (base, rep) = decimate(
+            &mesh,
+            &DecimateParams { ratio: 1e6, allow_dropped_components: true, ..ratio(1.0) },
+        )
+        .unwrap();
         assert!(validate(&base).components < 11);
         assert!(rep.components_dropped > 0 && rep.components_restored == 0, "{rep:?}");
     }

@@ -51,7 +51,7 @@
 mod decimate;
 mod directions;
 
-pub use decimate::{DecimateParams, DecimateReport, Parts, decimate, decimate_parts};
+pub use decimate::{Boundaries, DecimateParams, DecimateReport, Parts, decimate, decimate_parts};
 pub use directions::max_visibility_directions;
 
 use glam::Vec3;
@@ -145,6 +145,8 @@ pub struct StagedParams {
     pub directions: Directions,
     /// Let decimation drop components it collapses.
     pub allow_dropped_components: bool,
+    /// How decimation treats the input's boundaries.
+    pub boundaries: Boundaries,
     /// Pull the micro-mesh onto the input vertices it misses most (sharp
     /// creases, narrow ridges and grooves between micro-vertices; see
     /// the crate docs).
@@ -160,6 +162,7 @@ impl Default for StagedParams {
             bound_factor: 0.5,
             directions: Directions::MaxVisibility,
             allow_dropped_components: false,
+            boundaries: Boundaries::default(),
             snap_outliers: true,
         }
     }
@@ -261,6 +264,7 @@ pub fn build_staged_with(
     let decimate_params = DecimateParams {
         ratio: params.ratio,
         allow_dropped_components: params.allow_dropped_components,
+        boundaries: params.boundaries,
     };
     let (base, parts, decimation) = decimate_parts(input, &decimate_params)?;
     progress("decimate", 1, 1);

@@ -13,7 +13,7 @@ use serde::Serialize;
 use std::path::{Path, PathBuf};
 use umesh_io::bary::Layout;
 use umesh_io::{BaryValues, MicromeshOptions, Overwrite};
-use umesh_opt::{BuildParams, BuildReport, Directions, Method, construct_with};
+use umesh_opt::{BoundaryMode, BuildParams, BuildReport, Directions, Method, construct_with};
 
 /// Construction methods.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -78,6 +78,18 @@ pub enum DirectionsArg {
     MaxVisibility,
     /// Area-weighted vertex normals.
     Normals,
+}
+
+/// How decimation treats the input's boundaries.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum BoundariesArg {
+    /// Bake with boundaries locked and free to move along themselves, keep
+    /// the one that renders closer to the input on held-out views.
+    Auto,
+    /// Locked (an open scan keeps its outline exactly).
+    Locked,
+    /// Free to move along themselves; the smallest holes close.
+    Free,
 }
 
 /// `.bary` value encodings.
@@ -213,6 +225,9 @@ pub struct BuildOptions {
     /// every component keeps faces, even past the face budget).
     #[arg(long)]
     allow_dropped_components: bool,
+    /// How decimation treats the input's boundaries (holes and open borders).
+    #[arg(long, value_enum, default_value_t = BoundariesArg::Auto)]
+    boundaries: BoundariesArg,
     /// Keep every staged micro-vertex where its cast hit the input: do not
     /// pull the micro-mesh onto the input vertices it misses most (sharp
     /// creases, narrow ridges and grooves).
@@ -415,6 +430,11 @@ pub fn run(args: &BuildArgs) -> Result<()> {
         },
         fold_bounds: !args.options.unfolded_bounds,
         allow_dropped_components: args.options.allow_dropped_components,
+        boundaries: match args.options.boundaries {
+            BoundariesArg::Auto => BoundaryMode::Auto,
+            BoundariesArg::Locked => BoundaryMode::Locked,
+            BoundariesArg::Free => BoundaryMode::Free,
+        },
         snap_outliers: !args.options.no_snap,
         diff,
         lod: umesh_lod::LodParams {

@@ -42,8 +42,8 @@ pub use diff::{
 };
 pub use optim::{Adam, Optimizer, OptimizerState, UniformAdam};
 pub use pipeline::{
-    BuildError, BuildParams, BuildReport, Built, Method, OptimizationReport, construct,
-    construct_with,
+    BoundaryChoice, BoundaryMode, BuildError, BuildParams, BuildReport, Built, Method,
+    OptimizationReport, construct, construct_with,
 };
 pub use schedule::Schedule;
 pub use umesh_bake::Directions;

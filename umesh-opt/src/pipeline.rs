@@ -10,7 +10,7 @@ use crate::diff::{
 use crate::select::{Kept, Validation};
 use serde::Serialize;
 use std::time::Instant;
-use umesh_bake::{BakeError, Directions, StagedParams, build_staged_with};
+use umesh_bake::{BakeError, Boundaries, Directions, Staged, StagedParams, build_staged_with};
 use umesh_core::{
     CleanupParams, CleanupReport, MicroMesh, Normalization, Progress, TriMesh, cleanup,
 };
@@ -28,6 +28,45 @@ pub enum Method {
     /// to end through the differentiable renderer (Dou et al. 2024).
     Diff,
 }
+
+/// How the staged decimation treats the input's boundaries.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum BoundaryMode {
+    /// On an input with boundaries, decimate with them locked and with them
+    /// free to move along themselves, bake both, and keep the one that
+    /// renders closer to the input on held-out views (neither is better on
+    /// every mesh: BENCHMARKS.md).
+    #[default]
+    Auto,
+    /// Locked (freed only where the budget cannot be met otherwise).
+    Locked,
+    /// Free to move along themselves (locked only where that misses the
+    /// budget).
+    Free,
+}
+
+/// What the choice between locked and free boundaries measured.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct BoundaryChoice {
+    /// Held-out views.
+    pub views: usize,
+    /// Their image size.
+    pub resolution: u32,
+    /// Mean PSNR with boundaries locked (dB).
+    pub psnr_locked: f64,
+    /// Mean PSNR with boundaries free (dB).
+    pub psnr_free: f64,
+    /// The one kept.
+    pub kept: BoundaryMode,
+    /// Seconds the second bake and the renders took.
+    pub seconds: f64,
+}
+
+/// Held-out views and their size for [`BoundaryMode::Auto`].
+const BOUNDARY_VIEWS: usize = 16;
+/// See [`BOUNDARY_VIEWS`].
+const BOUNDARY_RESOLUTION: u32 = 256;
 
 /// Options of [`construct`].
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -47,6 +86,8 @@ pub struct BuildParams {
     /// Let decimation drop components it collapses (by default every
     /// component of the input keeps faces).
     pub allow_dropped_components: bool,
+    /// How decimation treats the input's boundaries.
+    pub boundaries: BoundaryMode,
     /// Pull the staged micro-mesh onto the input vertices it misses most
     /// (sharp creases, narrow ridges and grooves; `umesh_bake` docs).
     pub snap_outliers: bool,
@@ -67,6 +108,7 @@ impl Default for BuildParams {
             directions: Directions::MaxVisibility,
             fold_bounds: true,
             allow_dropped_components: false,
+            boundaries: BoundaryMode::Auto,
             snap_outliers: true,
             diff: DiffParams::default(),
             lod: LodParams::default(),
@@ -88,6 +130,10 @@ impl BuildParams {
             bound_factor: self.bound,
             directions: self.directions,
             allow_dropped_components: self.allow_dropped_components,
+            boundaries: match self.boundaries {
+                BoundaryMode::Free => Boundaries::FreeFirst,
+                BoundaryMode::Auto | BoundaryMode::Locked => Boundaries::LockedFirst,
+            },
             snap_outliers: self.snap_outliers,
         }
     }
@@ -240,6 +286,9 @@ pub struct BuildReport {
     pub optimization: Option<OptimizationReport>,
     /// The adaptive level choice (absent with uniform levels).
     pub lod: Option<LodReport>,
+    /// The choice between locked and free boundaries (with
+    /// [`BoundaryMode::Auto`] on an input with boundaries).
+    pub boundaries: Option<BoundaryChoice>,
     /// Things the user should know although the build succeeded.
     pub warnings: Vec<String>,
 }
@@ -287,6 +336,47 @@ pub struct Built {
     pub tessellation: TriMesh,
     /// The report.
     pub report: BuildReport,
+}
+
+/// The staged options with the boundary mode resolved: with
+/// [`BoundaryMode::Auto`] on an input with boundaries, both modes are
+/// baked and the one that renders closer to `mesh` on held-out views is
+/// kept (returned too, to be reused). Locked on a tie, and where locked
+/// boundaries were freed anyway to meet the budget.
+fn choose_boundaries(
+    mesh: &TriMesh,
+    params: &BuildParams,
+    progress: Progress<'_>,
+) -> Result<(StagedParams, Option<BoundaryChoice>, Option<Staged>), BuildError> {
+    let locked = params.staged();
+    if params.boundaries != BoundaryMode::Auto || umesh_core::validate(mesh).boundary_loops == 0 {
+        return Ok((locked, None, None));
+    }
+    let a = umesh_bake::build_staged(mesh, &locked, progress).map_err(BuildError::Bake)?;
+    if a.decimation.boundaries_freed {
+        return Ok((locked, None, Some(a)));
+    }
+    let t = Instant::now();
+    let free = StagedParams { boundaries: Boundaries::FreeFirst, ..locked.clone() };
+    let b = umesh_bake::build_staged(mesh, &free, progress).map_err(BuildError::Bake)?;
+    if !b.decimation.boundaries_freed {
+        // The free attempt missed the budget and fell back to locking.
+        return Ok((locked, None, Some(a)));
+    }
+    progress("boundaries", 0, 1);
+    let (psnr_locked, psnr_free) =
+        crate::select::compare(mesh, &a.micro, &b.micro, BOUNDARY_VIEWS, BOUNDARY_RESOLUTION);
+    progress("boundaries", 1, 1);
+    let keep_free = psnr_free > psnr_locked;
+    let choice = BoundaryChoice {
+        views: BOUNDARY_VIEWS,
+        resolution: BOUNDARY_RESOLUTION,
+        psnr_locked,
+        psnr_free,
+        kept: if keep_free { BoundaryMode::Free } else { BoundaryMode::Locked },
+        seconds: t.elapsed().as_secs_f64(),
+    };
+    Ok(if keep_free { (free, Some(choice), Some(b)) } else { (locked, Some(choice), Some(a)) })
 }
 
 /// Builds the micro-mesh of `mesh` (as read; positions in any units).
@@ -389,8 +479,16 @@ pub fn construct_with(
         }
         None
     };
-    let staged = build_staged_with(&mesh, &params.staged(), &mut choose, progress)
-        .map_err(BuildError::Bake)?;
+    let (staged_params, boundaries, chosen) = choose_boundaries(&mesh, params, progress)?;
+    if let Some(b) = &boundaries {
+        timings.push(Timing { stage: "boundaries", seconds: b.seconds });
+    }
+    let staged = match chosen {
+        // Without adaptive levels the level choice would change nothing.
+        Some(staged) if !params.lod.adaptive() => staged,
+        _ => build_staged_with(&mesh, &staged_params, &mut choose, progress)
+            .map_err(BuildError::Bake)?,
+    };
     let mut lod = lod_result.transpose()?;
     timings
         .extend(staged.timings.iter().map(|(stage, d)| Timing { stage, seconds: d.as_secs_f64() }));
@@ -578,6 +676,7 @@ pub fn construct_with(
         inverted_prismoids,
         optimization,
         lod,
+        boundaries,
         warnings,
     };
     Ok(Built { micro, tessellation, report })
@@ -652,6 +751,39 @@ mod tests {
             *p *= 2e38;
         }
         assert!(matches!(run(huge, d()), Some(BuildError::TooLarge { .. })));
+    }
+
+    /// A bumpy sphere with holes: 1 face in 150 removed.
+    fn holed() -> TriMesh {
+        let mut mesh = sample::noisy_sphere(40, 4);
+        let mut rng = umesh_core::SplitMix64::new(3);
+        mesh.triangles.retain(|_| rng.below(150) != 0);
+        mesh
+    }
+
+    #[test]
+    fn auto_boundaries_keep_the_better_rendering_of_locked_and_free() {
+        let run = |boundaries| {
+            let params = BuildParams { ratio: 32.0, level: 2, boundaries, ..Default::default() };
+            construct(holed(), &params, &|_, _, _| {}).unwrap()
+        };
+        let auto = run(BoundaryMode::Auto);
+        let c = auto.report.boundaries.clone().expect("a holed input is compared");
+        assert_eq!((c.views, c.resolution), (BOUNDARY_VIEWS, BOUNDARY_RESOLUTION));
+        assert!(c.psnr_locked.is_finite() && c.psnr_free.is_finite(), "{c:?}");
+        let want =
+            if c.psnr_free > c.psnr_locked { BoundaryMode::Free } else { BoundaryMode::Locked };
+        assert_eq!(c.kept, want);
+        // The micro-mesh kept is the one that mode builds on its own.
+        let alone = run(want);
+        assert!(alone.report.boundaries.is_none());
+        assert_eq!(alone.micro, auto.micro);
+        assert_eq!(alone.report.counts.boundaries_freed, want == BoundaryMode::Free);
+        assert!(auto.report.timings.iter().any(|t| t.stage == "boundaries"));
+        // A closed input has nothing to choose.
+        let params = BuildParams { ratio: 32.0, level: 2, ..Default::default() };
+        let closed = construct(sample::noisy_sphere(24, 4), &params, &|_, _, _| {}).unwrap();
+        assert!(closed.report.boundaries.is_none());
     }
 
     #[test]

@@ -61,6 +61,28 @@ fn mean_psnr(images: &[Image], references: &[Image]) -> f64 {
     total / images.len().max(1) as f64
 }
 
+/// The mean PSNR of `a` and of `b` (normalized units) against `original`
+/// from `views` seeded held-out views at `resolution`².
+#[must_use]
+pub fn compare(
+    original: &TriMesh,
+    a: &MicroMesh,
+    b: &MicroMesh,
+    views: usize,
+    resolution: u32,
+) -> (f64, f64) {
+    let p = RenderParams { width: resolution, height: resolution, ..Default::default() };
+    let cams = camera::evaluation_views(views, SEED, &[], 0.0, camera::DEFAULT_FOV)
+        .unwrap_or_else(|| camera::training_views(views, camera::DEFAULT_FOV));
+    let sh = Sh9::default_environment();
+    let render = |mesh: &TriMesh| render_views(mesh, &cams, &sh, &p);
+    let references = render(original);
+    (
+        mean_psnr(&render(&a.tessellate()), &references),
+        mean_psnr(&render(&b.tessellate()), &references),
+    )
+}
+
 /// Renders `original`, `staged` and `optimized` (normalized units) from
 /// `views` seeded held-out views at `resolution`² and says which to keep
 /// (the optimized one on a tie).
@@ -72,16 +94,9 @@ pub fn select(
     views: usize,
     resolution: u32,
 ) -> Validation {
-    let p = RenderParams { width: resolution, height: resolution, ..Default::default() };
-    let cams = camera::evaluation_views(views, SEED, &[], 0.0, camera::DEFAULT_FOV)
-        .unwrap_or_else(|| camera::training_views(views, camera::DEFAULT_FOV));
-    let sh = Sh9::default_environment();
-    let render = |mesh: &TriMesh| render_views(mesh, &cams, &sh, &p);
-    let references = render(original);
-    let psnr_staged = mean_psnr(&render(&staged.tessellate()), &references);
-    let psnr_optimized = mean_psnr(&render(&optimized.tessellate()), &references);
+    let (psnr_staged, psnr_optimized) = compare(original, staged, optimized, views, resolution);
     let kept = if psnr_optimized >= psnr_staged { Kept::Optimized } else { Kept::Staged };
-    Validation { views: cams.len(), resolution, psnr_staged, psnr_optimized, kept }
+    Validation { views, resolution, psnr_staged, psnr_optimized, kept }
 }
 
 #[cfg(test)]
