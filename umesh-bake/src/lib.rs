@@ -20,6 +20,12 @@
 //! first hit onto that line would move it off the surface wherever the
 //! bounds vary across a face.
 //!
+//! Inverted prismoids (the shell's top folded over its bottom, where the
+//! corners' directions lean far from a face) are then repaired where one
+//! corner's bounds can be widened so that none of its faces stays or
+//! becomes inverted and its re-cast micro-vertices all land on the surface
+//! inside the shell.
+//!
 //! Last, the micro-mesh is pulled onto the input vertices it misses most
 //! (farther from it than twice the 99th percentile of all input vertices'
 //! distances: sharp creases, narrow ridges and grooves that every
@@ -209,6 +215,8 @@ pub struct Staged {
     pub displacements: Vec<f32>,
     /// Micro-vertices moved onto input vertices the micro-mesh missed.
     pub snapped: usize,
+    /// Inverted prismoids before and after their bounds were widened.
+    pub widened: Widened,
 }
 
 /// Staged construction of a micro-mesh from `input` (normalized, welded
@@ -216,7 +224,7 @@ pub struct Staged {
 ///
 /// Progress stages: `"decimate"`, `"bvh"`, `"bake"` (micro-vertices).
 /// Timings: `decimate`, `topology`, `bvh`, `bake`, `quantize`, `rebake`,
-/// `snap`.
+/// `widen` (where prismoids were inverted), `snap`.
 ///
 /// # Errors
 /// Bad parameters (checked before any work), an empty base mesh, or
@@ -339,6 +347,12 @@ pub fn build_staged_with(
     timings.push(("rebake", t.elapsed()));
 
     let t = Instant::now();
+    let widened = widen_inverted(&mut micro, &surface, &groups);
+    if widened.before > 0 {
+        timings.push(("widen", t.elapsed()));
+    }
+
+    let t = Instant::now();
     let snapped = if params.snap_outliers {
         let snapped = snap_outliers(&mut micro, input, &surface, &parts.input, &groups);
         timings.push(("snap", t.elapsed()));
@@ -346,7 +360,161 @@ pub fn build_staged_with(
     } else {
         0
     };
-    Ok(Staged { micro, decimation, fallbacks, timings, parts: groups, displacements, snapped })
+    Ok(Staged {
+        micro,
+        decimation,
+        fallbacks,
+        timings,
+        parts: groups,
+        displacements,
+        snapped,
+        widened,
+    })
+}
+
+/// Inverted prismoids before and after [`build_staged`]'s repair.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct Widened {
+    /// Inverted prismoids of the bake.
+    pub before: usize,
+    /// Inverted prismoids left.
+    pub after: usize,
+}
+
+/// How much [`widen_inverted`] may widen one vertex's bounds, in units of
+/// their width, at the bottom, the top or both.
+const WIDEN_STEPS: [f32; 6] = [0.125, 0.25, 0.5, 1.0, 2.0, 4.0];
+
+/// Moves [`widen_inverted`] casts for, per inverted face.
+const WIDEN_TRIES: usize = 6;
+
+/// Passes of [`widen_inverted`] over the faces still inverted.
+const WIDEN_PASSES: usize = 3;
+
+/// Repairs inverted prismoids by widening bounds. A prismoid inverts where its corners'
+/// directions lean so far from the face (strongly curved, thin parts) that
+/// the shell's top folds over its bottom; moving one corner's bottom down
+/// or top up (its bounds then still contain every value) changes the
+/// prismoids of that corner's faces only. For each inverted face, of the
+/// moves of its corners by [`WIDEN_STEPS`], the one that leaves the
+/// corner's faces with fewer inverted prismoids and none newly inverted,
+/// and adds the least shell volume, is kept ([`WIDEN_PASSES`] passes over
+/// the faces still inverted). The micro-vertices on a changed line are
+/// quantized onto it and cast along it again: they stay on the surface but
+/// may slide along it; the rest of the micro-mesh does not move.
+fn widen_inverted(micro: &mut MicroMesh, surface: &Surface, groups: &[u32]) -> Widened {
+    let inverted_of =
+        |m: &MicroMesh| (0..m.base.face_count()).filter(|&f| m.prismoid_volume(f) < 0.0).collect();
+    let mut inverted: Vec<usize> = inverted_of(micro);
+    let before = inverted.len();
+    if before == 0 {
+        return Widened::default();
+    }
+    let nb = micro.base.vertex_count();
+    let faces_of = Lists::new(
+        nb,
+        micro.base.triangles.iter().enumerate().flat_map(|(f, t)| t.map(|v| (v, f as u32))),
+    );
+    let exact = micro.positions();
+    for _ in 0..WIDEN_PASSES {
+        let mut left = Vec::new();
+        for f in inverted {
+            if micro.prismoid_volume(f) >= 0.0 {
+                continue;
+            }
+            left.push(f);
+            // Every move that mends a face of the corner's star and inverts
+            // none, least added volume first.
+            let mut moves: Vec<(f64, usize, f32, f32)> = Vec::new();
+            for &v in &micro.base.triangles[f] {
+                let v = v as usize;
+                let star = faces_of.of(v as u32);
+                let volumes = |m: &MicroMesh| -> Vec<f64> {
+                    star.iter().map(|&g| m.prismoid_volume(g as usize)).collect()
+                };
+                let was = volumes(micro);
+                let was_inverted = was.iter().filter(|&&x| x < 0.0).count();
+                let (bias, scale) = (micro.bias[v], micro.scale[v]);
+                for a in WIDEN_STEPS {
+                    for (down, up) in [(a, 0.0), (0.0, a), (a, a)] {
+                        micro.bias[v] = bias - down * scale;
+                        micro.scale[v] = scale * (1.0 + down + up);
+                        let now = volumes(micro);
+                        let newly = was.iter().zip(&now).any(|(w, n)| *w >= 0.0 && *n < 0.0);
+                        let left = now.iter().filter(|&&x| x < 0.0).count();
+                        if !newly && left < was_inverted {
+                            let added: f64 = now.iter().map(|x| x.abs()).sum::<f64>()
+                                - was.iter().map(|x| x.abs()).sum::<f64>();
+                            moves.push((added, v, micro.bias[v], micro.scale[v]));
+                        }
+                    }
+                }
+                micro.bias[v] = bias;
+                micro.scale[v] = scale;
+            }
+            moves.sort_by(|a, b| a.0.total_cmp(&b.0));
+            // The first whose changed lines all reach the surface again.
+            for (_, v, bias, scale) in moves.into_iter().take(WIDEN_TRIES) {
+                let ids: Vec<u32> = faces_of
+                    .of(v as u32)
+                    .iter()
+                    .flat_map(|&g| micro.topology.face_vertices(g as usize).iter().copied())
+                    .filter(|&id| {
+                        let (c, w) = micro.topology.weights(id);
+                        (0..3).any(|k| w[k] != 0.0 && c[k] as usize == v)
+                    })
+                    .collect();
+                let kept = (micro.bias[v], micro.scale[v]);
+                let values: Vec<f32> = ids.iter().map(|&id| micro.values[id as usize]).collect();
+                micro.bias[v] = bias;
+                micro.scale[v] = scale;
+                if recast(micro, surface, groups, &ids, &exact) {
+                    break;
+                }
+                (micro.bias[v], micro.scale[v]) = kept;
+                for (&id, &t) in ids.iter().zip(&values) {
+                    micro.values[id as usize] = t;
+                }
+            }
+        }
+        left.retain(|&f| micro.prismoid_volume(f) < 0.0);
+        if left.is_empty() {
+            break;
+        }
+        inverted = left;
+    }
+    Widened { before, after: inverted_of(micro).len() }
+}
+
+/// Quantizes micro-vertices `ids` (their positions `exact`) onto their
+/// lines and casts them along the lines onto `surface` as the second cast
+/// does; whether every one was hit inside the shell (the values are set
+/// either way).
+fn recast(
+    micro: &mut MicroMesh,
+    surface: &Surface,
+    groups: &[u32],
+    ids: &[u32],
+    exact: &[Vec3],
+) -> bool {
+    let (bottom, thick) = micro.shell_vectors();
+    let max = f32::from(umesh_core::shell::UNORM11_MAX);
+    let mut all = true;
+    for &id in ids {
+        let o = micro.topology.interpolate(id, &bottom);
+        let s = micro.topology.interpolate(id, &thick);
+        let ss = s.length_squared();
+        let t = if ss > 0.0 { ((exact[id as usize] - o).dot(s) / ss).clamp(0.0, 1.0) } else { 0.0 };
+        let group = group_of_vertex(&micro.topology, Some(groups), id);
+        let hit = surface
+            .nearest_along_with(o + s * t, s, 0.5, Facing::Along, group)
+            .map(|h| t + h.s)
+            .filter(|t| (0.0..=1.0).contains(t));
+        all &= hit.is_some();
+        let t = hit.unwrap_or(t);
+        micro.values[id as usize] = (t * max).round() / max;
+    }
+    all
 }
 
 /// Input vertices farther from the micro-mesh than this many times the
@@ -718,7 +886,7 @@ fn bake_in(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use umesh_core::{sample, validate};
+    use umesh_core::{sample, validate, vertex_normals};
 
     #[test]
     fn baked_sphere_lies_on_the_original() {
@@ -856,6 +1024,52 @@ mod tests {
         let changed =
             snapped.micro.values.iter().zip(&plain.micro.values).filter(|(a, b)| a != b).count();
         assert_eq!(changed, snapped.snapped);
+    }
+
+    #[test]
+    fn widening_repairs_inverted_prismoids_and_keeps_the_micro_mesh() {
+        let base = sample::icosphere(3);
+        let mut dirs = vertex_normals(&base);
+        // The corners of face 0 lean far over its centre: with a shell two
+        // edges thick, its top folds over its bottom.
+        let t = base.triangles[0];
+        let c = t.iter().map(|&v| base.positions[v as usize]).sum::<Vec3>() / 3.0;
+        for &v in &t {
+            let p = base.positions[v as usize];
+            dirs[v as usize] = (dirs[v as usize] + (c - p).normalize() * 4.0).normalize();
+        }
+        let edge = base.positions[t[0] as usize].distance(base.positions[t[1] as usize]);
+        let topology = MicroTopology::uniform(&base, 2).unwrap();
+        let mut rng = umesh_core::SplitMix64::new(5);
+        let d: Vec<f32> = (0..topology.vertex_count())
+            .map(|_| 2.0 * edge * (rng.below(1000) as f32 / 1000.0))
+            .collect();
+        let mut micro = MicroMesh::fit(base, dirs, topology, &d);
+        let before = inverted(&micro);
+        assert!(before > 0);
+        let surface = Surface::new(&micro.tessellate());
+        let x = micro.positions();
+        let groups = vec![0; micro.base.face_count()];
+        let w = widen_inverted(&mut micro, &surface, &groups);
+        assert_eq!(w, Widened { before, after: inverted(&micro) });
+        assert!(w.after < w.before, "{w:?}");
+        // The micro-vertices on a changed line were cast onto the surface
+        // again: all still on it within a quantization step of the widest
+        // shell; the others did not move at all.
+        let step = micro.scale.iter().zip(&micro.directions).map(|(s, n)| s * n.length());
+        let step = step.fold(0.0f32, f32::max) / 2047.0;
+        let mut scratch = Scratch::default();
+        let mut moved = 0;
+        for (a, b) in x.iter().zip(&micro.positions()) {
+            let off = surface.closest_point(*b, &mut scratch).unwrap().distance_squared.sqrt();
+            assert!(off < step, "{b} is {off} off the surface (step {step})");
+            moved += usize::from(a != b);
+        }
+        assert!(moved > 0 && moved < x.len() / 4, "{moved} of {} moved", x.len());
+    }
+
+    fn inverted(m: &MicroMesh) -> usize {
+        m.prismoid_volumes().iter().filter(|&&v| v < 0.0).count()
     }
 
     #[test]

@@ -140,21 +140,28 @@ impl MicroMesh {
     /// `(a0,b0,b1,b2)`; positive when the shell grows along the face normal.
     #[must_use]
     pub fn prismoid_volumes(&self) -> Vec<f64> {
-        let (bottom, thick) = self.shell_vectors();
+        (0..self.base.face_count()).map(|f| self.prismoid_volume(f)).collect()
+    }
+
+    /// The signed volume of base face `f`'s prismoid (see
+    /// [`MicroMesh::prismoid_volumes`]).
+    ///
+    /// # Panics
+    /// When `f` is not a base face.
+    #[must_use]
+    pub fn prismoid_volume(&self, f: usize) -> f64 {
         let tet = |a: DVec3, b: DVec3, c: DVec3, d: DVec3| (b - a).cross(c - a).dot(d - a) / 6.0;
-        self.base
-            .triangles
-            .iter()
-            .map(|t| {
-                let a = t.map(|i| bottom[i as usize].as_dvec3());
-                let b = [0, 1, 2].map(|k| a[k] + thick[t[k] as usize].as_dvec3());
-                // The middle tetrahedron's vertex order is reversed so that all
-                // three are positive for an upright prism.
-                tet(a[0], a[1], a[2], b[2])
-                    + tet(a[0], b[1], a[1], b[2])
-                    + tet(a[0], b[0], b[1], b[2])
-            })
-            .collect()
+        let t = self.base.triangles[f];
+        let corner = |k: usize| {
+            let v = t[k] as usize;
+            let (p, n) = (self.base.positions[v].as_dvec3(), self.directions[v].as_dvec3());
+            let bottom = p + n * f64::from(self.bias[v]);
+            (bottom, bottom + n * f64::from(self.scale[v]))
+        };
+        let [(a0, b0), (a1, b1), (a2, b2)] = [corner(0), corner(1), corner(2)];
+        // The middle tetrahedron's vertex order is reversed so that all
+        // three are positive for an upright prism.
+        tet(a0, a1, a2, b2) + tet(a0, b1, a1, b2) + tet(a0, b0, b1, b2)
     }
 
     /// Total shell volume `Σ |V_f|` and the number of inverted prismoids

@@ -59,7 +59,7 @@ pub struct BoundaryChoice {
     pub psnr_free: f64,
     /// The one kept.
     pub kept: BoundaryMode,
-    /// Seconds the second bake and the renders took.
+    /// Seconds the bake not kept and the renders took.
     pub seconds: f64,
 }
 
@@ -225,6 +225,8 @@ pub struct Counts {
     pub bake_fallbacks: usize,
     /// Staged micro-vertices pulled onto input vertices they missed.
     pub outliers_snapped: usize,
+    /// Inverted prismoids of the staged bake repaired by widening bounds.
+    pub prismoids_unfolded: usize,
     /// Faces dropped to repair non-manifold edges of the base.
     pub non_manifold_faces_dropped: usize,
     /// Base vertex copies added to repair non-manifold vertices.
@@ -352,11 +354,11 @@ fn choose_boundaries(
     if params.boundaries != BoundaryMode::Auto || umesh_core::validate(mesh).boundary_loops == 0 {
         return Ok((locked, None, None));
     }
+    let t = Instant::now();
     let a = umesh_bake::build_staged(mesh, &locked, progress).map_err(BuildError::Bake)?;
     if a.decimation.boundaries_freed {
         return Ok((locked, None, Some(a)));
     }
-    let t = Instant::now();
     let free = StagedParams { boundaries: Boundaries::FreeFirst, ..locked.clone() };
     let b = umesh_bake::build_staged(mesh, &free, progress).map_err(BuildError::Bake)?;
     if !b.decimation.boundaries_freed {
@@ -368,13 +370,16 @@ fn choose_boundaries(
         crate::select::compare(mesh, &a.micro, &b.micro, BOUNDARY_VIEWS, BOUNDARY_RESOLUTION);
     progress("boundaries", 1, 1);
     let keep_free = psnr_free > psnr_locked;
+    // The kept build's stages are timed on their own.
+    let kept_stages: f64 =
+        if keep_free { &b } else { &a }.timings.iter().map(|(_, d)| d.as_secs_f64()).sum();
     let choice = BoundaryChoice {
         views: BOUNDARY_VIEWS,
         resolution: BOUNDARY_RESOLUTION,
         psnr_locked,
         psnr_free,
         kept: if keep_free { BoundaryMode::Free } else { BoundaryMode::Locked },
-        seconds: t.elapsed().as_secs_f64(),
+        seconds: (t.elapsed().as_secs_f64() - kept_stages).max(0.0),
     };
     Ok(if keep_free { (free, Some(choice), Some(b)) } else { (locked, Some(choice), Some(a)) })
 }
@@ -653,6 +658,7 @@ pub fn construct_with(
             level_histogram: micro.topology.level_histogram(),
             bake_fallbacks: staged.fallbacks,
             outliers_snapped: staged.snapped,
+            prismoids_unfolded: staged.widened.before - staged.widened.after,
             non_manifold_faces_dropped: d.non_manifold_faces_dropped,
             vertices_split: d.vertices_split,
             components_restored: d.components_restored,
