@@ -770,6 +770,16 @@ pub fn rebake_onto(micro: &mut MicroMesh, onto: &MicroSurface<'_>) -> usize {
     rebake_in(micro, &onto.surface(), onto.parts)
 }
 
+/// The inverted prismoids of `micro` unfolded by widening bounds, its
+/// micro-vertices re-cast onto `onto` (a micro-mesh surface over the same
+/// base, as [`rebake_onto`]): what the staged build does after its second
+/// cast, for the differentiable method's result.
+pub fn widen_inverted_onto(micro: &mut MicroMesh, onto: &MicroSurface<'_>) -> Widened {
+    let groups =
+        onto.parts.map_or_else(|| vec![u32::MAX; micro.base.face_count()], <[u32]>::to_vec);
+    widen_inverted(micro, &onto.surface(), &groups)
+}
+
 /// [`bake`] onto `onto`, a micro-mesh surface over the same base, with
 /// micro-vertices on the lines `lerp(p) + s · lerp(directions)` of
 /// `topology`, each part onto itself: how another micro-mesh's surface is

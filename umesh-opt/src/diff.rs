@@ -1107,6 +1107,7 @@ pub fn optimize_with(
     let onto =
         MicroSurface { topology: lvl.tess.topology(), positions: &exact, parts: start.parts };
     umesh_bake::rebake_onto(&mut micro, &onto);
+    umesh_bake::widen_inverted_onto(&mut micro, &onto);
     Ok(DiffOutcome { micro, curve, timings, lod: lod_steps })
 }
 
