@@ -391,17 +391,19 @@ const WIDEN_TRIES: usize = 6;
 /// Passes of [`widen_inverted`] over the faces still inverted.
 const WIDEN_PASSES: usize = 3;
 
-/// Repairs inverted prismoids by widening bounds. A prismoid inverts where its corners'
-/// directions lean so far from the face (strongly curved, thin parts) that
-/// the shell's top folds over its bottom; moving one corner's bottom down
-/// or top up (its bounds then still contain every value) changes the
-/// prismoids of that corner's faces only. For each inverted face, of the
-/// moves of its corners by [`WIDEN_STEPS`], the one that leaves the
-/// corner's faces with fewer inverted prismoids and none newly inverted,
-/// and adds the least shell volume, is kept ([`WIDEN_PASSES`] passes over
-/// the faces still inverted). The micro-vertices on a changed line are
-/// quantized onto it and cast along it again: they stay on the surface but
-/// may slide along it; the rest of the micro-mesh does not move.
+/// Repairs inverted prismoids by widening bounds. A prismoid inverts
+/// where its corners' directions lean so far from the face (strongly
+/// curved, thin parts) that the shell's top folds over its bottom; moving
+/// one corner's bottom down or top up (its bounds then still contain every
+/// value) changes the prismoids of that corner's faces only. For each
+/// inverted face, of the moves of its corners by [`WIDEN_STEPS`] that
+/// leave the corner's faces with fewer inverted prismoids and none newly
+/// inverted, the [`WIDEN_TRIES`] adding the least shell volume are tried
+/// in that order: the micro-vertices on the changed lines are quantized
+/// onto them and cast along them again, and the first move whose
+/// micro-vertices all land on the surface inside the shell is kept (they
+/// may slide along the surface; the rest of the micro-mesh does not
+/// move). [`WIDEN_PASSES`] passes over the faces still inverted.
 fn widen_inverted(micro: &mut MicroMesh, surface: &Surface, groups: &[u32]) -> Widened {
     let inverted_of =
         |m: &MicroMesh| (0..m.base.face_count()).filter(|&f| m.prismoid_volume(f) < 0.0).collect();
