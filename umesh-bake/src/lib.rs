@@ -65,7 +65,10 @@ use rayon::prelude::*;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 use umesh_core::micro::MAX_LEVEL;
-use umesh_core::{LevelError, MicroMesh, MicroTopology, Progress, TriMesh, vertex_normals};
+use umesh_core::{
+    EdgeTopology, LevelError, MicroMesh, MicroTopology, Progress, TriMesh, VertexRings,
+    vertex_normals,
+};
 use umesh_query::{Facing, Scratch, Surface};
 
 /// What can go wrong in staged construction.
@@ -412,11 +415,7 @@ fn widen_inverted(micro: &mut MicroMesh, surface: &Surface, groups: &[u32]) -> W
     if before == 0 {
         return Widened::default();
     }
-    let nb = micro.base.vertex_count();
-    let faces_of = Lists::new(
-        nb,
-        micro.base.triangles.iter().enumerate().flat_map(|(f, t)| t.map(|v| (v, f as u32))),
-    );
+    let rings = VertexRings::new(&micro.base, &EdgeTopology::new(&micro.base));
     let exact = micro.positions();
     for _ in 0..WIDEN_PASSES {
         let mut left = Vec::new();
@@ -430,7 +429,7 @@ fn widen_inverted(micro: &mut MicroMesh, surface: &Surface, groups: &[u32]) -> W
             let mut moves: Vec<(f64, usize, f32, f32)> = Vec::new();
             for &v in &micro.base.triangles[f] {
                 let v = v as usize;
-                let star = faces_of.of(v as u32);
+                let star = rings.faces_of(v);
                 let volumes = |m: &MicroMesh| -> Vec<f64> {
                     star.iter().map(|&g| m.prismoid_volume(g as usize)).collect()
                 };
@@ -457,8 +456,8 @@ fn widen_inverted(micro: &mut MicroMesh, surface: &Surface, groups: &[u32]) -> W
             moves.sort_by(|a, b| a.0.total_cmp(&b.0));
             // The first whose changed lines all reach the surface again.
             for (_, v, bias, scale) in moves.into_iter().take(WIDEN_TRIES) {
-                let ids: Vec<u32> = faces_of
-                    .of(v as u32)
+                let ids: Vec<u32> = rings
+                    .faces_of(v)
                     .iter()
                     .flat_map(|&g| micro.topology.face_vertices(g as usize).iter().copied())
                     .filter(|&id| {
@@ -500,7 +499,6 @@ fn recast(
     exact: &[Vec3],
 ) -> bool {
     let (bottom, thick) = micro.shell_vectors();
-    let max = f32::from(umesh_core::shell::UNORM11_MAX);
     let mut all = true;
     for &id in ids {
         let o = micro.topology.interpolate(id, &bottom);
@@ -508,13 +506,9 @@ fn recast(
         let ss = s.length_squared();
         let t = if ss > 0.0 { ((exact[id as usize] - o).dot(s) / ss).clamp(0.0, 1.0) } else { 0.0 };
         let group = group_of_vertex(&micro.topology, Some(groups), id);
-        let hit = surface
-            .nearest_along_with(o + s * t, s, 0.5, Facing::Along, group)
-            .map(|h| t + h.s)
-            .filter(|t| (0.0..=1.0).contains(t));
+        let hit = cast_on_line(surface, o, s, t, group).filter(|t| (0.0..=1.0).contains(t));
         all &= hit.is_some();
-        let t = hit.unwrap_or(t);
-        micro.values[id as usize] = (t * max).round() / max;
+        micro.values[id as usize] = unorm11_step(hit.unwrap_or(t));
     }
     all
 }
@@ -570,12 +564,10 @@ fn snap_outliers(
     input_parts: &[u32],
     parts: &[u32],
 ) -> usize {
-    let (mut tris, mut faces) = (Vec::new(), Vec::new());
-    micro.topology.triangles_into(&mut tris, &mut faces);
-    let groups: Vec<u32> =
-        faces.iter().map(|&f| parts.get(f as usize).copied().unwrap_or(u32::MAX)).collect();
-    let mesh = TriMesh::new(micro.positions(), tris);
-    let surface = Surface::with_groups(&mesh, &groups);
+    let positions = micro.positions();
+    let (mesh, surface) =
+        MicroSurface { topology: &micro.topology, positions: &positions, parts: Some(parts) }
+            .mesh_and_surface();
     let mut vertex_part = vec![u32::MAX; input.vertex_count()];
     for (t, &g) in input.triangles.iter().zip(input_parts) {
         for &v in t {
@@ -616,8 +608,7 @@ fn snap_outliers(
         near.iter().enumerate().filter_map(|(v, x)| x.map(|x| (x.1, v as u32))),
     );
     let (bottom, thick) = micro.shell_vectors();
-    let max = f32::from(umesh_core::shell::UNORM11_MAX);
-    let mut pos = mesh.positions.clone();
+    let mut pos = positions;
     let mut moved = vec![false; nv];
     let mut count = 0;
     let mut scratch = Scratch::default();
@@ -653,7 +644,7 @@ fn snap_outliers(
                 if ss <= 0.0 {
                     continue;
                 }
-                let t = (((q - o).dot(s) / ss).clamp(0.0, 1.0) * max).round() / max;
+                let t = unorm11_step(((q - o).dot(s) / ss).clamp(0.0, 1.0));
                 if t == micro.values[id as usize] {
                     continue;
                 }
@@ -721,18 +712,30 @@ fn rebake_in(micro: &mut MicroMesh, surface: &Surface, groups: Option<&[u32]>) -
     let (bottom, thick) = micro.shell_vectors();
     let topology = &micro.topology;
     let hits = AtomicU64::new(0);
-    let max = f32::from(umesh_core::shell::UNORM11_MAX);
     micro.values.par_iter_mut().enumerate().for_each(|(id, t)| {
         let id32 = id as u32;
         let o = topology.interpolate(id32, &bottom);
         let s = topology.interpolate(id32, &thick);
         let group = group_of_vertex(topology, groups, id32);
-        if let Some(hit) = surface.nearest_along_with(o + s * *t, s, 0.5, Facing::Along, group) {
-            *t = ((*t + hit.s).clamp(0.0, 1.0) * max).round() / max;
+        if let Some(hit) = cast_on_line(surface, o, s, *t, group) {
+            *t = unorm11_step(hit.clamp(0.0, 1.0));
             hits.fetch_add(1, Ordering::Relaxed);
         }
     });
     hits.load(Ordering::Relaxed) as usize
+}
+
+/// The second cast of one micro-vertex on its shell line `o + t · s`: the
+/// line parameter (unclamped) of the nearest hit within half the shell
+/// either way of `t`, on faces of `group` that face along the line.
+fn cast_on_line(surface: &Surface, o: Vec3, s: Vec3, t: f32, group: Option<u32>) -> Option<f32> {
+    surface.nearest_along_with(o + s * t, s, 0.5, Facing::Along, group).map(|hit| t + hit.s)
+}
+
+/// The UNORM11 step nearest `t` (in [0, 1]).
+fn unorm11_step(t: f32) -> f32 {
+    let max = f32::from(umesh_core::shell::UNORM11_MAX);
+    (t * max).round() / max
 }
 
 /// A micro-mesh surface to cast onto: micro-vertex positions over a
@@ -750,17 +753,23 @@ pub struct MicroSurface<'a> {
 impl MicroSurface<'_> {
     /// The BVH of the micro-triangles, grouped by their base face's part.
     fn surface(&self) -> Surface {
+        self.mesh_and_surface().1
+    }
+
+    /// The micro-triangles as a mesh, and [`MicroSurface::surface`] over it.
+    fn mesh_and_surface(&self) -> (TriMesh, Surface) {
         let (mut tris, mut faces) = (Vec::new(), Vec::new());
         self.topology.triangles_into(&mut tris, &mut faces);
         let mesh = TriMesh::new(self.positions.to_vec(), tris);
-        match self.parts {
+        let surface = match self.parts {
             Some(p) => {
                 let groups: Vec<u32> =
                     faces.iter().map(|&f| p.get(f as usize).copied().unwrap_or(u32::MAX)).collect();
                 Surface::with_groups(&mesh, &groups)
             }
             None => Surface::new(&mesh),
-        }
+        };
+        (mesh, surface)
     }
 }
 
