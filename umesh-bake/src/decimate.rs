@@ -230,7 +230,7 @@ pub fn decimate_parts(
                 let (mended, mended_faces) = components.mend(&positions, &mut s, ratio, options)?;
                 // What cleanup will keep: holes that freed boundaries close
                 // leave degenerate and duplicate faces behind.
-                let got = faces_kept(&s.positions, &s.indices);
+                let got = kept_faces(&s.positions, &s.indices).count();
                 round += 1;
                 let band = if restored_faces + mended_faces > 0 { 2 } else { 3 };
                 if round == BUDGET_ROUNDS || got.abs_diff(target) * 100 <= target * band {
@@ -565,16 +565,9 @@ fn non_manifold_labels(
     indices: &[u32],
     label: impl Fn(u32) -> u32,
 ) -> Vec<u32> {
-    let key = |v: u32| positions[v as usize].map(f32::to_bits);
-    let mut faces = std::collections::HashSet::new();
     let mut edges: std::collections::HashMap<([u32; 3], [u32; 3]), (u32, u32)> =
         std::collections::HashMap::new();
-    for t in indices.chunks_exact(3) {
-        let mut k = [key(t[0]), key(t[1]), key(t[2])];
-        k.sort_unstable();
-        if !proper(positions, t) || !faces.insert(k) {
-            continue;
-        }
+    for (t, k) in kept_faces(positions, indices) {
         let c = label(t[0]);
         for (a, b) in [(k[0], k[1]), (k[1], k[2]), (k[0], k[2])] {
             edges.entry((a, b)).or_insert((0, c)).0 += 1;
@@ -588,18 +581,19 @@ fn non_manifold_labels(
 }
 
 /// The proper triangles of `indices` over `positions` that are distinct
-/// with vertices told apart by position (what cleanup keeps).
-fn faces_kept(positions: &[[f32; 3]], indices: &[u32]) -> usize {
+/// with vertices told apart by position (what cleanup keeps), each with
+/// its corners' position keys in ascending order.
+fn kept_faces<'a>(
+    positions: &'a [[f32; 3]],
+    indices: &'a [u32],
+) -> impl Iterator<Item = (&'a [u32], [[u32; 3]; 3])> + 'a {
     let key = |v: u32| positions[v as usize].map(f32::to_bits);
-    let mut faces = std::collections::HashSet::new();
-    indices
-        .chunks_exact(3)
-        .filter(|t| {
-            let mut k = [key(t[0]), key(t[1]), key(t[2])];
-            k.sort_unstable();
-            proper(positions, t) && faces.insert(k)
-        })
-        .count()
+    let mut seen = std::collections::HashSet::new();
+    indices.chunks_exact(3).filter_map(move |t| {
+        let mut k = [key(t[0]), key(t[1]), key(t[2])];
+        k.sort_unstable();
+        (proper(positions, t) && seen.insert(k)).then_some((t, k))
+    })
 }
 
 /// Whether triangle `t` has three distinct corners and a non-zero area.
