@@ -1401,6 +1401,38 @@ mod tests {
         assert_eq!(out.timings.per_iteration.len(), 2);
     }
 
+    /// A short progressive run (milestones at iterations 6 and 15 of 24)
+    /// for the resume tests.
+    fn resumable_params() -> DiffParams {
+        DiffParams {
+            iterations: 24,
+            milestones: vec![400, 1000],
+            progressive: true,
+            final_iterations: 4,
+            views: 5,
+            batch: 2,
+            train_res: 32,
+            ..Default::default()
+        }
+    }
+
+    /// An uninterrupted run with a checkpoint every 4 iterations, and the
+    /// checkpoints as JSON.
+    fn run_saving(
+        original: &TriMesh,
+        start: &Start<'_>,
+        params: &DiffParams,
+    ) -> (DiffOutcome, Vec<String>) {
+        let saved = std::cell::RefCell::new(Vec::new());
+        let save = |c: &Checkpoint| -> Result<(), String> {
+            saved.borrow_mut().push(serde_json::to_string(c).map_err(|e| e.to_string())?);
+            Ok(())
+        };
+        let hooks = Hooks { checkpoint_every: 4, save: Some(&save), resume: None };
+        let full = optimize_with(original, start, 2, params, &|_, _, _| {}, &hooks).unwrap();
+        (full, saved.into_inner())
+    }
+
     /// A run resumed from any checkpoint — after a milestone, mid-level,
     /// through JSON — ends with the same micro-mesh as one that never
     /// stopped; a checkpoint of other options is refused.
@@ -1408,25 +1440,9 @@ mod tests {
     fn a_resumed_run_ends_where_an_uninterrupted_one_does() {
         let original = unit_sphere();
         let staged = staged_of(&original, 16.0, 2, Directions::MaxVisibility);
-        let params = DiffParams {
-            iterations: 24,
-            milestones: vec![400, 1000], // iterations 6 and 15 of 24
-            progressive: true,
-            final_iterations: 4,
-            views: 5,
-            batch: 2,
-            train_res: 32,
-            ..Default::default()
-        };
+        let params = resumable_params();
         let start = start_of(&staged, Directions::MaxVisibility);
-        let saved = std::cell::RefCell::new(Vec::new());
-        let save = |c: &Checkpoint| -> Result<(), String> {
-            saved.borrow_mut().push(serde_json::to_string(c).map_err(|e| e.to_string())?);
-            Ok(())
-        };
-        let hooks = Hooks { checkpoint_every: 4, save: Some(&save), resume: None };
-        let full = optimize_with(&original, &start, 2, &params, &|_, _, _| {}, &hooks).unwrap();
-        let saved = saved.into_inner();
+        let (full, saved) = run_saving(&original, &start, &params);
         assert_eq!(saved.len(), 5, "checkpoints at 4, 8, 12, 16, 20");
         for json in &saved {
             let c: Checkpoint = serde_json::from_str(json).unwrap();
@@ -1449,16 +1465,7 @@ mod tests {
     fn a_resumed_lod_run_ends_where_an_uninterrupted_one_does() {
         let original = unit_sphere();
         let staged = staged_of(&original, 16.0, 2, Directions::MaxVisibility);
-        let params = DiffParams {
-            iterations: 24,
-            milestones: vec![400, 1000],
-            progressive: true,
-            final_iterations: 4,
-            views: 5,
-            batch: 2,
-            train_res: 32,
-            ..Default::default()
-        };
+        let params = resumable_params();
         let visual = umesh_lod::Visual::new(&original, 6, 48);
         let target = staged.micro.base.face_count() * 16 * 3 / 5;
         let lod = Lod {
@@ -1469,19 +1476,13 @@ mod tests {
             levels: None,
         };
         let start = Start { lod: Some(lod), ..start_of(&staged, Directions::MaxVisibility) };
-        let saved = std::cell::RefCell::new(Vec::new());
-        let save = |c: &Checkpoint| -> Result<(), String> {
-            saved.borrow_mut().push(serde_json::to_string(c).map_err(|e| e.to_string())?);
-            Ok(())
-        };
-        let hooks = Hooks { checkpoint_every: 4, save: Some(&save), resume: None };
-        let full = optimize_with(&original, &start, 2, &params, &|_, _, _| {}, &hooks).unwrap();
+        let (full, saved) = run_saving(&original, &start, &params);
         assert_eq!(full.lod.len(), 2, "{:?}", full.lod);
         let got = full.micro.tessellate().face_count();
         assert!(got.abs_diff(target) * 100 <= target * 3, "{got} for {target}");
         assert!(full.micro.topology.levels().iter().any(|&l| l < 2));
-        for json in saved.into_inner() {
-            let c: Checkpoint = serde_json::from_str(&json).unwrap();
+        for json in &saved {
+            let c: Checkpoint = serde_json::from_str(json).unwrap();
             let hooks = Hooks { resume: Some(&c), ..Hooks::default() };
             let out = optimize_with(&original, &start, 2, &params, &|_, _, _| {}, &hooks).unwrap();
             assert_eq!(out.micro, full.micro, "resumed at iteration {}", c.iteration);
