@@ -54,6 +54,13 @@ fn main() {
     time("forward", reps, |k| {
         renderer.forward(&positions[k % 7], &cam, &sh, &params, &mut saved, &mut img);
     });
+    // A checksum of the last image and of a gradient, to check that a
+    // faster renderer draws the same bits.
+    renderer.forward(&positions[1], &cam, &sh, &params, &mut saved, &mut img);
+    let fnv = |bits: &mut dyn Iterator<Item = u32>| {
+        bits.fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3))
+    };
+    let image_sum = fnv(&mut img.data.iter().flat_map(|c| c.to_array()).map(f32::to_bits));
     let reference = Image::filled(res, res, Vec3::splat(0.3));
     let (mut g, mut grad) = (Vec::new(), vec![Vec3::ZERO; mesh.vertex_count()]);
     let mut scratch = BackwardScratch::default();
@@ -64,4 +71,11 @@ fn main() {
             eprintln!("{e}");
         }
     });
+    renderer.forward(&positions[1], &cam, &sh, &params, &mut saved, &mut img);
+    l1_loss(&img, &reference, &mut g);
+    if let Err(e) = renderer.backward(&saved, &g, &mut scratch, &mut grad) {
+        eprintln!("{e}");
+    }
+    let grad_sum = fnv(&mut grad.iter().flat_map(|c| c.to_array()).map(f32::to_bits));
+    println!("checksums: image {image_sum:016x}, gradient {grad_sum:016x}");
 }

@@ -558,7 +558,54 @@ mod tests {
         })
     }
 
+    /// Every pixel centre of the frame whose three edge functions pass the
+    /// fill rule, for a triangle of either orientation: no bounds at all.
+    fn brute_force_coverage(s: [Snapped; 3], width: u32, height: u32) -> Vec<(i64, i64)> {
+        let p = s.map(Snapped::point);
+        let area = edge(p[0], p[1], p[2]);
+        let [a, b, c] = if area > 0 { p } else { [p[0], p[2], p[1]] };
+        let mut out = Vec::new();
+        if area == 0 || s.contains(&Snapped::INVALID) {
+            return out;
+        }
+        for y in 0..i64::from(height) {
+            for x in 0..i64::from(width) {
+                let q = (x * 256 + 128, y * 256 + 128);
+                if edge(b, c, q) + bias(b, c) >= 0
+                    && edge(c, a, q) + bias(c, a) >= 0
+                    && edge(a, b, q) + bias(a, b) >= 0
+                {
+                    out.push((x, y));
+                }
+            }
+        }
+        out
+    }
+
     proptest! {
+        #[test]
+        fn setup_bounds_keep_every_covered_pixel(
+            corners in prop::array::uniform3((-3000i32..13000, -3000i32..10000)),
+            small in any::<bool>(),
+        ) {
+            // 40 × 30 pixels, corners up to 12 px outside; half of the
+            // triangles within 3 px of their first corner (most of those
+            // cover one pixel centre or none).
+            let s = corners.map(|(x, y)| {
+                if small {
+                    let (x0, y0) = corners[0];
+                    Snapped { x: x0 + (x % 768), y: y0 + (y % 768) }
+                } else {
+                    Snapped { x, y }
+                }
+            });
+            let mut got = Vec::new();
+            if let Some(setup) = setup_snapped(s, 40, 30, Cull::None) {
+                for_each_covered(&setup, |x, y| got.push((x, y)));
+            }
+            prop_assert_eq!(got, brute_force_coverage(s, 40, 30));
+        }
+
         #[test]
         fn parallel_rasterizer_equals_the_reference_bit_for_bit(
             (vertices, triangles) in arb_soup(),

@@ -233,6 +233,8 @@ pub struct RenderSaved {
     shaded: Vec<Vec3>,
     antialiased: Vec<Vec3>,
     records: Vec<AaRecord>,
+    /// Per pixel, the silhouette edges of its triangle (bit `k`: edge `k`).
+    silhouettes: Vec<u8>,
     /// Per-row antialiasing records before they are joined (reused).
     row_records: Vec<Vec<AaRecord>>,
     width: u32,
@@ -461,6 +463,18 @@ impl Renderer {
         let (w, h) = (saved.width as usize, saved.height as usize);
         let frame = &saved.frame;
         let pv = &saved.projected;
+        // Each covered pixel's silhouette edges, once: most pixel pairs
+        // then stop at a zero mask, before any corner is loaded.
+        saved.silhouettes.resize(w * h, 0);
+        saved
+            .silhouettes
+            .par_iter_mut()
+            .zip(frame.triangle.par_iter())
+            .with_min_len(4096)
+            .for_each(|(m, &t)| {
+                *m = if t == EMPTY { 0 } else { self.silhouette_edges(t as usize, pv) }
+            });
+        let sil = &saved.silhouettes;
         saved.row_records.resize_with(h, Vec::new);
         saved.row_records.par_iter_mut().enumerate().for_each(|(y, out)| {
             out.clear();
@@ -468,13 +482,13 @@ impl Renderer {
                 let i = y * w + x;
                 if x + 1 < w
                     && frame.triangle[i] != frame.triangle[i + 1]
-                    && let Some(r) = self.analyze(frame, pv, i, i + 1, false, (x, y))
+                    && let Some(r) = self.analyze(frame, pv, sil, i, i + 1, false, (x, y))
                 {
                     out.push(r);
                 }
                 if y + 1 < h
                     && frame.triangle[i] != frame.triangle[i + w]
-                    && let Some(r) = self.analyze(frame, pv, i, i + w, true, (x, y))
+                    && let Some(r) = self.analyze(frame, pv, sil, i, i + w, true, (x, y))
                 {
                     out.push(r);
                 }
@@ -492,10 +506,12 @@ impl Renderer {
 
     /// The antialiasing record of pixel pair (`p0`, `p1`), if a silhouette
     /// edge of the nearer triangle crosses between them.
+    #[allow(clippy::too_many_arguments)]
     fn analyze(
         &self,
         frame: &Frame,
         pv: &[Projected],
+        silhouettes: &[u8],
         p0: usize,
         p1: usize,
         vertical: bool,
@@ -515,6 +531,10 @@ impl Renderer {
                 }
             }
         };
+        let mask = silhouettes[q];
+        if mask == 0 {
+            return None;
+        }
         let t = frame.triangle[q] as usize;
         let tri = self.triangles[t];
         // Pixel p0 is (x, y); p1 is its right or lower neighbour.
@@ -527,11 +547,12 @@ impl Renderer {
         let dir = if o > q { 1.0 } else { -1.0 };
         let corners = [pv[tri[0] as usize], pv[tri[1] as usize], pv[tri[2] as usize]];
         for k in 0..3 {
+            if mask & (1 << k) == 0 {
+                continue;
+            }
             let (a, b) = (tri[k], tri[(k + 1) % 3]);
-            let (pa, pb, pc) = (corners[k], corners[(k + 1) % 3], corners[(k + 2) % 3]);
-            // Along-pair axis u, across axis v. The crossing is tested before
-            // the silhouette (which loads the wing vertex): most edges do not
-            // cross the pair at all.
+            let (pa, pb) = (corners[k], corners[(k + 1) % 3]);
+            // Along-pair axis u, across axis v.
             let (au, av, bu, bv, cu, cv) = if vertical {
                 (pa.y, pa.x, pb.y, pb.x, qy, qx)
             } else {
@@ -548,11 +569,6 @@ impl Renderer {
             let f = (au + s * du - cu) * dir;
             if !(-1.0 / 16.0..=1.0 + 1.0 / 16.0).contains(&f) {
                 continue;
-            }
-            let side = |p: &Projected| (pb.x - pa.x) * (p.y - pa.y) - (pb.y - pa.y) * (p.x - pa.x);
-            let wing = self.wings[t][k];
-            if wing != NONE && side(&pc) * side(&pv[wing as usize]) < 0.0 {
-                continue; // Both sides face the same way: not a silhouette.
             }
             let fc = f.clamp(0.0, 1.0);
             let clamped = fc != f;
@@ -571,6 +587,28 @@ impl Renderer {
             });
         }
         None
+    }
+
+    /// The silhouette edges of triangle `t` (bit `k` for edge `k`, from
+    /// corner `k` to `k + 1`): an edge without a neighbour, or whose
+    /// neighbour's opposite vertex is on the same side of it on screen as
+    /// this triangle's (the neighbour folds behind). Both sides facing the
+    /// same way make an interior edge.
+    fn silhouette_edges(&self, t: usize, pv: &[Projected]) -> u8 {
+        let tri = self.triangles[t];
+        let corners = [pv[tri[0] as usize], pv[tri[1] as usize], pv[tri[2] as usize]];
+        let mut mask = 0;
+        for k in 0..3 {
+            let (pa, pb, pc) = (corners[k], corners[(k + 1) % 3], corners[(k + 2) % 3]);
+            let side = |p: &Projected| (pb.x - pa.x) * (p.y - pa.y) - (pb.y - pa.y) * (p.x - pa.x);
+            let wing = self.wings[t][k];
+            // NaN counts as a silhouette, as it did when tested per pair.
+            let interior = wing != NONE && side(&pc) * side(&pv[wing as usize]) < 0.0;
+            if !interior {
+                mask |= 1 << k;
+            }
+        }
+        mask
     }
 
     /// Writes `∂loss/∂positions` into `grad` given `∂loss/∂image` of the
