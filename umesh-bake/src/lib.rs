@@ -212,6 +212,8 @@ pub struct Staged {
     pub timings: Vec<(&'static str, Duration)>,
     /// The input part (connected component) of every base face.
     pub parts: Vec<u32>,
+    /// The part of every input face, in the ids of [`Staged::parts`].
+    pub input_parts: Vec<u32>,
     /// The first cast's displacement of every micro-vertex, on the lines
     /// `lerp(p) + s · lerp(directions)` of `micro`'s base and directions
     /// (on the input's surface, unquantized).
@@ -369,6 +371,7 @@ pub fn build_staged_with(
         fallbacks,
         timings,
         parts: groups,
+        input_parts: parts.input,
         displacements,
         snapped,
         widened,
@@ -779,6 +782,55 @@ impl MicroSurface<'_> {
 /// micro-vertices were hit.
 pub fn rebake_onto(micro: &mut MicroMesh, onto: &MicroSurface<'_>) -> usize {
     rebake_in(micro, &onto.surface(), onto.parts)
+}
+
+/// [`rebake_onto`] with the input's detail carried over: each micro-vertex
+/// of `micro` is cast along its line of the file's model onto `onto`,
+/// onto `from` and onto `input` (each part onto itself, `input_parts`
+/// labelling the input's faces as [`Staged::parts`] labels the base's), and
+/// lands at `onto`'s hit plus the difference between `input`'s and
+/// `from`'s. With `from` a micro-mesh surface on the input (the staged
+/// bake's) and `onto` that surface after small moves (the differentiable
+/// method's result), this is the moved surface with the input's shape
+/// between the micro-vertices restored; `onto` = `from` gives the staged
+/// second cast itself. A micro-vertex missing one of the three hits is
+/// cast onto `onto` alone. Returns how many carried detail.
+pub fn rebake_with_detail(
+    micro: &mut MicroMesh,
+    onto: &MicroSurface<'_>,
+    from: &MicroSurface<'_>,
+    input: &TriMesh,
+    input_parts: Option<&[u32]>,
+) -> usize {
+    let (onto_s, from_s) = (onto.surface(), from.surface());
+    let input_s = match input_parts {
+        Some(p) if p.len() == input.face_count() => Surface::with_groups(input, p),
+        _ => Surface::new(input),
+    };
+    let groups = onto.parts;
+    let (bottom, thick) = micro.shell_vectors();
+    let topology = &micro.topology;
+    let carried = AtomicU64::new(0);
+    micro.values.par_iter_mut().enumerate().for_each(|(id, t)| {
+        let id32 = id as u32;
+        let o = topology.interpolate(id32, &bottom);
+        let s = topology.interpolate(id32, &thick);
+        let group = group_of_vertex(topology, groups, id32);
+        let input_group = group.filter(|_| input_parts.is_some());
+        let Some(moved) = cast_on_line(&onto_s, o, s, *t, group) else { return };
+        let detail = match (
+            cast_on_line(&from_s, o, s, *t, group),
+            cast_on_line(&input_s, o, s, *t, input_group),
+        ) {
+            (Some(a), Some(b)) => {
+                carried.fetch_add(1, Ordering::Relaxed);
+                b - a
+            }
+            _ => 0.0,
+        };
+        *t = unorm11_step((moved + detail).clamp(0.0, 1.0));
+    });
+    carried.load(Ordering::Relaxed) as usize
 }
 
 /// The inverted prismoids of `micro` unfolded by widening bounds, its

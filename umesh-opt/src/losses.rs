@@ -130,6 +130,230 @@ pub fn isotropy_loss(
     loss / count
 }
 
+/// Shading normals to match: for every micro-vertex, the unit normal the
+/// original is shaded with at the corresponding point of its surface (its
+/// area-weighted vertex normals interpolated there and normalized, as the
+/// renderer shades it). The micro-mesh's own vertex normals (area-weighted
+/// sums of its faces' cross products, the renderer's definition) are pulled
+/// towards them: `L_n = mean_v |n_v − t_v|²` over the vertices with a
+/// target.
+///
+/// The renders' L1 reaches the same goal only through pixels, one sample
+/// each, where a sub-pixel micro-triangle's shading is mostly aliasing
+/// noise; this term gives every micro-vertex, seen or not, the direction its
+/// normal should turn (BENCHMARKS.md, "shading normals").
+#[derive(Debug)]
+pub struct NormalMatch {
+    triangles: Vec<[u32; 3]>,
+    /// `faces[offsets[v] .. offsets[v + 1]]`: the faces around vertex `v`,
+    /// each with the corner `v` is (`face · 3 + corner`).
+    offsets: Vec<u32>,
+    corners: Vec<u32>,
+    /// Unit targets; zero for a vertex without one.
+    targets: Vec<Vec3>,
+    count: usize,
+    /// Where the vertices started, the anchor's weight and its length unit.
+    start: Vec<Vec3>,
+    anchor: f32,
+    unit: f32,
+    /// The normal part of the last evaluation (`f64` bits).
+    last: std::sync::atomic::AtomicU64,
+}
+
+impl Clone for NormalMatch {
+    fn clone(&self) -> Self {
+        Self {
+            triangles: self.triangles.clone(),
+            offsets: self.offsets.clone(),
+            corners: self.corners.clone(),
+            targets: self.targets.clone(),
+            count: self.count,
+            start: self.start.clone(),
+            anchor: self.anchor,
+            unit: self.unit,
+            last: std::sync::atomic::AtomicU64::new(
+                self.last.load(std::sync::atomic::Ordering::Relaxed),
+            ),
+        }
+    }
+}
+
+impl NormalMatch {
+    /// The term over `triangles` (vertex ids below `targets.len()`), with
+    /// one target per vertex (zero: none).
+    ///
+    /// # Panics
+    /// When a triangle refers past `targets`.
+    #[must_use]
+    pub fn new(triangles: &[[u32; 3]], targets: Vec<Vec3>) -> Self {
+        Self::anchored(triangles, targets, Vec::new(), 0.0)
+    }
+
+    /// [`new`](Self::new) plus an anchor `anchor · mean_v |p_v − s_v|² / e²`
+    /// to the positions `start` (`e`: their mean edge length): normals do
+    /// not see a surface drifting as a whole.
+    ///
+    /// # Panics
+    /// When a triangle refers past `targets`, or `start` is neither empty
+    /// nor one per vertex.
+    #[must_use]
+    pub fn anchored(
+        triangles: &[[u32; 3]],
+        targets: Vec<Vec3>,
+        start: Vec<Vec3>,
+        anchor: f32,
+    ) -> Self {
+        assert!(start.is_empty() || start.len() == targets.len(), "one start per vertex");
+        let unit = if start.is_empty() {
+            1.0
+        } else {
+            let sum: f64 = triangles
+                .iter()
+                .map(|t| {
+                    let [a, b, c] = t.map(|i| start[i as usize]);
+                    f64::from((b - a).length() + (c - b).length() + (a - c).length())
+                })
+                .sum();
+            (sum / (3 * triangles.len().max(1)) as f64).max(1e-30) as f32
+        };
+        let n = targets.len();
+        let mut offsets = vec![0u32; n + 1];
+        for t in triangles {
+            for &v in t {
+                offsets[v as usize + 1] += 1;
+            }
+        }
+        for v in 0..n {
+            offsets[v + 1] += offsets[v];
+        }
+        let mut fill = offsets.clone();
+        let mut corners = vec![0u32; offsets[n] as usize];
+        for (f, t) in triangles.iter().enumerate() {
+            for (k, &v) in t.iter().enumerate() {
+                corners[fill[v as usize] as usize] = (f * 3 + k) as u32;
+                fill[v as usize] += 1;
+            }
+        }
+        let count = targets.iter().filter(|t| **t != Vec3::ZERO).count();
+        Self {
+            triangles: triangles.to_vec(),
+            offsets,
+            corners,
+            targets,
+            count,
+            start,
+            anchor,
+            unit,
+            last: std::sync::atomic::AtomicU64::new(0),
+        }
+    }
+
+    /// The anchor's length unit: the start's mean edge length (1 without
+    /// an anchor).
+    #[must_use]
+    pub fn unit(&self) -> f32 {
+        self.unit
+    }
+
+    /// The normal part `mean |n − t|²` of the last
+    /// [`loss_and_grad`](Self::loss_and_grad) (0 before any).
+    #[must_use]
+    pub fn normal_loss(&self) -> f64 {
+        f64::from_bits(self.last.load(std::sync::atomic::Ordering::Relaxed))
+    }
+
+    /// The targets, one per vertex.
+    #[must_use]
+    pub fn targets(&self) -> &[Vec3] {
+        &self.targets
+    }
+
+    fn around(&self, v: usize) -> &[u32] {
+        &self.corners[self.offsets[v] as usize..self.offsets[v + 1] as usize]
+    }
+
+    /// `L_n` at `positions`, with `weight · ∂L_n/∂p` added to `grad`;
+    /// returns the unweighted loss. Deterministic for any thread count.
+    ///
+    /// # Panics
+    /// When `positions` or `grad` do not have one entry per vertex.
+    pub fn loss_and_grad(&self, positions: &[Vec3], weight: f64, grad: &mut [Vec3]) -> f64 {
+        let n = self.targets.len();
+        assert!(positions.len() == n && grad.len() == n, "one entry per vertex");
+        let cross: Vec<Vec3> = self
+            .triangles
+            .par_iter()
+            .with_min_len(4096)
+            .map(|t| {
+                let [a, b, c] = t.map(|i| positions[i as usize]);
+                (b - a).cross(c - a)
+            })
+            .collect();
+        // Per vertex: the loss and ∂L/∂s_v of the unnormalized sum s_v.
+        let scale = (weight / self.count.max(1) as f64) as f32;
+        let per_vertex: Vec<(f64, Vec3)> = (0..n)
+            .into_par_iter()
+            .with_min_len(4096)
+            .map(|v| {
+                let t = self.targets[v];
+                if t == Vec3::ZERO {
+                    return (0.0, Vec3::ZERO);
+                }
+                let s: Vec3 = self.around(v).iter().map(|&c| cross[(c / 3) as usize]).sum();
+                let len = s.length();
+                if len <= f32::MIN_POSITIVE {
+                    return (0.0, Vec3::ZERO);
+                }
+                let nrm = s / len;
+                let r = nrm - t;
+                // ∂|n − t|²/∂n = 2 r; ∂n/∂s = (I − n nᵀ) / |s|.
+                let g_n = 2.0 * scale * r;
+                (f64::from(r.length_squared()), (g_n - nrm * nrm.dot(g_n)) / len)
+            })
+            .collect();
+        let mut anchor_loss = 0.0;
+        if !self.start.is_empty() && self.anchor > 0.0 {
+            let k = self.anchor / (self.unit * self.unit * n.max(1) as f32);
+            let kw = k * weight as f32;
+            anchor_loss = grad
+                .par_iter_mut()
+                .zip(positions.par_iter().zip(self.start.par_iter()))
+                .with_min_len(4096)
+                .map(|(g, (p, s))| {
+                    let d = *p - *s;
+                    *g += 2.0 * kw * d;
+                    f64::from(k * d.length_squared())
+                })
+                .sum::<f64>();
+        }
+        // ∂L/∂c_f: the sum over the face's corners.
+        let g_cross: Vec<Vec3> = self
+            .triangles
+            .par_iter()
+            .with_min_len(4096)
+            .map(|t| t.iter().map(|&v| per_vertex[v as usize].1).sum())
+            .collect();
+        // c = (b − a) × (c − a): ∂/∂b = (c − a) × g, ∂/∂c = g × (b − a).
+        grad.par_iter_mut().enumerate().with_min_len(4096).for_each(|(v, out)| {
+            for &c in self.around(v) {
+                let (f, k) = ((c / 3) as usize, (c % 3) as usize);
+                let g = g_cross[f];
+                let [a, b, cc] = self.triangles[f].map(|i| positions[i as usize]);
+                let (e1, e2) = (b - a, cc - a);
+                let (gb, gc) = (e2.cross(g), g.cross(e1));
+                *out += match k {
+                    0 => -gb - gc,
+                    1 => gb,
+                    _ => gc,
+                };
+            }
+        });
+        let normal = per_vertex.iter().map(|p| p.0).sum::<f64>() / self.count.max(1) as f64;
+        self.last.store(normal.to_bits(), std::sync::atomic::Ordering::Relaxed);
+        normal + anchor_loss
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -174,6 +398,41 @@ mod tests {
         assert_eq!(dedup.len(), set0.len());
         // Vertex 0 of an icosahedron: 5 faces of 6 micro-vertices, shared.
         assert_eq!(set0.len(), 1 + 5 + 5 + 5);
+    }
+
+    #[test]
+    fn normal_match_gradient_matches_finite_differences() {
+        let mut m = sample::icosphere(2);
+        for (i, p) in m.positions.iter_mut().enumerate() {
+            *p *= 1.0 + 0.05 * (i as f32 * 1.7).sin();
+        }
+        // Targets: the unperturbed sphere's normals, one vertex without.
+        let mut targets: Vec<Vec3> =
+            sample::icosphere(2).positions.iter().map(|p| p.normalize()).collect();
+        targets[3] = Vec3::ZERO;
+        let nm = NormalMatch::new(&m.triangles, targets);
+        let mut g = vec![Vec3::ZERO; m.vertex_count()];
+        let l0 = nm.loss_and_grad(&m.positions, 1.0, &mut g);
+        assert!(l0 > 0.0);
+        let h = 1e-3f32;
+        for v in [0usize, 3, 11, 40] {
+            for axis in 0..3 {
+                let (mut a, mut b) = (m.positions.clone(), m.positions.clone());
+                a[v][axis] += h;
+                b[v][axis] -= h;
+                let mut s = vec![Vec3::ZERO; m.vertex_count()];
+                let fd = (nm.loss_and_grad(&a, 1.0, &mut s) - nm.loss_and_grad(&b, 1.0, &mut s))
+                    / (2.0 * f64::from(h));
+                let an = f64::from(g[v][axis]);
+                assert!((fd - an).abs() <= 2e-2 * fd.abs().max(1e-3), "{v}/{axis}: {fd} vs {an}");
+            }
+        }
+        // A mesh whose normals are its targets has nothing to match.
+        let own = umesh_core::vertex_normals(&m);
+        let exact = NormalMatch::new(&m.triangles, own);
+        let mut g = vec![Vec3::ZERO; m.vertex_count()];
+        assert!(exact.loss_and_grad(&m.positions, 1.0, &mut g) < 1e-10);
+        assert!(g.iter().all(|x| x.length() < 1e-4));
     }
 
     #[test]
