@@ -712,6 +712,17 @@ fn group_of_vertex(topology: &MicroTopology, groups: Option<&[u32]>, id: u32) ->
 /// [`rebake_on_shell_lines`], each micro-vertex cast only onto the faces of
 /// its base face's group.
 fn rebake_in(micro: &mut MicroMesh, surface: &Surface, groups: Option<&[u32]>) -> usize {
+    recast_each(micro, groups, |o, s, t, group| cast_on_line(surface, o, s, t, group))
+}
+
+/// Every micro-vertex of `micro` on its shell line `o + t · s` moved to the
+/// line parameter `cast(o, s, t, group)` returns (clamped to the shell,
+/// quantized), or left where it is on `None`; returns how many moved.
+fn recast_each(
+    micro: &mut MicroMesh,
+    groups: Option<&[u32]>,
+    cast: impl Fn(Vec3, Vec3, f32, Option<u32>) -> Option<f32> + Sync,
+) -> usize {
     let (bottom, thick) = micro.shell_vectors();
     let topology = &micro.topology;
     let hits = AtomicU64::new(0);
@@ -720,7 +731,7 @@ fn rebake_in(micro: &mut MicroMesh, surface: &Surface, groups: Option<&[u32]>) -
         let o = topology.interpolate(id32, &bottom);
         let s = topology.interpolate(id32, &thick);
         let group = group_of_vertex(topology, groups, id32);
-        if let Some(hit) = cast_on_line(surface, o, s, *t, group) {
+        if let Some(hit) = cast(o, s, *t, group) {
             *t = unorm11_step(hit.clamp(0.0, 1.0));
             hits.fetch_add(1, Ordering::Relaxed);
         }
@@ -807,20 +818,13 @@ pub fn rebake_with_detail(
         Some(p) if p.len() == input.face_count() => Surface::with_groups(input, p),
         _ => Surface::new(input),
     };
-    let groups = onto.parts;
-    let (bottom, thick) = micro.shell_vectors();
-    let topology = &micro.topology;
     let carried = AtomicU64::new(0);
-    micro.values.par_iter_mut().enumerate().for_each(|(id, t)| {
-        let id32 = id as u32;
-        let o = topology.interpolate(id32, &bottom);
-        let s = topology.interpolate(id32, &thick);
-        let group = group_of_vertex(topology, groups, id32);
+    recast_each(micro, onto.parts, |o, s, t, group| {
+        let moved = cast_on_line(&onto_s, o, s, t, group)?;
         let input_group = group.filter(|_| input_parts.is_some());
-        let Some(moved) = cast_on_line(&onto_s, o, s, *t, group) else { return };
         let detail = match (
-            cast_on_line(&from_s, o, s, *t, group),
-            cast_on_line(&input_s, o, s, *t, input_group),
+            cast_on_line(&from_s, o, s, t, group),
+            cast_on_line(&input_s, o, s, t, input_group),
         ) {
             (Some(a), Some(b)) => {
                 carried.fetch_add(1, Ordering::Relaxed);
@@ -828,7 +832,7 @@ pub fn rebake_with_detail(
             }
             _ => 0.0,
         };
-        *t = unorm11_step((moved + detail).clamp(0.0, 1.0));
+        Some(moved + detail)
     });
     carried.load(Ordering::Relaxed) as usize
 }
