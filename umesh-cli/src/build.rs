@@ -253,7 +253,7 @@ pub struct BuildOptions {
     lambda_disp: f64,
     /// diff: learning rate of the displacements at the start (the paper:
     /// 2e-3 for offsets and displacements).
-    #[arg(long, default_value_t = 3e-4, value_parser = parse_non_negative)]
+    #[arg(long, default_value_t = 1e-4, value_parser = parse_non_negative)]
     lr: f64,
     /// diff: the base offsets' learning rate as a multiple of --lr (0 keeps
     /// the staged base mesh in place).
@@ -265,6 +265,18 @@ pub struct BuildOptions {
     /// diff: weight of the shell-variance loss.
     #[arg(long, default_value_t = 10.0, value_parser = parse_non_negative)]
     shell_weight: f64,
+    /// diff: steps of the shading fit before the renders (each
+    /// micro-vertex's normal pulled towards the normal the original is
+    /// shaded with at its point, anchored where it starts; 0: off).
+    #[arg(long, default_value_t = 200)]
+    shading_iterations: u32,
+    /// diff: the shading fit's step, in mean micro-edge lengths.
+    #[arg(long, default_value_t = 3e-3, value_parser = parse_non_negative)]
+    shading_lr: f64,
+    /// diff: weight of the shading fit's anchor to where the micro-vertices
+    /// start.
+    #[arg(long, default_value_t = 3.0, value_parser = parse_non_negative)]
+    shading_anchor: f64,
     /// diff: seed of the view order.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -287,10 +299,10 @@ pub struct BuildOptions {
     #[arg(long)]
     no_iso_loss: bool,
     /// diff: held-out views (seeded, none of the training views) on which
-    /// the optimized micro-mesh is compared with its staged start at the
-    /// end; the better one is written (0: write the optimized one
-    /// unchecked).
-    #[arg(long, default_value_t = 16, value_parser = clap::value_parser!(u16).range(0..=4096))]
+    /// the optimized micro-mesh is compared with its staged start and the
+    /// shading fit's result at the end; the best one is written (0: write
+    /// the optimized one unchecked).
+    #[arg(long, default_value_t = 48, value_parser = clap::value_parser!(u16).range(0..=4096))]
     validation_views: u16,
     /// diff: save the optimizer's state every N iterations into
     /// OUTPUT/.umesh-checkpoint.json (removed when the build completes).
@@ -413,6 +425,9 @@ pub fn run(args: &BuildArgs) -> Result<()> {
         offsets_lr_scale: args.options.offsets_lr_scale,
         shell_weight: if args.options.no_shell_loss { 0.0 } else { args.options.shell_weight },
         iso_weight: if args.options.no_iso_loss { 0.0 } else { args.options.iso_weight },
+        shading_iterations: args.options.shading_iterations,
+        shading_lr: args.options.shading_lr,
+        shading_anchor: args.options.shading_anchor,
         validation_views: usize::from(args.options.validation_views),
         ..defaults
     };

@@ -23,7 +23,7 @@
 //! a given thread count, so a seed and a thread count give bit-identical
 //! results.
 
-use crate::losses::{ShellVariance, isotropy_loss};
+use crate::losses::{NormalMatch, ShellVariance, isotropy_loss};
 use crate::optim::OptimizerState;
 use crate::optim::{Adam, Optimizer, UniformAdam};
 use glam::{DVec3, Vec3};
@@ -77,6 +77,17 @@ pub struct DiffParams {
     pub shell_weight: f64,
     /// Weight of the isotropy loss.
     pub iso_weight: f64,
+    /// Iterations of the shading fit that runs once the final level is
+    /// reached, before the renders ([`NormalMatch`]: every micro-vertex's
+    /// normal pulled towards the original's interpolated normal at its
+    /// point, anchored to where it starts; 0: off).
+    pub shading_iterations: u32,
+    /// The shading fit's step (Adam on the displacements), in mean
+    /// micro-edge lengths.
+    pub shading_lr: f64,
+    /// Weight of the shading fit's anchor (`mean |p − p₀|² / e²` against
+    /// `mean |n − t|²`).
+    pub shading_anchor: f64,
     /// Training views (a Fibonacci sphere).
     pub views: usize,
     /// Views per iteration.
@@ -91,8 +102,8 @@ pub struct DiffParams {
     pub progressive: bool,
     /// Reparameterize and use UniformAdam (off: λ = 0 and plain Adam).
     pub reparam: bool,
-    /// Held-out views on which the optimized micro-mesh and the staged one
-    /// are compared at the end, the better one kept
+    /// Held-out views on which the optimized micro-mesh, the staged one and
+    /// the shading fit's result are compared at the end, the best one kept
     /// ([`crate::select`]); 0 keeps the optimized one unchecked.
     pub validation_views: usize,
 }
@@ -110,8 +121,9 @@ impl Default for DiffParams {
             milestones: vec![50, 150, 400, 800],
             // Measured on nefertiti (BENCHMARKS.md): from the staged bake,
             // moving the base costs more than it gains (the isotropy loss
-            // slides the micro-surface with it), and 3e-4 beats 1e-3.
-            lr: 3e-4,
+            // slides the micro-surface with it); after the shading fit,
+            // 1e-4 beats 3e-4 (5e-5 to 2e-4 within 0.06 dB).
+            lr: 1e-4,
             offsets_lr_scale: 0.0,
             decay_offsets: 0.8,
             decay_displacements: 0.95,
@@ -120,6 +132,9 @@ impl Default for DiffParams {
             lambda_disp: 10.0,
             shell_weight: 10.0,
             iso_weight: 100.0,
+            shading_iterations: 200,
+            shading_lr: 3e-3,
+            shading_anchor: 3.0,
             views: 192,
             batch: 4,
             // The evaluation's resolution: 256² gave 0.4–0.5 dB less.
@@ -128,7 +143,9 @@ impl Default for DiffParams {
             init: Init::Staged,
             progressive: false,
             reparam: true,
-            validation_views: 16,
+            // 16 views measure a difference of means to about ±0.15 dB
+            // (per-view differences scatter by 0.5–0.6 dB on nefertiti).
+            validation_views: 48,
         }
     }
 }
@@ -205,6 +222,8 @@ impl DiffParams {
             ("lambda_disp", self.lambda_disp),
             ("shell_weight", self.shell_weight),
             ("iso_weight", self.iso_weight),
+            ("shading_lr", self.shading_lr),
+            ("shading_anchor", self.shading_anchor),
             ("offsets_lr_scale", self.offsets_lr_scale),
         ] {
             if !(v >= 0.0 && v.is_finite()) {
@@ -269,6 +288,8 @@ pub struct DiffTimings {
     pub refactorizations: f64,
     /// Regularizers and optimizer steps.
     pub optimizer: f64,
+    /// The shading fit.
+    pub shading: f64,
     /// Seconds per iteration at each level (mean).
     pub per_iteration: Vec<(u8, f64)>,
 }
@@ -284,6 +305,11 @@ pub struct DiffOutcome {
     pub timings: DiffTimings,
     /// The level-of-detail decisions, in order (empty without LOD).
     pub lod: Vec<LodStep>,
+    /// The shading fit (`None` when off).
+    pub shading: Option<ShadingFit>,
+    /// The micro-mesh right after the shading fit, finished as `micro` is
+    /// (`None` when off): a candidate of the held-out selection.
+    pub shaded: Option<MicroMesh>,
 }
 
 /// Adaptive levels of detail in the loop (the paper's strategy (i)): at
@@ -378,6 +404,16 @@ pub struct Checkpoint {
     pub stopped: Vec<bool>,
     /// Level-of-detail decisions so far.
     pub lod: Vec<LodStep>,
+    /// The shading fit, once it has run.
+    #[serde(default)]
+    pub shading: Option<ShadingFit>,
+    /// Whether the current level still starts from the staged bake's
+    /// micro-vertices on the input (no milestone or level change since).
+    #[serde(default)]
+    pub anchor_on_input: bool,
+    /// The micro-mesh right after the shading fit, once it has run.
+    #[serde(default)]
+    pub shaded: Option<StoredMicro>,
 }
 
 impl Checkpoint {
@@ -427,6 +463,10 @@ pub struct Start<'a> {
     pub displacements: Option<&'a [f32]>,
     /// Adaptive levels of detail (`None`: every face reaches the level).
     pub lod: Option<Lod<'a>>,
+    /// The part of every face of the original, in the ids of `parts`
+    /// (`umesh_bake::Staged::input_parts`), for carrying the original's
+    /// detail into the result; `None`: one part.
+    pub input_parts: Option<&'a [u32]>,
 }
 
 /// Directions of `mesh`'s vertices of the kind `kind`.
@@ -488,6 +528,158 @@ struct Level {
     renderer: Renderer,
     shell: ShellVariance,
     reparam: Option<Reparam>,
+}
+
+/// The original's shading, for [`NormalMatch`] targets: its surface and its
+/// area-weighted vertex normals.
+struct ShadingSource {
+    surface: umesh_query::Surface,
+    triangles: Vec<[u32; 3]>,
+    positions: Vec<Vec3>,
+    normals: Vec<Vec3>,
+}
+
+impl ShadingSource {
+    fn new(original: &TriMesh) -> Self {
+        Self {
+            surface: umesh_query::Surface::new(original),
+            triangles: original.triangles.clone(),
+            positions: original.positions.clone(),
+            normals: vertex_normals(original),
+        }
+    }
+
+    /// The original's shading normal at the point of its surface closest to
+    /// each of `points` (zero where there is none).
+    fn targets(&self, points: &[Vec3]) -> Vec<Vec3> {
+        use rayon::prelude::*;
+        points
+            .par_iter()
+            .with_min_len(1024)
+            .map_init(umesh_query::Scratch::default, |scratch, &p| {
+                let Some(hit) = self.surface.closest_point(p, scratch) else {
+                    return Vec3::ZERO;
+                };
+                let t = self.triangles[hit.face as usize];
+                let [a, b, c] = t.map(|i| self.positions[i as usize]);
+                let w = barycentric(hit.point, a, b, c);
+                let n = self.normals[t[0] as usize] * w[0]
+                    + self.normals[t[1] as usize] * w[1]
+                    + self.normals[t[2] as usize] * w[2];
+                n.normalize_or_zero()
+            })
+            .collect()
+    }
+}
+
+/// What the shading fit did.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ShadingFit {
+    /// Iteration of the run it ran before.
+    pub iteration: u32,
+    /// Steps taken.
+    pub steps: u32,
+    /// Micro-vertices with a target (the others' target was more than 60°
+    /// off their own normal: another side's, at a thin part or a fold).
+    pub targets: usize,
+    /// `mean |n − t|²` before and after.
+    pub loss_before: f64,
+    /// After.
+    pub loss_after: f64,
+    /// Mean distance a micro-vertex moved, in mean micro-edge lengths.
+    pub moved: f64,
+}
+
+/// The shading fit: `params.shading_iterations` Adam steps on the
+/// displacements `d` of `lvl` (in place) minimizing `mean |n − t|²` plus the
+/// anchor ([`NormalMatch`]), the targets taken where the micro-vertices are
+/// now. Deterministic for a thread count.
+#[allow(clippy::too_many_arguments)]
+fn fit_shading(
+    lvl: &Level,
+    positions: &[Vec3],
+    directions: &[Vec3],
+    d: &mut [f64],
+    source: &ShadingSource,
+    params: &DiffParams,
+    w: &mut Work,
+    iteration: u32,
+) -> Result<ShadingFit, DiffError> {
+    let n = lvl.tess.vertex_count();
+    let d32: Vec<f32> = to_f32(d);
+    let mut start = vec![Vec3::ZERO; n];
+    lvl.tess.forward(positions, directions, &d32, &mut w.saved, &mut start);
+    let micro = TriMesh::new(start, lvl.tess.triangles().to_vec());
+    let mut targets = source.targets(&micro.positions);
+    for (t, own) in targets.iter_mut().zip(vertex_normals(&micro)) {
+        if t.dot(own) < 0.5 {
+            *t = Vec3::ZERO;
+        }
+    }
+    let with_target = targets.iter().filter(|t| **t != Vec3::ZERO).count();
+    let nm = NormalMatch::anchored(
+        &micro.triangles,
+        targets,
+        micro.positions.clone(),
+        params.shading_anchor as f32,
+    );
+    let unit = f64::from(nm.unit());
+    let mut opt = Adam::new(n, params.shading_lr * unit);
+    let mut fit = ShadingFit { iteration, targets: with_target, ..ShadingFit::default() };
+    let nb = positions.len();
+    w.micro_pos.resize(n, Vec3::ZERO);
+    for step in 0..=params.shading_iterations {
+        w.d32.clear();
+        w.d32.extend(d.iter().map(|&x| x as f32));
+        lvl.tess.forward(positions, directions, &w.d32, &mut w.saved, &mut w.micro_pos);
+        w.g_micro.clear();
+        w.g_micro.resize(n, Vec3::ZERO);
+        let loss = nm.loss_and_grad(&w.micro_pos, 1.0, &mut w.g_micro);
+        if !loss.is_finite() {
+            return Err(DiffError::NonFinite { iteration, term: "shading" });
+        }
+        if step == 0 {
+            fit.loss_before = nm.normal_loss();
+        }
+        if step == params.shading_iterations {
+            fit.loss_after = nm.normal_loss();
+            break;
+        }
+        w.g_d.resize(n, 0.0);
+        w.g_offsets.resize(nb, Vec3::ZERO);
+        lvl.tess.backward(&w.saved, &w.g_micro, &mut w.g_offsets, &mut w.g_d);
+        w.g_d64.clear();
+        w.g_d64.extend(w.g_d.iter().map(|&x| f64::from(x)));
+        if w.g_d64.iter().any(|g| !g.is_finite()) {
+            return Err(DiffError::NonFinite { iteration, term: "shading gradient" });
+        }
+        opt.step(d, &w.g_d64);
+        fit.steps += 1;
+    }
+    fit.moved = w
+        .micro_pos
+        .iter()
+        .zip(&micro.positions)
+        .map(|(a, b)| f64::from(a.distance(*b)))
+        .sum::<f64>()
+        / n.max(1) as f64
+        / unit;
+    Ok(fit)
+}
+
+/// Barycentric weights of `p` (on the triangle's plane) in `a b c`, clamped
+/// to the triangle; the first corner's for a degenerate one.
+fn barycentric(p: Vec3, a: Vec3, b: Vec3, c: Vec3) -> [f32; 3] {
+    let (e1, e2, d) = (b - a, c - a, p - a);
+    let (d11, d12, d22) = (e1.dot(e1), e1.dot(e2), e2.dot(e2));
+    let (d1, d2) = (d.dot(e1), d.dot(e2));
+    let den = d11 * d22 - d12 * d12;
+    if den.abs() <= f32::MIN_POSITIVE {
+        return [1.0, 0.0, 0.0];
+    }
+    let v = ((d22 * d1 - d12 * d2) / den).clamp(0.0, 1.0);
+    let w = ((d11 * d2 - d12 * d1) / den).clamp(0.0, 1.0 - v);
+    [1.0 - v - w, v, w]
 }
 
 /// What the objective needs besides the parameters and the level.
@@ -703,6 +895,8 @@ pub fn optimize_with(
     let cameras: Vec<Camera> = camera::training_views(params.views, camera::DEFAULT_FOV);
     let references = render_views(original, &cameras, &sh, &render);
     timings.reference = t.elapsed().as_secs_f64();
+    // The original's shading, for the shading-normal loss's targets.
+    let shading = (params.shading_iterations > 0).then(|| ShadingSource::new(original));
 
     // The schedule: milestones that raise the level.
     let first_level = if params.progressive { 0 } else { level };
@@ -832,6 +1026,12 @@ pub fn optimize_with(
         }
     };
     let first_iteration = hooks.resume.map_or(0, |c| c.iteration);
+    // The level starts on the input: the result can carry the input's detail
+    // between its micro-vertices (`rebake_with_detail`).
+    let mut anchor_on_input = match hooks.resume {
+        Some(c) => c.anchor_on_input,
+        None => top.is_some() && first_level == last_level,
+    };
     let (d, mut lvl) =
         new_level(&anchor.0, &directions, tess, anchor.1.clone(), params, first_iteration)?;
     let mut reparam_base =
@@ -898,6 +1098,28 @@ pub fn optimize_with(
         curve.clone_from(&c.curve);
     }
     let mut level_time: Vec<(u8, Duration, u32)> = Vec::new();
+    let mut shading_fit: Option<ShadingFit> = hooks.resume.and_then(|c| c.shading.clone());
+    let mut shaded: Option<StoredMicro> = hooks.resume.and_then(|c| c.shaded.clone());
+    let finish = Finish { base, original, parts: start.parts, input_parts: start.input_parts };
+    // The shading fit, at the start when that is the final level.
+    if let Some(source) = &shading
+        && hooks.resume.is_none()
+        && first_level == last_level
+    {
+        let t = Instant::now();
+        let mut d = std::mem::take(&mut w.d);
+        let base_now = w.positions.clone();
+        let fit = fit_shading(&lvl, &base_now, &directions, &mut d, source, params, &mut w, 0);
+        w.d = d;
+        shading_fit = Some(fit?);
+        d_bar = to_differential(lvl.reparam.as_ref(), &w.d, 1);
+        let from = anchor_on_input.then_some(&anchor);
+        let m = finish.micro_mesh(&lvl.tess, &base_now, &directions, &w.d, from, &mut w.saved);
+        // With adaptive levels the last decision may change the levels:
+        // no candidate of another size.
+        shaded = start.lod.is_none().then(|| StoredMicro::of(&m));
+        timings.shading += t.elapsed().as_secs_f64();
+    }
 
     progress("optimize", 0, u64::from(params.iterations));
     for it in first_iteration..params.iterations {
@@ -936,6 +1158,9 @@ pub fn optimize_with(
                 },
                 stopped: stopped.clone(),
                 lod: lod_steps.clone(),
+                shading: shading_fit.clone(),
+                anchor_on_input,
+                shaded: shaded.clone(),
             };
             save(&c).map_err(|message| DiffError::Checkpoint { iteration: it, message })?;
         }
@@ -996,6 +1221,7 @@ pub fn optimize_with(
             }
             let d64: Vec<f64> = d_new.iter().map(|&x| f64::from(x)).collect();
             anchor = (w.positions.clone(), d64.clone());
+            anchor_on_input = false;
             (w.d, lvl) = new_level(&w.positions, &directions, tess, d64, params, it)?;
             if let Some(r) = reparam_base.as_mut() {
                 r.refactor(&w.positions)
@@ -1004,6 +1230,22 @@ pub fn optimize_with(
             let o_flat: Vec<f64> = w.offsets.iter().flat_map(|o| o.to_array()).collect();
             o_bar = to_differential(reparam_base.as_ref(), &o_flat, 3);
             d_bar = to_differential(lvl.reparam.as_ref(), &w.d, 1);
+            if let Some(source) = &shading
+                && lvl.level == last_level
+            {
+                let t = Instant::now();
+                let mut d = std::mem::take(&mut w.d);
+                let base_now = w.positions.clone();
+                let fit =
+                    fit_shading(&lvl, &base_now, &directions, &mut d, source, params, &mut w, it);
+                w.d = d;
+                shading_fit = Some(fit?);
+                d_bar = to_differential(lvl.reparam.as_ref(), &w.d, 1);
+                let m =
+                    finish.micro_mesh(&lvl.tess, &base_now, &directions, &w.d, None, &mut w.saved);
+                shaded = start.lod.is_none().then(|| StoredMicro::of(&m));
+                timings.shading += t.elapsed().as_secs_f64();
+            }
             lr_o *= params.decay_offsets;
             lr_d *= params.decay_displacements;
             opt_o = make_opt(3 * nb, lr_o);
@@ -1027,6 +1269,7 @@ pub fn optimize_with(
                 let d_new = resample(lvl.tess.topology(), &d32, tess.topology());
                 let d64: Vec<f64> = d_new.iter().map(|&x| f64::from(x)).collect();
                 anchor = (w.positions.clone(), d64.clone());
+                anchor_on_input = false;
                 (w.d, lvl) = new_level(&w.positions, &directions, tess, d64, params, it)?;
                 d_bar = to_differential(lvl.reparam.as_ref(), &w.d, 1);
                 opt_d = make_opt(d_bar.len(), lr_d);
@@ -1097,18 +1340,121 @@ pub fn optimize_with(
         *p = *v + DVec3::new(c[0], c[1], c[2]).as_vec3();
     }
     solve_into(lvl.reparam.as_ref(), &d_bar, 1, &mut w.d, &mut w.solve_scratch, params.iterations)?;
-    let offset_base = TriMesh::new(w.positions.clone(), base.triangles.clone());
-    let d32 = to_f32(&w.d);
-    let mut micro = MicroMesh::fit(offset_base, directions, lvl.tess.topology().clone(), &d32);
-    // Quantizing moves every micro-vertex onto its line of the file's model;
-    // cast it along that line onto the optimized surface instead.
-    let mut exact = vec![Vec3::ZERO; lvl.tess.vertex_count()];
-    lvl.tess.forward(&micro.base.positions, &micro.directions, &d32, &mut w.saved, &mut exact);
-    let onto =
-        MicroSurface { topology: lvl.tess.topology(), positions: &exact, parts: start.parts };
-    umesh_bake::rebake_onto(&mut micro, &onto);
-    umesh_bake::widen_inverted_onto(&mut micro, &onto);
-    Ok(DiffOutcome { micro, curve, timings, lod: lod_steps })
+    let from = anchor_on_input.then_some(&anchor);
+    let micro = finish.micro_mesh(&lvl.tess, &w.positions, &directions, &w.d, from, &mut w.saved);
+    Ok(DiffOutcome {
+        micro,
+        shaded: shaded.map(StoredMicro::into_micro_mesh).transpose()?,
+        curve,
+        timings,
+        lod: lod_steps,
+        shading: shading_fit,
+    })
+}
+
+/// How a run's displacements become the micro-mesh it returns.
+struct Finish<'a> {
+    base: &'a TriMesh,
+    original: &'a TriMesh,
+    parts: Option<&'a [u32]>,
+    input_parts: Option<&'a [u32]>,
+}
+
+impl Finish<'_> {
+    /// Bounds fitted to `d` on `tess` over the base at `positions`, values
+    /// quantized, and every micro-vertex cast along its line of the file's
+    /// model onto the surface of `d`: with `from` (the level's start on the
+    /// input, as base positions and displacements) carrying the input's
+    /// detail over; inverted prismoids unfolded.
+    fn micro_mesh(
+        &self,
+        tess: &Tessellation,
+        positions: &[Vec3],
+        directions: &[Vec3],
+        d: &[f64],
+        from: Option<&(Vec<Vec3>, Vec<f64>)>,
+        saved: &mut Saved,
+    ) -> MicroMesh {
+        let offset_base = TriMesh::new(positions.to_vec(), self.base.triangles.clone());
+        let d32 = to_f32(d);
+        let mut micro =
+            MicroMesh::fit(offset_base, directions.to_vec(), tess.topology().clone(), &d32);
+        // Quantizing moves every micro-vertex onto its line of the file's
+        // model; cast it along that line onto the optimized surface instead.
+        let mut exact = vec![Vec3::ZERO; tess.vertex_count()];
+        tess.forward(&micro.base.positions, &micro.directions, &d32, saved, &mut exact);
+        let onto = MicroSurface { topology: tess.topology(), positions: &exact, parts: self.parts };
+        if let Some((from_base, from_d)) = from {
+            // Started on the input: the optimized surface is the staged one
+            // moved, and the input's shape between its micro-vertices, which
+            // the piecewise-linear surface lost, is carried over.
+            let mut start = vec![Vec3::ZERO; tess.vertex_count()];
+            tess.forward(from_base, &micro.directions, &to_f32(from_d), saved, &mut start);
+            let from =
+                MicroSurface { topology: tess.topology(), positions: &start, parts: self.parts };
+            umesh_bake::rebake_with_detail(
+                &mut micro,
+                &onto,
+                &from,
+                self.original,
+                self.input_parts,
+            );
+        } else {
+            umesh_bake::rebake_onto(&mut micro, &onto);
+        }
+        umesh_bake::widen_inverted_onto(&mut micro, &onto);
+        micro
+    }
+}
+
+/// A micro-mesh as plain arrays, for a checkpoint.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StoredMicro {
+    positions: Vec<[f32; 3]>,
+    triangles: Vec<[u32; 3]>,
+    directions: Vec<[f32; 3]>,
+    bias: Vec<f32>,
+    scale: Vec<f32>,
+    levels: Vec<u8>,
+    values: Vec<f32>,
+}
+
+impl StoredMicro {
+    fn of(m: &MicroMesh) -> Self {
+        let v3 = |v: &[Vec3]| v.iter().map(|p| p.to_array()).collect();
+        Self {
+            positions: v3(&m.base.positions),
+            triangles: m.base.triangles.clone(),
+            directions: v3(&m.directions),
+            bias: m.bias.clone(),
+            scale: m.scale.clone(),
+            levels: m.topology.levels().to_vec(),
+            values: m.values.clone(),
+        }
+    }
+
+    fn into_micro_mesh(self) -> Result<MicroMesh, DiffError> {
+        let base =
+            TriMesh::new(self.positions.into_iter().map(Vec3::from).collect(), self.triangles);
+        let topology = MicroTopology::new(&base, self.levels)
+            .map_err(|e| DiffError::Resume(format!("its shaded micro-mesh: {e}")))?;
+        let nb = base.vertex_count();
+        if self.directions.len() != nb
+            || self.bias.len() != nb
+            || self.scale.len() != nb
+            || self.values.len() != topology.vertex_count()
+        {
+            return Err(DiffError::Resume("its shaded micro-mesh does not fit".into()));
+        }
+        Ok(MicroMesh {
+            base,
+            directions: self.directions.into_iter().map(Vec3::from).collect(),
+            bias: self.bias,
+            scale: self.scale,
+            topology,
+            values: self.values,
+        })
+    }
 }
 
 /// The micro-mesh a [`lod_decide`] measures: its topology, displacements,
@@ -1320,6 +1666,7 @@ mod tests {
             parts: Some(&staged.parts),
             displacements: Some(&staged.displacements),
             lod: None,
+            input_parts: Some(&staged.input_parts),
         }
     }
 
@@ -1332,6 +1679,7 @@ mod tests {
             views: 2,
             batch: 1,
             train_res: 32,
+            shading_iterations: 0,
             ..Default::default()
         }
     }
@@ -1412,6 +1760,8 @@ mod tests {
             views: 5,
             batch: 2,
             train_res: 32,
+            // The shading fit runs at the final level's milestone (15).
+            shading_iterations: 5,
             ..Default::default()
         }
     }
@@ -1442,15 +1792,23 @@ mod tests {
         let staged = staged_of(&original, 16.0, 2, Directions::MaxVisibility);
         let params = resumable_params();
         let start = start_of(&staged, Directions::MaxVisibility);
-        let (full, saved) = run_saving(&original, &start, &params);
-        assert_eq!(saved.len(), 5, "checkpoints at 4, 8, 12, 16, 20");
-        for json in &saved {
-            let c: Checkpoint = serde_json::from_str(json).unwrap();
-            let hooks = Hooks { resume: Some(&c), ..Hooks::default() };
-            let out = optimize_with(&original, &start, 2, &params, &|_, _, _| {}, &hooks).unwrap();
-            assert_eq!(out.micro, full.micro, "resumed at iteration {}", c.iteration);
-            assert_eq!(out.curve, full.curve);
+        // Progressive (the shading fit at the last milestone), and at the
+        // final level from the start (the fit before the first iteration).
+        let flat = DiffParams { progressive: false, ..params.clone() };
+        for p in [&params, &flat] {
+            let (full, saved) = run_saving(&original, &start, p);
+            assert_eq!(saved.len(), 5, "checkpoints at 4, 8, 12, 16, 20");
+            assert!(full.shading.is_some() && full.shaded.is_some());
+            for json in &saved {
+                let c: Checkpoint = serde_json::from_str(json).unwrap();
+                let hooks = Hooks { resume: Some(&c), ..Hooks::default() };
+                let out = optimize_with(&original, &start, 2, p, &|_, _, _| {}, &hooks).unwrap();
+                assert_eq!(out.micro, full.micro, "resumed at iteration {}", c.iteration);
+                assert_eq!(out.curve, full.curve);
+                assert_eq!((out.shading, out.shaded), (full.shading.clone(), full.shaded.clone()));
+            }
         }
+        let (_, saved) = run_saving(&original, &start, &params);
         let c: Checkpoint = serde_json::from_str(&saved[0]).unwrap();
         let other = DiffParams { seed: 1, ..params.clone() };
         let hooks = Hooks { resume: Some(&c), ..Hooks::default() };
@@ -1624,6 +1982,67 @@ mod tests {
     /// the optimizer's lines and quantizing the result onto the file's
     /// lines move no micro-vertex off it (projections did, by 5e-5 of the
     /// diagonal here: five quantization steps).
+    /// The distance of every micro-vertex of `m` to `surface`, ascending.
+    fn sorted_distances(m: &MicroMesh, surface: &TriMesh) -> Vec<f32> {
+        let surface = umesh_query::Surface::new(surface);
+        let mut scratch = umesh_query::Scratch::default();
+        let mut d: Vec<f32> = m
+            .positions()
+            .iter()
+            .map(|p| surface.closest_point(*p, &mut scratch).unwrap().distance_squared.sqrt())
+            .collect();
+        d.sort_by(f32::total_cmp);
+        d
+    }
+
+    /// The largest UNORM11 step of `m`'s lines.
+    fn largest_step(m: &MicroMesh) -> f32 {
+        m.scale
+            .iter()
+            .zip(&m.directions)
+            .map(|(s, d)| s.abs() * d.length() / 2047.0)
+            .fold(0.0, f32::max)
+    }
+
+    /// The shading fit turns the micro-mesh's normals towards the
+    /// original's shading normals, moving its micro-vertices by a small
+    /// fraction of an edge, deterministically; it is reported and timed.
+    #[test]
+    fn the_shading_fit_matches_normals_with_small_moves() {
+        let original = unit_sphere();
+        let staged = staged_of(&original, 16.0, 2, Directions::MaxVisibility);
+        let start = start_of(&staged, Directions::MaxVisibility);
+        let params = DiffParams { shading_iterations: 60, ..null_params() };
+        let out = optimize(&original, &start, 2, &params, &|_, _, _| {}).unwrap();
+        let fit = out.shading.clone().unwrap();
+        assert_eq!((fit.iteration, fit.steps), (0, 60));
+        assert!(fit.targets > staged.micro.topology.vertex_count() * 9 / 10, "{fit:?}");
+        assert!(fit.loss_after < 0.8 * fit.loss_before, "{fit:?}");
+        assert!(fit.moved > 0.0 && fit.moved < 0.1, "{fit:?}");
+        assert!(out.timings.shading > 0.0);
+        let again = optimize(&original, &start, 2, &params, &|_, _, _| {}).unwrap();
+        assert_eq!(again.micro, out.micro);
+        // Off, nothing is reported.
+        let off = optimize(&original, &start, 2, &null_params(), &|_, _, _| {}).unwrap();
+        assert!(off.shading.is_none());
+    }
+
+    /// A null run from the staged bake carries the input's shape between
+    /// the micro-vertices back: every output micro-vertex lies on the
+    /// original within a quantization step, not on the piecewise-linear
+    /// surface through the staged micro-vertices.
+    #[test]
+    fn a_null_step_from_the_staged_bake_lands_on_the_input() {
+        let original = unit_sphere();
+        let staged = staged_of(&original, 16.0, 2, Directions::MaxVisibility);
+        let start = start_of(&staged, Directions::MaxVisibility);
+        let out = optimize(&original, &start, 2, &null_params(), &|_, _, _| {}).unwrap();
+        let dist = sorted_distances(&out.micro, &original);
+        let step = largest_step(&out.micro);
+        let (median, p99) = (dist[dist.len() / 2], dist[dist.len() * 99 / 100]);
+        assert!(median < 0.5 * step && p99 < step, "{median}, {p99} ({step})");
+    }
+
     #[test]
     fn a_null_step_from_the_staged_bake_keeps_every_micro_vertex() {
         let original = unit_sphere();
@@ -1634,29 +2053,13 @@ mod tests {
             let out = optimize(&original, &start, 2, &params, &|_, _, _| {}).unwrap();
             // Every output micro-vertex on the staged micro-mesh's surface
             // (it may slide along it: the lines differ).
-            let staged_surface = umesh_query::Surface::new(&staged.micro.tessellate());
-            let mut scratch = umesh_query::Scratch::default();
-            let dist: Vec<f32> = out
-                .micro
-                .positions()
-                .iter()
-                .map(|p| staged_surface.closest_point(*p, &mut scratch).unwrap())
-                .map(|c| c.distance_squared.sqrt())
-                .collect();
+            let q = sorted_distances(&out.micro, &staged.micro.tessellate());
             // Both are quantized, each within half a UNORM11 step of its
             // bounds (refitted bounds can be a little wider).
-            let m = &staged.micro;
-            let step = m
-                .scale
-                .iter()
-                .zip(&m.directions)
-                .map(|(s, d)| s.abs() * d.length() / 2047.0)
-                .fold(0.0, f32::max);
+            let step = largest_step(&staged.micro);
             // Resampling a piecewise-linear surface at slid points leaves a
             // second-order residue: the median within one step, 90 % within
             // five.
-            let mut q = dist.clone();
-            q.sort_by(f32::total_cmp);
             let (median, p90) = (q[q.len() / 2], q[q.len() * 9 / 10]);
             assert!(median < step && p90 < 5.0 * step, "{directions:?}: {median}, {p90} ({step})");
         }

@@ -302,6 +302,8 @@ pub struct OptimizationReport {
     pub curve: Vec<CurvePoint>,
     /// Stage times.
     pub timings: DiffTimings,
+    /// The shading fit (absent when off).
+    pub shading: Option<crate::diff::ShadingFit>,
     /// The held-out comparison with the staged start (absent with
     /// `validation_views: 0`).
     pub validation: Option<Validation>,
@@ -523,6 +525,7 @@ pub fn construct_with(
                 directions: params.directions,
                 parts: Some(&staged.parts),
                 displacements: Some(&staged.displacements),
+                input_parts: Some(&staged.input_parts),
             };
             let out = optimize_with(&mesh, &start, params.level, &params.diff, progress, hooks)
                 .map_err(BuildError::Diff)?;
@@ -552,20 +555,30 @@ pub fn construct_with(
                     &mesh,
                     staged_alt,
                     &out.micro,
+                    out.shaded.as_ref(),
                     params.diff.validation_views,
                     params.diff.train_res,
                 );
                 progress("validate", 1, 1);
                 timings.push(Timing { stage: "validate", seconds: t.elapsed().as_secs_f64() });
-                let micro = match v.kept {
-                    Kept::Optimized => out.micro,
-                    Kept::Staged => staged_alt.clone(),
+                let micro = match (v.kept, out.shaded) {
+                    (Kept::Shaded, Some(m)) => m,
+                    (Kept::Optimized | Kept::Shaded, _) => out.micro,
+                    (Kept::Staged, _) => staged_alt.clone(),
                 };
                 (micro, Some(v))
             } else {
                 (out.micro, None)
             };
-            (micro, Some(OptimizationReport { curve: out.curve, timings: out.timings, validation }))
+            (
+                micro,
+                Some(OptimizationReport {
+                    curve: out.curve,
+                    timings: out.timings,
+                    shading: out.shading,
+                    validation,
+                }),
+            )
         }
     };
     let (shell_volume, inverted_prismoids) = micro.shell_volume();

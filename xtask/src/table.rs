@@ -323,6 +323,16 @@ pub fn ablations() -> Vec<(&'static str, BuildParams)> {
         ("diff, no shell loss", with(|p| p.diff.shell_weight = 0.0)),
         ("diff, no isotropy loss", with(|p| p.diff.iso_weight = 0.0)),
         ("diff, progressive", with(|p| p.diff.progressive = true)),
+        ("diff, no shading fit", with(|p| p.diff.shading_iterations = 0)),
+        (
+            "diff, shading fit only",
+            with(|p| {
+                // Two render iterations at a rate that moves nothing.
+                p.diff.iterations = 2;
+                p.diff.final_iterations = 1;
+                p.diff.lr = 1e-12;
+            }),
+        ),
     ]
 }
 
