@@ -109,12 +109,13 @@ pub struct DiffParams {
 }
 
 impl Default for DiffParams {
-    /// Chosen by measurement on nefertiti (BENCHMARKS.md), not the paper's
-    /// schedule: from the staged bake, 400 iterations at the final level
-    /// with 192 views gave +0.25 dB over the staged start, where the
-    /// paper's progressive 1600 iterations ended 0.4 dB below it. The
-    /// paper's schedule is `progressive: true`, `iterations: 1600`,
-    /// `final_iterations: 200`, `views: 48`, `lr: 2e-3`.
+    /// Chosen by measurement on nefertiti, ogre and igea (BENCHMARKS.md),
+    /// not the paper's schedule: from the staged bake, the shading fit,
+    /// then 400 iterations at the final level with 192 views (nefertiti
+    /// +0.54 dB over the staged build; the paper's progressive schedule
+    /// ended 0.2 dB lower). The paper's schedule is `progressive: true`,
+    /// `iterations: 1600`, `final_iterations: 200`, `views: 48`,
+    /// `lr: 2e-3`, `shading_iterations: 0`.
     fn default() -> Self {
         Self {
             iterations: 400,
@@ -418,7 +419,7 @@ pub struct Checkpoint {
 
 impl Checkpoint {
     /// The format written by this version.
-    pub const VERSION: u32 = 2;
+    pub const VERSION: u32 = 3;
 }
 
 /// Where a run's checkpoints go: `Err` stops the run with its message.
