@@ -470,14 +470,8 @@ pub struct Start<'a> {
     pub input_parts: Option<&'a [u32]>,
 }
 
-/// Directions of `mesh`'s vertices of the kind `kind`.
 /// Renders `mesh` from every camera (one renderer, one saved state).
-pub(crate) fn render_views(
-    mesh: &TriMesh,
-    cameras: &[Camera],
-    sh: &Sh9,
-    params: &RenderParams,
-) -> Vec<Image> {
+fn render_views(mesh: &TriMesh, cameras: &[Camera], sh: &Sh9, params: &RenderParams) -> Vec<Image> {
     let renderer = Renderer::new(mesh);
     let mut saved = RenderSaved::default();
     cameras
@@ -490,6 +484,7 @@ pub(crate) fn render_views(
         .collect()
 }
 
+/// Directions of `mesh`'s vertices of the kind `kind`.
 fn directions_of(mesh: &TriMesh, kind: Directions) -> Vec<Vec3> {
     match kind {
         Directions::MaxVisibility => umesh_bake::max_visibility_directions(mesh),
@@ -531,21 +526,19 @@ struct Level {
     reparam: Option<Reparam>,
 }
 
-/// The original's shading, for [`NormalMatch`] targets: its surface and its
-/// area-weighted vertex normals.
-struct ShadingSource {
+/// The original's shading, for [`NormalMatch`] targets: the original, its
+/// surface and its area-weighted vertex normals.
+struct ShadingSource<'a> {
+    original: &'a TriMesh,
     surface: umesh_query::Surface,
-    triangles: Vec<[u32; 3]>,
-    positions: Vec<Vec3>,
     normals: Vec<Vec3>,
 }
 
-impl ShadingSource {
-    fn new(original: &TriMesh) -> Self {
+impl<'a> ShadingSource<'a> {
+    fn new(original: &'a TriMesh) -> Self {
         Self {
+            original,
             surface: umesh_query::Surface::new(original),
-            triangles: original.triangles.clone(),
-            positions: original.positions.clone(),
             normals: vertex_normals(original),
         }
     }
@@ -561,8 +554,8 @@ impl ShadingSource {
                 let Some(hit) = self.surface.closest_point(p, scratch) else {
                     return Vec3::ZERO;
                 };
-                let t = self.triangles[hit.face as usize];
-                let [a, b, c] = t.map(|i| self.positions[i as usize]);
+                let t = self.original.triangles[hit.face as usize];
+                let [a, b, c] = t.map(|i| self.original.positions[i as usize]);
                 let w = barycentric(hit.point, a, b, c);
                 let n = self.normals[t[0] as usize] * w[0]
                     + self.normals[t[1] as usize] * w[1]
@@ -636,14 +629,14 @@ fn fit_shading(
         w.g_micro.clear();
         w.g_micro.resize(n, Vec3::ZERO);
         let loss = nm.loss_and_grad(&w.micro_pos, 1.0, &mut w.g_micro);
-        if !loss.is_finite() {
+        if !loss.total().is_finite() {
             return Err(DiffError::NonFinite { iteration, term: "shading" });
         }
         if step == 0 {
-            fit.loss_before = nm.normal_loss();
+            fit.loss_before = loss.normal;
         }
         if step == params.shading_iterations {
-            fit.loss_after = nm.normal_loss();
+            fit.loss_after = loss.normal;
             break;
         }
         w.g_d.resize(n, 0.0);
@@ -1102,24 +1095,44 @@ pub fn optimize_with(
     let mut shading_fit: Option<ShadingFit> = hooks.resume.and_then(|c| c.shading.clone());
     let mut shaded: Option<StoredMicro> = hooks.resume.and_then(|c| c.shaded.clone());
     let finish = Finish { base, original, parts: start.parts, input_parts: start.input_parts };
-    // The shading fit, at the start when that is the final level.
-    if let Some(source) = &shading
-        && hooks.resume.is_none()
-        && first_level == last_level
-    {
+    // The shading fit, then the micro-mesh it gives as a candidate of the
+    // held-out selection; with adaptive levels none (the last decision may
+    // change the levels, and the candidates would differ in size).
+    let shading_phase = |lvl: &Level,
+                         directions: &[Vec3],
+                         from: Option<&(Vec<Vec3>, Vec<f64>)>,
+                         w: &mut Work,
+                         timings: &mut DiffTimings,
+                         iteration: u32|
+     -> Result<Option<(ShadingFit, Option<StoredMicro>)>, DiffError> {
+        let Some(source) = &shading else { return Ok(None) };
         let t = Instant::now();
         let mut d = std::mem::take(&mut w.d);
         let base_now = w.positions.clone();
-        let fit = fit_shading(&lvl, &base_now, &directions, &mut d, source, params, &mut w, 0);
+        let fit = fit_shading(lvl, &base_now, directions, &mut d, source, params, w, iteration);
         w.d = d;
-        shading_fit = Some(fit?);
-        d_bar = to_differential(lvl.reparam.as_ref(), &w.d, 1);
-        let from = anchor_on_input.then_some(&anchor);
-        let m = finish.micro_mesh(&lvl.tess, &base_now, &directions, &w.d, from, &mut w.saved);
-        // With adaptive levels the last decision may change the levels:
-        // no candidate of another size.
-        shaded = start.lod.is_none().then(|| StoredMicro::of(&m));
+        let fit = fit?;
+        let candidate = start.lod.is_none().then(|| {
+            let m = finish.micro_mesh(&lvl.tess, &base_now, directions, &w.d, from, &mut w.saved);
+            StoredMicro::of(&m)
+        });
         timings.shading += t.elapsed().as_secs_f64();
+        Ok(Some((fit, candidate)))
+    };
+    // At the start when that is the final level.
+    if hooks.resume.is_none()
+        && first_level == last_level
+        && let Some((fit, candidate)) = shading_phase(
+            &lvl,
+            &directions,
+            anchor_on_input.then_some(&anchor),
+            &mut w,
+            &mut timings,
+            0,
+        )?
+    {
+        (shading_fit, shaded) = (Some(fit), candidate);
+        d_bar = to_differential(lvl.reparam.as_ref(), &w.d, 1);
     }
 
     progress("optimize", 0, u64::from(params.iterations));
@@ -1231,21 +1244,13 @@ pub fn optimize_with(
             let o_flat: Vec<f64> = w.offsets.iter().flat_map(|o| o.to_array()).collect();
             o_bar = to_differential(reparam_base.as_ref(), &o_flat, 3);
             d_bar = to_differential(lvl.reparam.as_ref(), &w.d, 1);
-            if let Some(source) = &shading
-                && lvl.level == last_level
+            // The level was just raised: it no longer starts on the input.
+            if lvl.level == last_level
+                && let Some((fit, candidate)) =
+                    shading_phase(&lvl, &directions, None, &mut w, &mut timings, it)?
             {
-                let t = Instant::now();
-                let mut d = std::mem::take(&mut w.d);
-                let base_now = w.positions.clone();
-                let fit =
-                    fit_shading(&lvl, &base_now, &directions, &mut d, source, params, &mut w, it);
-                w.d = d;
-                shading_fit = Some(fit?);
+                (shading_fit, shaded) = (Some(fit), candidate);
                 d_bar = to_differential(lvl.reparam.as_ref(), &w.d, 1);
-                let m =
-                    finish.micro_mesh(&lvl.tess, &base_now, &directions, &w.d, None, &mut w.saved);
-                shaded = start.lod.is_none().then(|| StoredMicro::of(&m));
-                timings.shading += t.elapsed().as_secs_f64();
             }
             lr_o *= params.decay_offsets;
             lr_d *= params.decay_displacements;
@@ -1978,11 +1983,6 @@ mod tests {
         }
     }
 
-    /// Started from the staged bake at its level, a step too small to move
-    /// anything gives back the staged surface: re-expressing the bake on
-    /// the optimizer's lines and quantizing the result onto the file's
-    /// lines move no micro-vertex off it (projections did, by 5e-5 of the
-    /// diagonal here: five quantization steps).
     /// The distance of every micro-vertex of `m` to `surface`, ascending.
     fn sorted_distances(m: &MicroMesh, surface: &TriMesh) -> Vec<f32> {
         let surface = umesh_query::Surface::new(surface);
@@ -2044,6 +2044,11 @@ mod tests {
         assert!(median < 0.5 * step && p99 < step, "{median}, {p99} ({step})");
     }
 
+    /// Started from the staged bake at its level, a step too small to move
+    /// anything gives back the staged surface: re-expressing the bake on
+    /// the optimizer's lines and quantizing the result onto the file's
+    /// lines move no micro-vertex off it (projections did, by 5e-5 of the
+    /// diagonal here: five quantization steps).
     #[test]
     fn a_null_step_from_the_staged_bake_keeps_every_micro_vertex() {
         let original = unit_sphere();

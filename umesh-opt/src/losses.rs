@@ -9,6 +9,10 @@
 //! - **Isotropy** `L_iso = mean_f var(|e₁|, |e₂|, |e₃|)` over the offset base
 //!   triangles ([`isotropy_loss`]).
 //!
+//! and ours, the shading fit's objective: **shading normals**
+//! `L_n = mean_v |n_v − t_v|²` with an anchor to the start
+//! ([`NormalMatch`]).
+//!
 //! Both are means, not the paper's sums: with sums, a base mesh of a few
 //! thousand vertices makes the regularizers 10³× the L1 image loss at the
 //! paper's weights (10 and 100), and the image loss rose while they fell
@@ -141,8 +145,9 @@ pub fn isotropy_loss(
 /// The renders' L1 reaches the same goal only through pixels, one sample
 /// each, where a sub-pixel micro-triangle's shading is mostly aliasing
 /// noise; this term gives every micro-vertex, seen or not, the direction its
-/// normal should turn (BENCHMARKS.md, "shading normals").
-#[derive(Debug)]
+/// normal should turn (BENCHMARKS.md, "Differentiable construction,
+/// session 8").
+#[derive(Clone, Debug)]
 pub struct NormalMatch {
     triangles: Vec<[u32; 3]>,
     /// `faces[offsets[v] .. offsets[v + 1]]`: the faces around vertex `v`,
@@ -156,25 +161,22 @@ pub struct NormalMatch {
     start: Vec<Vec3>,
     anchor: f32,
     unit: f32,
-    /// The normal part of the last evaluation (`f64` bits).
-    last: std::sync::atomic::AtomicU64,
 }
 
-impl Clone for NormalMatch {
-    fn clone(&self) -> Self {
-        Self {
-            triangles: self.triangles.clone(),
-            offsets: self.offsets.clone(),
-            corners: self.corners.clone(),
-            targets: self.targets.clone(),
-            count: self.count,
-            start: self.start.clone(),
-            anchor: self.anchor,
-            unit: self.unit,
-            last: std::sync::atomic::AtomicU64::new(
-                self.last.load(std::sync::atomic::Ordering::Relaxed),
-            ),
-        }
+/// The two parts of [`NormalMatch::loss_and_grad`]'s loss, unweighted.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct NormalLoss {
+    /// `mean |n − t|²` over the vertices with a target.
+    pub normal: f64,
+    /// The anchor, `anchor · mean |p − s|² / e²` (0 without one).
+    pub anchor: f64,
+}
+
+impl NormalLoss {
+    /// Both parts.
+    #[must_use]
+    pub fn total(self) -> f64 {
+        self.normal + self.anchor
     }
 }
 
@@ -244,7 +246,6 @@ impl NormalMatch {
             start,
             anchor,
             unit,
-            last: std::sync::atomic::AtomicU64::new(0),
         }
     }
 
@@ -255,29 +256,17 @@ impl NormalMatch {
         self.unit
     }
 
-    /// The normal part `mean |n − t|²` of the last
-    /// [`loss_and_grad`](Self::loss_and_grad) (0 before any).
-    #[must_use]
-    pub fn normal_loss(&self) -> f64 {
-        f64::from_bits(self.last.load(std::sync::atomic::Ordering::Relaxed))
-    }
-
-    /// The targets, one per vertex.
-    #[must_use]
-    pub fn targets(&self) -> &[Vec3] {
-        &self.targets
-    }
-
     fn around(&self, v: usize) -> &[u32] {
         &self.corners[self.offsets[v] as usize..self.offsets[v + 1] as usize]
     }
 
-    /// `L_n` at `positions`, with `weight · ∂L_n/∂p` added to `grad`;
-    /// returns the unweighted loss. Deterministic for any thread count.
+    /// `L_n` (and the anchor) at `positions`, with `weight` times their
+    /// gradient added to `grad`; returns both parts, unweighted.
+    /// Deterministic for any thread count.
     ///
     /// # Panics
     /// When `positions` or `grad` do not have one entry per vertex.
-    pub fn loss_and_grad(&self, positions: &[Vec3], weight: f64, grad: &mut [Vec3]) -> f64 {
+    pub fn loss_and_grad(&self, positions: &[Vec3], weight: f64, grad: &mut [Vec3]) -> NormalLoss {
         let n = self.targets.len();
         assert!(positions.len() == n && grad.len() == n, "one entry per vertex");
         let cross: Vec<Vec3> = self
@@ -349,8 +338,7 @@ impl NormalMatch {
             }
         });
         let normal = per_vertex.iter().map(|p| p.0).sum::<f64>() / self.count.max(1) as f64;
-        self.last.store(normal.to_bits(), std::sync::atomic::Ordering::Relaxed);
-        normal + anchor_loss
+        NormalLoss { normal, anchor: anchor_loss }
     }
 }
 
@@ -412,7 +400,7 @@ mod tests {
         targets[3] = Vec3::ZERO;
         let nm = NormalMatch::new(&m.triangles, targets);
         let mut g = vec![Vec3::ZERO; m.vertex_count()];
-        let l0 = nm.loss_and_grad(&m.positions, 1.0, &mut g);
+        let l0 = nm.loss_and_grad(&m.positions, 1.0, &mut g).total();
         assert!(l0 > 0.0);
         let h = 1e-3f32;
         for v in [0usize, 3, 11, 40] {
@@ -421,7 +409,8 @@ mod tests {
                 a[v][axis] += h;
                 b[v][axis] -= h;
                 let mut s = vec![Vec3::ZERO; m.vertex_count()];
-                let fd = (nm.loss_and_grad(&a, 1.0, &mut s) - nm.loss_and_grad(&b, 1.0, &mut s))
+                let fd = (nm.loss_and_grad(&a, 1.0, &mut s).total()
+                    - nm.loss_and_grad(&b, 1.0, &mut s).total())
                     / (2.0 * f64::from(h));
                 let an = f64::from(g[v][axis]);
                 assert!((fd - an).abs() <= 2e-2 * fd.abs().max(1e-3), "{v}/{axis}: {fd} vs {an}");
@@ -431,7 +420,7 @@ mod tests {
         let own = umesh_core::vertex_normals(&m);
         let exact = NormalMatch::new(&m.triangles, own);
         let mut g = vec![Vec3::ZERO; m.vertex_count()];
-        assert!(exact.loss_and_grad(&m.positions, 1.0, &mut g) < 1e-10);
+        assert!(exact.loss_and_grad(&m.positions, 1.0, &mut g).total() < 1e-10);
         assert!(g.iter().all(|x| x.length() < 1e-4));
     }
 

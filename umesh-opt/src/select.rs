@@ -1,10 +1,11 @@
 //! Held-out selection for the differentiable method: the optimized
 //! micro-mesh, its staged start and (with the shading fit) the micro-mesh
 //! right after that fit are rendered from views that training never saw,
-//! and the one with the highest PSNR against the original is kept. The optimization fits its training views (the loss falls at every
-//! level) but on some meshes the held-out pictures get worse
-//! (BENCHMARKS.md, dataset table); with this step `--method diff` is never
-//! worse than `--method staged` on views it did not train on.
+//! and the one with the highest PSNR against the original is kept. The
+//! optimization fits its training views (the loss falls at every level)
+//! but on some meshes the held-out pictures get worse (BENCHMARKS.md,
+//! dataset table); with this step `--method diff` is never worse than
+//! `--method staged` on views it did not train on.
 
 use serde::Serialize;
 use umesh_core::{MicroMesh, TriMesh, Vec3, camera};
@@ -45,25 +46,18 @@ pub enum Kept {
     Shaded,
 }
 
-/// Mean PSNR (colours clamped to [0, 1], all pixels) of `images` against
-/// `references`, view by view.
-fn mean_psnr(images: &[Image], references: &[Image]) -> f64 {
+/// PSNR (colours clamped to [0, 1], all pixels) of `image` against
+/// `reference`.
+fn psnr(image: &Image, reference: &Image) -> f64 {
     let clamp = |c: Vec3| c.clamp(Vec3::ZERO, Vec3::ONE);
-    let total: f64 = images
+    let se: f64 = image
+        .data
         .iter()
-        .zip(references)
-        .map(|(img, r)| {
-            let se: f64 = img
-                .data
-                .iter()
-                .zip(&r.data)
-                .map(|(a, b)| f64::from((clamp(*a) - clamp(*b)).length_squared()))
-                .sum();
-            let mse = se / (3 * img.data.len()).max(1) as f64;
-            if mse > 0.0 { -10.0 * mse.log10() } else { 100.0 }
-        })
+        .zip(&reference.data)
+        .map(|(a, b)| f64::from((clamp(*a) - clamp(*b)).length_squared()))
         .sum();
-    total / images.len().max(1) as f64
+    let mse = se / (3 * image.data.len()).max(1) as f64;
+    if mse > 0.0 { -10.0 * mse.log10() } else { 100.0 }
 }
 
 /// The mean PSNR of `a` and of `b` (normalized units) against `original`
@@ -99,7 +93,7 @@ fn psnrs(original: &TriMesh, candidates: &[&MicroMesh], views: usize, resolution
         reference.forward(&original.positions, cam, &sh, &p, &mut saved, &mut want);
         for ((r, m), sum) in renderers.iter().zip(&meshes).zip(&mut sums) {
             r.forward(&m.positions, cam, &sh, &p, &mut saved, &mut got);
-            *sum += mean_psnr(std::slice::from_ref(&got), std::slice::from_ref(&want));
+            *sum += psnr(&got, &want);
         }
     }
     sums.iter().map(|s| s / cams.len().max(1) as f64).collect()
@@ -121,12 +115,12 @@ pub fn select(
     candidates.extend(shaded);
     let p = psnrs(original, &candidates, views, resolution);
     let (psnr_optimized, psnr_staged, psnr_shaded) = (p[0], p[1], p.get(2).copied());
-    let kept = match psnr_shaded {
-        _ if psnr_optimized >= psnr_staged && psnr_shaded.is_none_or(|s| psnr_optimized >= s) => {
-            Kept::Optimized
-        }
-        Some(s) if s >= psnr_staged => Kept::Shaded,
-        _ => Kept::Staged,
+    let kept = if psnr_optimized >= psnr_staged && psnr_shaded.is_none_or(|s| psnr_optimized >= s) {
+        Kept::Optimized
+    } else if psnr_shaded.is_some_and(|s| s >= psnr_staged) {
+        Kept::Shaded
+    } else {
+        Kept::Staged
     };
     Validation { views, resolution, psnr_staged, psnr_optimized, psnr_shaded, kept }
 }
