@@ -3,6 +3,11 @@
 //! parallel path rasterizes triangles in any order into 64-bit visibility
 //! keys (depth, then triangle id) by an atomic minimum, then resolves each
 //! pixel's winner once; it equals the single-threaded reference bit for bit.
+//! At a million triangles on 512² most triangles cover one pixel centre or
+//! none, so the setup and coverage of eight triangles at a time run on
+//! lanes (exact in `i32` for triangles under 8 px), and only the larger
+//! ones take the scalar setup; the lanes and the resolve are compiled for
+//! AVX2 where the CPU has it (the same operations, so the same bits).
 //!
 //! Screen space: x to the right, y down, pixel `(x, y)` centred at
 //! `(x + 0.5, y + 0.5)`. Vertices are snapped to 1/256 pixel; each edge
@@ -13,6 +18,7 @@
 //! Triangles with a vertex at or behind the eye plane (`w ≤ 1e-6`) are
 //! skipped (no near-plane clipping: cameras frame the mesh from outside).
 
+use crate::lanes::LANES;
 use glam::{Mat4, Vec3};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -147,8 +153,6 @@ impl Snapped {
 struct Setup {
     /// Fixed-point corners, reordered so that the signed area is positive.
     p: [(i64, i64); 3],
-    /// The original corner index of each reordered corner.
-    corner: [usize; 3],
     /// Inclusive pixel bounds.
     x0: i64,
     x1: i64,
@@ -166,7 +170,6 @@ fn setup_snapped(s: [Snapped; 3], width: u32, height: u32, cull: Cull) -> Option
         return None;
     }
     let mut p = s.map(Snapped::point);
-    let mut corner = [0, 1, 2];
     let area = edge(p[0], p[1], p[2]);
     if area == 0 {
         return None;
@@ -179,7 +182,6 @@ fn setup_snapped(s: [Snapped; 3], width: u32, height: u32, cull: Cull) -> Option
         }
     } else {
         p.swap(1, 2);
-        corner.swap(1, 2);
     }
     let s = SUBPIXEL as i64;
     let half = s / 2;
@@ -193,15 +195,7 @@ fn setup_snapped(s: [Snapped; 3], width: u32, height: u32, cull: Cull) -> Option
     if x0 > x1 || y0 > y1 {
         return None;
     }
-    Some(Setup { p, corner, x0, x1, y0, y1 })
-}
-
-/// The corner order of [`setup_snapped`] (the one that makes the signed
-/// area positive) of a valid triangle, without the rest of its setup.
-#[inline(always)]
-fn corner_order(s: [Snapped; 3]) -> [usize; 3] {
-    let p = s.map(Snapped::point);
-    if edge(p[0], p[1], p[2]) > 0 { [0, 1, 2] } else { [0, 2, 1] }
+    Some(Setup { p, x0, x1, y0, y1 })
 }
 
 fn div_ceil(a: i64, b: i64) -> i64 {
@@ -221,11 +215,12 @@ fn bias(a: (i64, i64), b: (i64, i64)) -> i64 {
     if dy > 0 || (dy == 0 && dx < 0) { 0 } else { -1 }
 }
 
-/// The floating-point side of a triangle: its corners in the setup's order,
-/// and what every pixel's interpolants need. Coverage is decided in fixed
-/// point; barycentrics come from the unsnapped positions so that they are
-/// smooth in the vertex positions (the backward pass differentiates exactly
-/// this).
+/// The floating-point side of a triangle: its corners in their own order
+/// (the fixed-point setup's reordering does not reach the interpolants), and
+/// what every pixel's interpolants need. Coverage is decided in fixed point;
+/// barycentrics come from the unsnapped positions so that they are smooth in
+/// the vertex positions (the backward pass differentiates exactly this).
+/// [`resolve_lanes`] performs the same operations on eight pixels at once.
 struct Interp {
     vs: [Projected; 3],
     inv_area: f32,
@@ -234,8 +229,7 @@ struct Interp {
 impl Interp {
     /// `None` for a triangle of zero floating-point area.
     #[inline(always)]
-    fn new(corner: [usize; 3], v: &[Projected; 3]) -> Option<Self> {
-        let vs = [v[corner[0]], v[corner[1]], v[corner[2]]];
+    fn new(vs: [Projected; 3]) -> Option<Self> {
         let farea = fe(&vs[0], &vs[1], vs[2].x, vs[2].y);
         if farea == 0.0 {
             return None;
@@ -257,17 +251,13 @@ impl Interp {
         (l, d)
     }
 
-    /// Perspective-correct weights `(b1, b2)` of the original corners 1 and 2.
+    /// Perspective-correct weights `(b1, b2)` of corners 1 and 2.
     #[inline(always)]
-    fn bary(&self, corner: [usize; 3], l: [f32; 3]) -> [f32; 2] {
+    fn bary(&self, l: [f32; 3]) -> [f32; 2] {
         let vs = &self.vs;
         let q = [l[0] * (1.0 / vs[0].w), l[1] * (1.0 / vs[1].w), l[2] * (1.0 / vs[2].w)];
         let sum = q[0] + q[1] + q[2];
-        let mut orig = [0f32; 3];
-        for k in 0..3 {
-            orig[corner[k]] = q[k] / sum;
-        }
-        [orig[1], orig[2]]
+        [q[1] / sum, q[2] / sum]
     }
 }
 
@@ -302,14 +292,14 @@ fn for_each_covered(s: &Setup, mut hit: impl FnMut(i64, i64)) {
 /// reference: a fragment wins if it is strictly nearer than what the pixel
 /// holds.
 fn raster_triangle(id: u32, s: &Setup, v: &[Projected; 3], width: usize, frame: &mut Frame) {
-    let Some(ip) = Interp::new(s.corner, v) else { return };
+    let Some(ip) = Interp::new(*v) else { return };
     for_each_covered(s, |x, y| {
         let (l, d) = ip.at(x, y);
         let i = y as usize * width + x as usize;
         if d < frame.depth[i] && d >= -1.0 {
             frame.depth[i] = d;
             frame.triangle[i] = id;
-            frame.bary[i] = ip.bary(s.corner, l);
+            frame.bary[i] = ip.bary(l);
         }
     });
 }
@@ -328,6 +318,207 @@ fn key(depth: f32, id: u32) -> u64 {
 /// No fragment.
 const EMPTY_KEY: u64 = u64::MAX;
 
+/// Triangles per parallel task of the triangle pass.
+const CHUNK: usize = 4096;
+
+/// Triangles whose bounds span fewer than this many subpixels in x and in
+/// y take the lane path: their edge functions are exact in `i32`.
+const SMALL: i32 = 2048;
+
+/// What [`TrianglePass::small_lanes`] found for one triangle.
+#[derive(Clone, Copy, Default)]
+struct LaneHit {
+    /// Bit `k` (0..4): the pixel centre `(x0 + (k & 1), y0 + (k >> 1))` is
+    /// covered; [`LaneHit::SLOW`]: the scalar path must decide.
+    mask: u32,
+    x0: i32,
+    y0: i32,
+}
+
+impl LaneHit {
+    const SLOW: u32 = 1 << 8;
+}
+
+/// The shared inputs of the triangle pass over one chunk.
+struct TrianglePass<'a> {
+    snapped: &'a [Snapped],
+    vertices: &'a [Projected],
+    keys: &'a [AtomicU64],
+    width: u32,
+    height: u32,
+    cull: Cull,
+}
+
+/// One chunk of the triangle pass, compiled for the CPU's instruction set.
+struct ChunkRun<'a> {
+    pass: TrianglePass<'a>,
+    first: u32,
+    chunk: &'a [[u32; 3]],
+}
+
+impl pulp::WithSimd for ChunkRun<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _: S) {
+        self.pass.run(self.first, self.chunk);
+    }
+}
+
+impl TrianglePass<'_> {
+    /// Rasterizes `chunk`, whose first triangle has id `first`, into the
+    /// keys: groups of [`LANES`] triangles are tested on lanes, and only
+    /// the triangles the lanes cannot decide (large ones, or more than
+    /// 2 × 2 candidate pixels) take the scalar setup.
+    #[inline(always)]
+    fn run(&self, first: u32, chunk: &[[u32; 3]]) {
+        let mut groups = chunk.chunks_exact(LANES);
+        let mut id = first;
+        for group in groups.by_ref() {
+            let mut corners = [[Snapped::default(); 3]; LANES];
+            for (c, t) in corners.iter_mut().zip(group) {
+                *c = t.map(|v| self.snapped[v as usize]);
+            }
+            let hits = self.small_lanes(&corners);
+            for ((hit, t), c) in hits.iter().zip(group).zip(&corners) {
+                match hit.mask {
+                    0 => {}
+                    LaneHit::SLOW => self.scalar(id, t, *c),
+                    mask => {
+                        if let Some(ip) = Interp::new(self.corners(t)) {
+                            let mut m = mask;
+                            while m != 0 {
+                                let k = m.trailing_zeros();
+                                m &= m - 1;
+                                let (x, y) = (hit.x0 + (k & 1) as i32, hit.y0 + (k >> 1) as i32);
+                                self.fragment(&ip, id, i64::from(x), i64::from(y));
+                            }
+                        }
+                    }
+                }
+                id += 1;
+            }
+        }
+        for t in groups.remainder() {
+            self.scalar(id, t, t.map(|v| self.snapped[v as usize]));
+            id += 1;
+        }
+    }
+
+    /// The setup and coverage of [`setup_snapped`] and [`for_each_covered`]
+    /// for eight triangles at once, without branches, for the triangles
+    /// whose bounds span fewer than [`SMALL`] subpixels (every product of
+    /// their edge functions is then below 2²³) and at most 2 × 2 pixel
+    /// centres; the rest are marked [`LaneHit::SLOW`]. Coverage is integer
+    /// arithmetic, so the lanes decide exactly what the scalar path does.
+    #[inline(always)]
+    fn small_lanes(&self, corners: &[[Snapped; 3]; LANES]) -> [LaneHit; LANES] {
+        let (w, h) = (self.width as i32, self.height as i32);
+        let back = self.cull == Cull::Back;
+        let half = SUBPIXEL as i32 / 2;
+        // Structure of arrays, so that every step below is one loop over
+        // the lanes that LLVM vectorizes.
+        let lane = |f: &dyn Fn(usize) -> i32| -> [i32; LANES] { std::array::from_fn(f) };
+        let (ax, ay) = (lane(&|i| corners[i][0].x), lane(&|i| corners[i][0].y));
+        let (bx0, by0) = (lane(&|i| corners[i][1].x), lane(&|i| corners[i][1].y));
+        let (cx0, cy0) = (lane(&|i| corners[i][2].x), lane(&|i| corners[i][2].y));
+        let mut mask = [0u32; LANES];
+        let mut x0 = [0i32; LANES];
+        let mut y0 = [0i32; LANES];
+        for i in 0..LANES {
+            let invalid = Snapped::INVALID.x;
+            let valid = ax[i] != invalid && bx0[i] != invalid && cx0[i] != invalid;
+            let (minx, maxx) = (ax[i].min(bx0[i]).min(cx0[i]), ax[i].max(bx0[i]).max(cx0[i]));
+            let (miny, maxy) = (ay[i].min(by0[i]).min(cy0[i]), ay[i].max(by0[i]).max(cy0[i]));
+            let small = maxx.wrapping_sub(minx) < SMALL && maxy.wrapping_sub(miny) < SMALL;
+            // Pixel bounds as in `setup_snapped` (shifts are floor
+            // divisions by 256).
+            let px0 = (minx.wrapping_sub(half).wrapping_add(255) >> 8).max(0);
+            let px1 = (maxx.wrapping_sub(half) >> 8).min(w - 1);
+            let py0 = (miny.wrapping_sub(half).wrapping_add(255) >> 8).max(0);
+            let py1 = (maxy.wrapping_sub(half) >> 8).min(h - 1);
+            let empty = px0 > px1 || py0 > py1;
+            let fits = px1.wrapping_sub(px0) <= 1 && py1.wrapping_sub(py0) <= 1;
+            let (e1x, e1y) = (bx0[i].wrapping_sub(ax[i]), by0[i].wrapping_sub(ay[i]));
+            let (e2x, e2y) = (cx0[i].wrapping_sub(ax[i]), cy0[i].wrapping_sub(ay[i]));
+            let area = e1x.wrapping_mul(e2y).wrapping_sub(e1y.wrapping_mul(e2x));
+            let culled = area == 0 || (back && area > 0);
+            let (bx, by, cx, cy) = if area < 0 {
+                (cx0[i], cy0[i], bx0[i], by0[i])
+            } else {
+                (bx0[i], by0[i], cx0[i], cy0[i])
+            };
+            let (qx, qy) = (
+                px0.wrapping_mul(256).wrapping_add(half),
+                py0.wrapping_mul(256).wrapping_add(half),
+            );
+            let mut inside = [true; 4];
+            for (p, q) in
+                [((bx, by), (cx, cy)), ((cx, cy), (ax[i], ay[i])), ((ax[i], ay[i]), (bx, by))]
+            {
+                let (dx, dy) = (q.0.wrapping_sub(p.0), q.1.wrapping_sub(p.1));
+                let bias = if dy > 0 || (dy == 0 && dx < 0) { 0 } else { -1 };
+                let e = dx
+                    .wrapping_mul(qy.wrapping_sub(p.1))
+                    .wrapping_sub(dy.wrapping_mul(qx.wrapping_sub(p.0)))
+                    .wrapping_add(bias);
+                // One pixel right: −Δy·256; one pixel down: +Δx·256.
+                let (sx, sy) = (dy.wrapping_mul(256), dx.wrapping_mul(256));
+                inside[0] &= e >= 0;
+                inside[1] &= e.wrapping_sub(sx) >= 0;
+                inside[2] &= e.wrapping_add(sy) >= 0;
+                inside[3] &= e.wrapping_sub(sx).wrapping_add(sy) >= 0;
+            }
+            let (wide, tall) = (px1 > px0, py1 > py0);
+            let m = u32::from(inside[0])
+                | u32::from(inside[1] && wide) << 1
+                | u32::from(inside[2] && tall) << 2
+                | u32::from(inside[3] && wide && tall) << 3;
+            let slow = valid && !empty && (!small || (!culled && !fits));
+            let fast = valid && !empty && small && !culled && fits;
+            mask[i] = if slow {
+                LaneHit::SLOW
+            } else if fast {
+                m
+            } else {
+                0
+            };
+            (x0[i], y0[i]) = (px0, py0);
+        }
+        std::array::from_fn(|i| LaneHit { mask: mask[i], x0: x0[i], y0: y0[i] })
+    }
+
+    /// The scalar setup and coverage of one triangle.
+    fn scalar(&self, id: u32, t: &[u32; 3], corners: [Snapped; 3]) {
+        let Some(s) = setup_snapped(corners, self.width, self.height, self.cull) else { return };
+        // The corners' floats are loaded only once a pixel is covered.
+        let mut ip = None;
+        for_each_covered(&s, |x, y| {
+            if let Some(ip) = ip.get_or_insert_with(|| Interp::new(self.corners(t))) {
+                self.fragment(ip, id, x, y);
+            }
+        });
+    }
+
+    #[inline(always)]
+    fn corners(&self, t: &[u32; 3]) -> [Projected; 3] {
+        t.map(|v| self.vertices[v as usize])
+    }
+
+    /// Depth-tests one covered pixel centre into its key.
+    #[inline(always)]
+    fn fragment(&self, ip: &Interp, id: u32, x: i64, y: i64) {
+        let (_, d) = ip.at(x, y);
+        if (-1.0..1.0).contains(&d) {
+            let key = key(d, id);
+            let slot = &self.keys[y as usize * self.width as usize + x as usize];
+            if key < slot.load(Ordering::Relaxed) {
+                slot.fetch_min(key, Ordering::Relaxed);
+            }
+        }
+    }
+}
+
 impl Rasterizer {
     /// Rasterizes `triangles` over projected vertices into `frame` (which
     /// must have been [`Frame::reset`]).
@@ -337,8 +528,9 @@ impl Rasterizer {
     /// for bit, for any thread count. Triangles are rasterized in parallel
     /// into one 64-bit key per pixel (depth, then id) by an atomic minimum,
     /// which makes the order irrelevant; a last pass per pixel turns the
-    /// winning key into the triangle id, barycentrics and depth. A triangle
-    /// that covers no pixel centre costs its setup only.
+    /// winning key into the triangle id, barycentrics and depth, eight
+    /// pixels at a time. A triangle that covers no pixel centre costs its
+    /// setup only, on lanes with seven others.
     pub fn rasterize_into(
         &mut self,
         vertices: &[Projected],
@@ -361,67 +553,114 @@ impl Rasterizer {
         let keys = &self.keys[..n];
         keys.par_iter().with_min_len(8192).for_each(|k| k.store(EMPTY_KEY, Ordering::Relaxed));
         let snapped = &self.snapped;
-        triangles.par_chunks(4096).enumerate().for_each(|(c, chunk)| {
-            for (k, t) in chunk.iter().enumerate() {
-                let sv = [snapped[t[0] as usize], snapped[t[1] as usize], snapped[t[2] as usize]];
-                let Some(s) = setup_snapped(sv, width, height, cull) else { continue };
-                let id = (c * 4096 + k) as u32;
-                // The corners' floats are loaded only once a pixel is covered:
-                // most sub-pixel triangles cover none.
-                let mut ip = None;
-                for_each_covered(&s, |x, y| {
-                    let Some(ip) = ip.get_or_insert_with(|| {
-                        let v = [
-                            vertices[t[0] as usize],
-                            vertices[t[1] as usize],
-                            vertices[t[2] as usize],
-                        ];
-                        Interp::new(s.corner, &v)
-                    }) else {
-                        return;
-                    };
-                    let (_, d) = ip.at(x, y);
-                    if (-1.0..1.0).contains(&d) {
-                        let key = key(d, id);
-                        let slot = &keys[y as usize * w + x as usize];
-                        if key < slot.load(Ordering::Relaxed) {
-                            slot.fetch_min(key, Ordering::Relaxed);
-                        }
-                    }
-                });
-            }
+        let arch = pulp::Arch::new();
+        triangles.par_chunks(CHUNK).enumerate().for_each(|(c, chunk)| {
+            let pass = TrianglePass { snapped, vertices, keys, width, height, cull };
+            // AVX2 where the CPU has it: the same operations on wider
+            // registers, so the same bits.
+            arch.dispatch(ChunkRun { pass, first: (c * CHUNK) as u32, chunk });
         });
+        let resolve = Resolve { keys, triangles, vertices, width: w };
         frame
             .triangle
             .par_chunks_mut(w)
             .zip(frame.bary.par_chunks_mut(w))
             .zip(frame.depth.par_chunks_mut(w))
             .enumerate()
-            .for_each(|(y, ((tri, bary), depth))| {
-                for x in 0..w {
-                    let k = keys[y * w + x].load(Ordering::Relaxed);
-                    let id = k as u32;
-                    (tri[x], bary[x], depth[x]) = (EMPTY, [0.0; 2], 1.0);
-                    if k == EMPTY_KEY {
-                        continue;
-                    }
-                    let t = triangles[id as usize];
-                    let sv =
-                        [snapped[t[0] as usize], snapped[t[1] as usize], snapped[t[2] as usize]];
-                    let v =
-                        [vertices[t[0] as usize], vertices[t[1] as usize], vertices[t[2] as usize]];
-                    // The key was written by this triangle, so it has a
-                    // nonzero area and interpolants; the guard only keeps
-                    // this panic-free.
-                    let corner = corner_order(sv);
-                    let Some(ip) = Interp::new(corner, &v) else { continue };
-                    let (l, d) = ip.at(x as i64, y as i64);
-                    tri[x] = id;
-                    depth[x] = d;
-                    bary[x] = ip.bary(corner, l);
-                }
+            .for_each(|(y, ((triangle, bary), depth))| {
+                arch.dispatch(ResolveRow { resolve: &resolve, y, triangle, bary, depth });
             });
     }
+}
+
+/// The inputs of the last pass, which turns each pixel's winning key into
+/// its triangle id, barycentrics and depth.
+struct Resolve<'a> {
+    keys: &'a [AtomicU64],
+    triangles: &'a [[u32; 3]],
+    vertices: &'a [Projected],
+    width: usize,
+}
+
+/// One row of the resolve, compiled for the CPU's instruction set.
+struct ResolveRow<'a> {
+    resolve: &'a Resolve<'a>,
+    y: usize,
+    triangle: &'a mut [u32],
+    bary: &'a mut [[f32; 2]],
+    depth: &'a mut [f32],
+}
+
+impl pulp::WithSimd for ResolveRow<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _: S) {
+        let Self { resolve, y, triangle, bary, depth } = self;
+        let keys = &resolve.keys[y * resolve.width..][..resolve.width];
+        let rows =
+            triangle.chunks_mut(LANES).zip(bary.chunks_mut(LANES)).zip(depth.chunks_mut(LANES));
+        for (g, (keys, ((tri, bary), depth))) in keys.chunks(LANES).zip(rows).enumerate() {
+            let mut ids = [EMPTY; LANES];
+            let mut vs = [DUMMY; LANES];
+            for (i, k) in keys.iter().enumerate() {
+                let k = k.load(Ordering::Relaxed);
+                if k != EMPTY_KEY {
+                    ids[i] = k as u32;
+                    vs[i] =
+                        resolve.triangles[ids[i] as usize].map(|v| resolve.vertices[v as usize]);
+                }
+            }
+            let (b, d) = resolve_lanes(&vs, g * LANES, y);
+            for i in 0..tri.len() {
+                (tri[i], bary[i], depth[i]) =
+                    if ids[i] == EMPTY { (EMPTY, [0.0; 2], 1.0) } else { (ids[i], b[i], d[i]) };
+            }
+        }
+    }
+}
+
+/// A triangle of unit area standing in for empty pixels on the lanes.
+const DUMMY: [Projected; 3] = [
+    Projected { x: 0.0, y: 0.0, z: 0.0, w: 1.0 },
+    Projected { x: 1.0, y: 0.0, z: 0.0, w: 1.0 },
+    Projected { x: 0.0, y: 1.0, z: 0.0, w: 1.0 },
+];
+
+/// [`Interp::new`], [`Interp::at`] and [`Interp::bary`] of the pixels
+/// `(x0 + i, y)`, each for its own triangle `vs[i]`: the same operations in
+/// the same order, on lanes.
+#[inline(always)]
+fn resolve_lanes(
+    vs: &[[Projected; 3]; LANES],
+    x0: usize,
+    y: usize,
+) -> ([[f32; 2]; LANES], [f32; LANES]) {
+    let c = |k: usize, f: fn(&Projected) -> f32| -> [f32; LANES] {
+        std::array::from_fn(|i| f(&vs[i][k]))
+    };
+    let (x_, y_, z_, w_) =
+        (|p: &Projected| p.x, |p: &Projected| p.y, |p: &Projected| p.z, |p: &Projected| p.w);
+    let v = [0, 1, 2].map(|k| (c(k, x_), c(k, y_), c(k, z_), c(k, w_)));
+    let fy = y as f32 + 0.5;
+    let mut bary = [[0.0; 2]; LANES];
+    let mut depth = [0.0; LANES];
+    for i in 0..LANES {
+        let p =
+            [0, 1, 2].map(|k| Projected { x: v[k].0[i], y: v[k].1[i], z: v[k].2[i], w: v[k].3[i] });
+        let fx = (x0 + i) as f32 + 0.5;
+        let inv_area = 1.0 / fe(&p[0], &p[1], p[2].x, p[2].y);
+        let l = [
+            fe(&p[1], &p[2], fx, fy) * inv_area,
+            fe(&p[2], &p[0], fx, fy) * inv_area,
+            fe(&p[0], &p[1], fx, fy) * inv_area,
+        ];
+        depth[i] = l[0] * p[0].z + l[1] * p[1].z + l[2] * p[2].z;
+        let q = [l[0] * (1.0 / p[0].w), l[1] * (1.0 / p[1].w), l[2] * (1.0 / p[2].w)];
+        let sum = q[0] + q[1] + q[2];
+        bary[i] = [q[1] / sum, q[2] / sum];
+    }
+    (bary, depth)
 }
 
 /// The scalar reference: every triangle against every pixel of its box,
@@ -604,6 +843,51 @@ mod tests {
                 for_each_covered(&setup, |x, y| got.push((x, y)));
             }
             prop_assert_eq!(got, brute_force_coverage(s, 40, 30));
+        }
+
+        #[test]
+        fn lanes_cover_what_the_scalar_setup_covers(
+            tris in prop::array::uniform8(prop::array::uniform3((-600i32..11000, -600i32..8200))),
+            spread in prop::array::uniform8(0u32..4),
+            back in any::<bool>(),
+        ) {
+            // Eight triangles of 40 × 30 pixels, each within 1, 2, 4 or 16 px
+            // of its first corner, corners on a grid of 1/4 px so that pixel
+            // centres fall exactly on edges and corners; some off screen.
+            let corners: [[Snapped; 3]; LANES] = std::array::from_fn(|i| {
+                let r = [256, 512, 1024, 4096][spread[i] as usize];
+                let (x0, y0) = tris[i][0];
+                tris[i].map(|(x, y)| {
+                    let (x, y) = (x0 + x.rem_euclid(r), y0 + y.rem_euclid(r));
+                    Snapped { x: x - x.rem_euclid(64), y: y - y.rem_euclid(64) }
+                })
+            });
+            let cull = if back { Cull::Back } else { Cull::None };
+            let pass = TrianglePass { snapped: &[], vertices: &[], keys: &[], width: 40, height: 30, cull };
+            for (hit, c) in pass.small_lanes(&corners).iter().zip(&corners) {
+                let p = c.map(Snapped::point);
+                let culled = back && edge(p[0], p[1], p[2]) > 0;
+                let expected = if culled { Vec::new() } else { brute_force_coverage(*c, 40, 30) };
+                let extent = |f: fn(&Snapped) -> i32| {
+                    c.iter().map(f).max().unwrap_or(0) - c.iter().map(f).min().unwrap_or(0)
+                };
+                let small = extent(|s| s.x) < SMALL && extent(|s| s.y) < SMALL;
+                if hit.mask == LaneHit::SLOW {
+                    // Only what the lanes cannot decide goes to the scalar path.
+                    let s = setup_snapped(*c, 40, 30, cull);
+                    let fits = s.is_some_and(|s| s.x1 - s.x0 <= 1 && s.y1 - s.y0 <= 1);
+                    prop_assert!(!small || !fits);
+                    continue;
+                }
+                let mut got = Vec::new();
+                for k in 0..4 {
+                    if hit.mask & (1 << k) != 0 {
+                        got.push((i64::from(hit.x0 + (k & 1)), i64::from(hit.y0 + (k >> 1))));
+                    }
+                }
+                got.sort_by_key(|&(x, y)| (y, x));
+                prop_assert_eq!(got, expected);
+            }
         }
 
         #[test]
