@@ -100,6 +100,18 @@ impl Frame {
         self.depth.clear();
         self.depth.resize(n, 1.0);
     }
+
+    /// Gives the buffers the size of a `width × height` frame without
+    /// clearing what they hold: enough for [`Rasterizer::rasterize_into`],
+    /// which writes every pixel.
+    pub fn resize(&mut self, width: u32, height: u32) {
+        let n = (width * height) as usize;
+        self.width = width;
+        self.height = height;
+        self.triangle.resize(n, EMPTY);
+        self.bary.resize(n, [0.0; 2]);
+        self.depth.resize(n, 1.0);
+    }
 }
 
 /// Reusable rasterizer storage: the snapped vertices and one visibility key
@@ -521,7 +533,7 @@ impl TrianglePass<'_> {
 
 impl Rasterizer {
     /// Rasterizes `triangles` over projected vertices into `frame` (which
-    /// must have been [`Frame::reset`]).
+    /// must have its size: [`Frame::reset`] or [`Frame::resize`]).
     ///
     /// Every pixel keeps its nearest fragment, and on a tie in depth the
     /// lower triangle id: the result equals [`rasterize_reference`]'s bit

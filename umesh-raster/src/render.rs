@@ -176,6 +176,111 @@ pub struct Renderer {
     wings: Vec<[u32; 3]>,
 }
 
+/// One row of the shading gradient, compiled for the CPU's instruction
+/// set: the live pixels of row `y` in batches of [`LANES`].
+struct ShadeGradRow<'a> {
+    renderer: &'a Renderer,
+    y: usize,
+    w: usize,
+    row: &'a mut [PixelGrad],
+    g_shaded: &'a [Vec3],
+    k: Vec3,
+    sh: &'a Sh9,
+    saved: &'a RenderSaved,
+}
+
+impl pulp::WithSimd for ShadeGradRow<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _: S) {
+        let ShadeGradRow { renderer, y, w, row, g_shaded, k, sh, saved } = self;
+        let frame = &saved.frame;
+        let live = |i: usize| frame.triangle[i] != EMPTY && g_shaded[i] != Vec3::ZERO;
+        let mut batch = [0usize; LANES];
+        let (mut n, mut done) = (0, 0);
+        for i in (y * w..(y + 1) * w).filter(|&i| live(i)) {
+            batch[n] = i;
+            n += 1;
+            if n == LANES {
+                renderer.shade_grad_lanes(
+                    &batch,
+                    n,
+                    (w, y),
+                    g_shaded,
+                    k,
+                    sh,
+                    saved,
+                    &mut row[done..],
+                );
+                (done, n) = (done + n, 0);
+            }
+        }
+        if n > 0 {
+            renderer.shade_grad_lanes(&batch, n, (w, y), g_shaded, k, sh, saved, &mut row[done..]);
+        }
+    }
+}
+
+/// The inputs of the shading pass.
+struct ShadePass<'a> {
+    triangles: &'a [[u32; 3]],
+    frame: &'a Frame,
+    normals: &'a [Vec3],
+    sh: &'a Sh9,
+    k: Vec3,
+    background: Vec3,
+}
+
+/// One row of the shading pass, starting at pixel `first`.
+struct ShadeRow<'a> {
+    pass: &'a ShadePass<'a>,
+    first: usize,
+    row: &'a mut [Vec3],
+}
+
+impl pulp::WithSimd for ShadeRow<'_> {
+    type Output = ();
+
+    /// Per pixel `k · E(normalize(b₀n₀ + b₁n₁ + b₂n₂))`, or the background:
+    /// the operations of `Vec3` in the same order on lanes, so the same
+    /// bits as one pixel at a time.
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _: S) {
+        let ShadeRow { pass, first, row } = self;
+        let frame = pass.frame;
+        for (g, out) in row.chunks_mut(LANES).enumerate() {
+            let base = first + g * LANES;
+            let mut c = [V8::default(); 3];
+            let (mut b1, mut b2) = (F8::default(), F8::default());
+            for i in 0..out.len() {
+                let t = frame.triangle[base + i];
+                if t != EMPTY {
+                    for (k, v) in pass.triangles[t as usize].into_iter().enumerate() {
+                        let n = pass.normals[v as usize];
+                        (c[k].x.0[i], c[k].y.0[i], c[k].z.0[i]) = (n.x, n.y, n.z);
+                    }
+                    [b1.0[i], b2.0[i]] = frame.bary[base + i];
+                }
+            }
+            let b0 = F8([1.0; LANES]) - b1 - b2;
+            let m = c[0].scale(b0) + c[1].scale(b1) + c[2].scale(b2);
+            let rcp = m.dot(m).sqrt().recip();
+            // `normalize_or_zero`.
+            let r = rcp.map(|r| if r.is_finite() && r > 0.0 { r } else { 0.0 });
+            let unit = m.scale(r);
+            let e = pass.sh.irradiance_lanes(unit);
+            for (i, o) in out.iter_mut().enumerate() {
+                *o = if frame.triangle[base + i] == EMPTY {
+                    pass.background
+                } else {
+                    pass.k * Vec3::new(e.x.0[i], e.y.0[i], e.z.0[i])
+                };
+            }
+        }
+    }
+}
+
 /// One antialiased pixel pair, kept for the backward pass.
 #[derive(Clone, Copy, Debug)]
 struct AaRecord {
@@ -367,7 +472,8 @@ impl Renderer {
         saved.matrix = camera.view_projection(params.width as f32 / params.height as f32);
         saved.projected.resize(positions.len(), Projected::default());
         project_into(positions, &saved.matrix, w, h, &mut saved.projected);
-        saved.frame.reset(w, h);
+        // The rasterizer writes every pixel: sizes only, no clearing.
+        saved.frame.resize(w, h);
         saved.rasterizer.rasterize_into(
             &saved.projected,
             &self.triangles,
@@ -439,23 +545,23 @@ impl Renderer {
             });
     }
 
+    /// The shaded colour of every pixel, eight pixels at a time, compiled
+    /// for the CPU's instruction set.
     fn shade(&self, sh: &Sh9, params: &RenderParams, saved: &mut RenderSaved) {
         let n = saved.frame.triangle.len();
         saved.shaded.resize(n, Vec3::ZERO);
-        let k = params.albedo / std::f32::consts::PI;
-        let (frame, normals) = (&saved.frame, &saved.normals);
-        saved.shaded.par_iter_mut().enumerate().with_min_len(1024).for_each(|(i, c)| {
-            let t = frame.triangle[i];
-            if t == EMPTY {
-                *c = params.background;
-                return;
-            }
-            let [b1, b2] = frame.bary[i];
-            let tri = self.triangles[t as usize];
-            let nrm = normals[tri[0] as usize] * (1.0 - b1 - b2)
-                + normals[tri[1] as usize] * b1
-                + normals[tri[2] as usize] * b2;
-            *c = k * sh.irradiance(nrm.normalize_or_zero());
+        let w = saved.width as usize;
+        let pass = ShadePass {
+            triangles: &self.triangles,
+            frame: &saved.frame,
+            normals: &saved.normals,
+            sh,
+            k: params.albedo / std::f32::consts::PI,
+            background: params.background,
+        };
+        let arch = pulp::Arch::new();
+        saved.shaded.par_chunks_mut(w.max(1)).enumerate().for_each(|(y, row)| {
+            arch.dispatch(ShadeRow { pass: &pass, first: y * w, row });
         });
     }
 
@@ -672,29 +778,10 @@ impl Renderer {
             rows.push(row);
             rest = tail;
         }
+        let arch = pulp::Arch::new();
         rows.into_par_iter().enumerate().for_each(|(y, row)| {
-            let mut batch = [0usize; LANES];
-            let (mut n, mut done) = (0, 0);
-            for i in (y * w..(y + 1) * w).filter(|&i| live(i)) {
-                batch[n] = i;
-                n += 1;
-                if n == LANES {
-                    self.shade_grad_lanes(
-                        &batch,
-                        n,
-                        (w, y),
-                        g_shaded,
-                        k,
-                        sh,
-                        saved,
-                        &mut row[done..],
-                    );
-                    (done, n) = (done + n, 0);
-                }
-            }
-            if n > 0 {
-                self.shade_grad_lanes(&batch, n, (w, y), g_shaded, k, sh, saved, &mut row[done..]);
-            }
+            let pass = ShadeGradRow { renderer: self, y, w, row, g_shaded, k, sh, saved };
+            arch.dispatch(pass);
         });
         // Scatter in pixel order; each thread owns a range of vertices.
         d_n.clear();
@@ -921,7 +1008,7 @@ impl Renderer {
     /// at once, written to `out[..n]`: the same formulas on eight lanes
     /// (lanes past `n` repeat the last pixel and are dropped).
     #[allow(clippy::too_many_arguments)]
-    #[inline]
+    #[inline(always)]
     fn shade_grad_lanes(
         &self,
         pixels: &[usize; LANES],
@@ -1090,5 +1177,48 @@ impl Renderer {
         let d_p =
             [0, 1, 2].map(|j| Vec3::new(g_xy[j].0, g_xy[j].1, -g_q[j] * lam[j] * iw[j] * iw[j]));
         Some(PixelGrad { g_n, b, d_p, tri })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use umesh_core::{camera::DEFAULT_FOV, sample::icosphere};
+
+    /// The lanes of the shading pass give the bits of the scalar formula
+    /// `k · E(normalize(b₀n₀ + b₁n₁ + b₂n₂))`, pixel by pixel, background
+    /// and partial last batches included (a width that is not a multiple
+    /// of the lane count).
+    #[test]
+    fn shading_lanes_equal_the_scalar_formula() {
+        let mesh = icosphere(6);
+        let renderer = Renderer::new(&mesh);
+        let camera = Camera::framing(Vec3::new(0.3, 0.4, 1.0), 1.3, DEFAULT_FOV);
+        let sh = Sh9::default_environment();
+        let params = RenderParams {
+            width: 61,
+            height: 37,
+            albedo: Vec3::new(0.7, 0.5, 0.3),
+            background: Vec3::new(0.1, 0.2, 0.3),
+            ..Default::default()
+        };
+        let (mut saved, mut image) = (RenderSaved::default(), Image::default());
+        renderer.forward(&mesh.positions, &camera, &sh, &params, &mut saved, &mut image);
+        let k = params.albedo / std::f32::consts::PI;
+        let mut covered = 0;
+        for (i, got) in saved.shaded.iter().enumerate() {
+            let t = saved.frame.triangle[i];
+            let want = if t == EMPTY {
+                params.background
+            } else {
+                covered += 1;
+                let [b1, b2] = saved.frame.bary[i];
+                let [n0, n1, n2] = mesh.triangles[t as usize].map(|v| saved.normals[v as usize]);
+                let n = n0 * (1.0 - b1 - b2) + n1 * b1 + n2 * b2;
+                k * sh.irradiance(n.normalize_or_zero())
+            };
+            assert_eq!(got.to_array().map(f32::to_bits), want.to_array().map(f32::to_bits), "{i}");
+        }
+        assert!(covered > 300 && covered < 61 * 37, "{covered}");
     }
 }

@@ -9,7 +9,7 @@
 //! solid angle `(cos(πy/H) − cos(π(y+1)/H)) · 2π/W`, so a constant map of 1
 //! projects to `L₀₀ = 4π·Y₀₀` and gives `E = π` everywhere.
 
-use crate::lanes::V8;
+use crate::lanes::{F8, LANES, V8};
 use glam::Vec3;
 
 /// SH basis constants in the order L00, L1−1, L10, L11, L2−2, L2−1, L20, L21, L22.
@@ -146,6 +146,21 @@ impl Sh9 {
         (self.irradiance(n), self.irradiance_gradient(n))
     }
 
+    /// [`Sh9::irradiance`] of eight normals at once (world axes), with the
+    /// same operations in the same order per channel.
+    #[inline(always)]
+    pub(crate) fn irradiance_lanes(&self, n: V8) -> V8 {
+        let l = &self.0;
+        // SH (x, y, z) = world (z, x, y).
+        let (x, y, z) = (n.z, n.x, n.y);
+        let c = |f: fn(&Vec3) -> f32| l.each_ref().map(f);
+        V8 {
+            x: irradiance_channel(c(|v| v.x), x, y, z),
+            y: irradiance_channel(c(|v| v.y), x, y, z),
+            z: irradiance_channel(c(|v| v.z), x, y, z),
+        }
+    }
+
     /// `∇ₙ (w · E(n))` for eight normals at once (world axes), `w` an RGB
     /// weight per lane: the Jacobian of [`Sh9::irradiance_gradient`]
     /// contracted with `w`, without forming it.
@@ -174,6 +189,15 @@ impl Sh9 {
         // SH (x, y, z) = world (z, x, y).
         [dy, dz, dx]
     }
+}
+
+/// One channel of [`Sh9::irradiance_lanes`] (SH axes, coefficients `k`).
+#[inline(always)]
+fn irradiance_channel(k: [f32; 9], x: F8, y: F8, z: F8) -> F8 {
+    let a = (x * x - y * y) * C1 * k[8] + z * C3 * z * k[6] + F8([k[0] * C4; LANES])
+        - F8([k[6] * C5; LANES]);
+    a + (x * y * k[4] + x * z * k[7] + y * z * k[5]) * (2.0 * C1)
+        + (x * k[3] + y * k[1] + z * k[2]) * (2.0 * C2)
 }
 
 #[cfg(test)]
