@@ -281,6 +281,79 @@ impl pulp::WithSimd for ShadeRow<'_> {
     }
 }
 
+/// Of two pixels whose triangles differ, the covered pixel of the nearer
+/// triangle and the other one (`None` when both are empty or the same
+/// triangle covers both).
+#[inline(always)]
+fn nearer(frame: &Frame, p0: usize, p1: usize) -> Option<(usize, usize)> {
+    let (t0, t1) = (frame.triangle[p0], frame.triangle[p1]);
+    if t0 == t1 {
+        return None;
+    }
+    match (t0 == EMPTY, t1 == EMPTY) {
+        (true, true) => None,
+        (false, true) => Some((p0, p1)),
+        (true, false) => Some((p1, p0)),
+        (false, false) => {
+            Some(if frame.depth[p0] <= frame.depth[p1] { (p0, p1) } else { (p1, p0) })
+        }
+    }
+}
+
+/// One row of silhouette masks, compiled for the CPU's instruction set:
+/// [`Renderer::silhouette_edges`] of eight pixels at a time.
+struct SilhouetteRow<'a> {
+    renderer: &'a Renderer,
+    pv: &'a [Projected],
+    triangles: &'a [u32],
+    masks: &'a mut [u8],
+}
+
+impl pulp::WithSimd for SilhouetteRow<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _: S) {
+        let SilhouetteRow { renderer, pv, triangles, masks } = self;
+        for (ts, ms) in triangles.chunks(LANES).zip(masks.chunks_mut(LANES)) {
+            // Per corner and per edge's wing vertex (the opposite corner
+            // where there is none: x·x < 0 never holds), x and y on lanes.
+            let (mut cx, mut cy) = ([F8::default(); 3], [F8::default(); 3]);
+            let (mut wx, mut wy) = ([F8::default(); 3], [F8::default(); 3]);
+            for (i, &t) in ts.iter().enumerate() {
+                if t == EMPTY {
+                    continue;
+                }
+                let tri = renderer.triangles[t as usize];
+                let wings = renderer.wings[t as usize];
+                for k in 0..3 {
+                    let p = pv[tri[k] as usize];
+                    (cx[k].0[i], cy[k].0[i]) = (p.x, p.y);
+                    let v = if wings[k] == NONE { tri[(k + 2) % 3] } else { wings[k] };
+                    let q = pv[v as usize];
+                    (wx[k].0[i], wy[k].0[i]) = (q.x, q.y);
+                }
+            }
+            let mut m = [0u8; LANES];
+            for k in 0..3 {
+                let (a, b, c) = (k, (k + 1) % 3, (k + 2) % 3);
+                let (ex, ey) = (cx[b] - cx[a], cy[b] - cy[a]);
+                let side_c = ex * (cy[c] - cy[a]) - ey * (cx[c] - cx[a]);
+                let side_w = ex * (wy[k] - cy[a]) - ey * (wx[k] - cx[a]);
+                let product = side_c * side_w;
+                for i in 0..LANES {
+                    // NaN counts as a silhouette.
+                    let interior = product.0[i] < 0.0;
+                    m[i] |= u8::from(!interior) << k;
+                }
+            }
+            for (i, (o, &t)) in ms.iter_mut().zip(ts).enumerate() {
+                *o = if t == EMPTY { 0 } else { m[i] };
+            }
+        }
+    }
+}
+
 /// One antialiased pixel pair, kept for the backward pass.
 #[derive(Clone, Copy, Debug)]
 struct AaRecord {
@@ -572,29 +645,32 @@ impl Renderer {
         // Each covered pixel's silhouette edges, once: most pixel pairs
         // then stop at a zero mask, before any corner is loaded.
         saved.silhouettes.resize(w * h, 0);
+        let arch = pulp::Arch::new();
         saved
             .silhouettes
-            .par_iter_mut()
-            .zip(frame.triangle.par_iter())
-            .with_min_len(4096)
-            .for_each(|(m, &t)| {
-                *m = if t == EMPTY { 0 } else { self.silhouette_edges(t as usize, pv) }
+            .par_chunks_mut(w.max(1))
+            .zip(frame.triangle.par_chunks(w.max(1)))
+            .for_each(|(masks, triangles)| {
+                arch.dispatch(SilhouetteRow { renderer: self, pv, triangles, masks });
             });
         let sil = &saved.silhouettes;
         saved.row_records.resize_with(h, Vec::new);
         saved.row_records.par_iter_mut().enumerate().for_each(|(y, out)| {
             out.clear();
+            // Most pairs end at the nearer pixel's zero mask, here.
+            let silhouette =
+                |p0: usize, p1: usize| nearer(frame, p0, p1).filter(|&(q, _)| sil[q] != 0);
             for x in 0..w {
                 let i = y * w + x;
                 if x + 1 < w
-                    && frame.triangle[i] != frame.triangle[i + 1]
-                    && let Some(r) = self.analyze(frame, pv, sil, i, i + 1, false, (x, y))
+                    && let Some((q, o)) = silhouette(i, i + 1)
+                    && let Some(r) = self.crossing(frame, pv, sil[q], (q, o), false, (x, y))
                 {
                     out.push(r);
                 }
                 if y + 1 < h
-                    && frame.triangle[i] != frame.triangle[i + w]
-                    && let Some(r) = self.analyze(frame, pv, sil, i, i + w, true, (x, y))
+                    && let Some((q, o)) = silhouette(i, i + w)
+                    && let Some(r) = self.crossing(frame, pv, sil[q], (q, o), true, (x, y))
                 {
                     out.push(r);
                 }
@@ -610,37 +686,21 @@ impl Renderer {
         }
     }
 
-    /// The antialiasing record of pixel pair (`p0`, `p1`), if a silhouette
-    /// edge of the nearer triangle crosses between them.
+    /// The antialiasing record of the pixel pair whose covered pixel of
+    /// the nearer triangle is `q` and whose other pixel is `o`, if one of
+    /// the silhouette edges in `mask` crosses between them.
     #[allow(clippy::too_many_arguments)]
-    fn analyze(
+    #[cold]
+    fn crossing(
         &self,
         frame: &Frame,
         pv: &[Projected],
-        silhouettes: &[u8],
-        p0: usize,
-        p1: usize,
+        mask: u8,
+        (q, o): (usize, usize),
         vertical: bool,
         (x, y): (usize, usize),
     ) -> Option<AaRecord> {
-        let (t0, t1) = (frame.triangle[p0], frame.triangle[p1]);
-        // The covered pixel of the nearer triangle, and the other one.
-        let (q, o) = match (t0 == EMPTY, t1 == EMPTY) {
-            (true, true) => return None,
-            (false, true) => (p0, p1),
-            (true, false) => (p1, p0),
-            (false, false) => {
-                if frame.depth[p0] <= frame.depth[p1] {
-                    (p0, p1)
-                } else {
-                    (p1, p0)
-                }
-            }
-        };
-        let mask = silhouettes[q];
-        if mask == 0 {
-            return None;
-        }
+        let p0 = y * frame.width as usize + x;
         let t = frame.triangle[q] as usize;
         let tri = self.triangles[t];
         // Pixel p0 is (x, y); p1 is its right or lower neighbour.
@@ -699,7 +759,9 @@ impl Renderer {
     /// corner `k` to `k + 1`): an edge without a neighbour, or whose
     /// neighbour's opposite vertex is on the same side of it on screen as
     /// this triangle's (the neighbour folds behind). Both sides facing the
-    /// same way make an interior edge.
+    /// same way make an interior edge. [`SilhouetteRow`] computes the same
+    /// on lanes; this is the reference it is tested against.
+    #[cfg(test)]
     fn silhouette_edges(&self, t: usize, pv: &[Projected]) -> u8 {
         let tri = self.triangles[t];
         let corners = [pv[tri[0] as usize], pv[tri[1] as usize], pv[tri[2] as usize]];
@@ -1220,5 +1282,40 @@ mod tests {
             assert_eq!(got.to_array().map(f32::to_bits), want.to_array().map(f32::to_bits), "{i}");
         }
         assert!(covered > 300 && covered < 61 * 37, "{covered}");
+    }
+
+    /// The lanes' silhouette masks equal the scalar test on a mesh with
+    /// boundary edges, folds and interior edges.
+    #[test]
+    fn silhouette_lanes_equal_the_scalar_test() {
+        let mut mesh = icosphere(5);
+        // An open mesh: drop a cap of faces, so boundary edges show.
+        mesh.triangles
+            .retain(|t| t.iter().map(|&v| mesh.positions[v as usize].y).sum::<f32>() < 1.5);
+        let renderer = Renderer::new(&mesh);
+        let camera = Camera::framing(Vec3::new(0.2, 1.0, 0.6), 1.2, DEFAULT_FOV);
+        let params = RenderParams { width: 67, height: 45, ..Default::default() };
+        let (mut saved, mut image) = (RenderSaved::default(), Image::default());
+        renderer.forward(
+            &mesh.positions,
+            &camera,
+            &Sh9::default_environment(),
+            &params,
+            &mut saved,
+            &mut image,
+        );
+        let mut kinds = [0; 2];
+        for (i, &t) in saved.frame.triangle.iter().enumerate() {
+            let want = if t == EMPTY {
+                0
+            } else {
+                renderer.silhouette_edges(t as usize, &saved.projected)
+            };
+            assert_eq!(saved.silhouettes[i], want, "pixel {i}");
+            if t != EMPTY {
+                kinds[usize::from(want != 0)] += 1;
+            }
+        }
+        assert!(kinds[0] > 100 && kinds[1] > 10, "{kinds:?}");
     }
 }
