@@ -406,6 +406,8 @@ pub struct RenderSaved {
     rasterizer: Rasterizer,
     /// Which vertices shade a pixel.
     seen: Flags,
+    /// Cross products of the faces around seen vertices (others are stale).
+    face_cross: Vec<Vec3>,
     vertex_sum: Vec<Vec3>,
     normals: Vec<Vec3>,
     shaded: Vec<Vec3>,
@@ -593,6 +595,18 @@ impl Renderer {
                 }
             }
         });
+        // Each face's cross product once (not once per corner), for the
+        // faces around a seen vertex: the only ones read below.
+        saved.face_cross.resize(self.triangles.len(), Vec3::ZERO);
+        saved.face_cross.par_iter_mut().zip(self.triangles.par_iter()).with_min_len(4096).for_each(
+            |(c, t)| {
+                if t.iter().any(|&v| seen[v as usize].load(Ordering::Relaxed)) {
+                    let [a, b, d] = t.map(|i| positions[i as usize]);
+                    *c = (b - a).cross(d - a);
+                }
+            },
+        );
+        let face_cross = &saved.face_cross;
         saved.vertex_sum.resize(nv, Vec3::ZERO);
         saved.normals.resize(nv, Vec3::ZERO);
         saved
@@ -606,14 +620,7 @@ impl Renderer {
                     (*s, *n) = (Vec3::ZERO, Vec3::ZERO);
                     return;
                 }
-                *s = self
-                    .incident(v)
-                    .iter()
-                    .map(|&f| {
-                        let [a, b, d] = self.triangles[f as usize].map(|i| positions[i as usize]);
-                        (b - a).cross(d - a)
-                    })
-                    .sum();
+                *s = self.incident(v).iter().map(|&f| face_cross[f as usize]).sum();
                 *n = s.normalize_or_zero();
             });
     }
