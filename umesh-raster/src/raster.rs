@@ -48,17 +48,18 @@ pub struct Projected {
 /// When the lengths differ.
 pub fn project_into(positions: &[Vec3], m: &Mat4, width: u32, height: u32, out: &mut [Projected]) {
     assert_eq!(positions.len(), out.len());
-    let (hw, hh) = (width as f32 * 0.5, height as f32 * 0.5);
+    let half = (width as f32 * 0.5, height as f32 * 0.5);
     out.par_iter_mut().zip(positions.par_iter()).with_min_len(4096).for_each(|(o, p)| {
-        let c = *m * p.extend(1.0);
-        let inv = 1.0 / c.w;
-        *o = Projected {
-            x: hw * (1.0 + c.x * inv),
-            y: hh * (1.0 - c.y * inv),
-            z: c.z * inv,
-            w: c.w,
-        };
+        *o = project(*p, m, half);
     });
+}
+
+/// One vertex of [`project_into`]; `half` is half the image size.
+#[inline(always)]
+pub(crate) fn project(p: Vec3, m: &Mat4, (hw, hh): (f32, f32)) -> Projected {
+    let c = *m * p.extend(1.0);
+    let inv = 1.0 / c.w;
+    Projected { x: hw * (1.0 + c.x * inv), y: hh * (1.0 - c.y * inv), z: c.z * inv, w: c.w }
 }
 
 /// Which faces to skip.
@@ -115,11 +116,15 @@ impl Frame {
 }
 
 /// Reusable rasterizer storage: the snapped vertices and one visibility key
-/// per pixel.
+/// per pixel. Between calls every key is empty (the resolve empties each key
+/// it reads), so a call clears nothing.
 #[derive(Debug, Default)]
 pub struct Rasterizer {
     snapped: Vec<Snapped>,
     keys: Vec<AtomicU64>,
+    /// A call began and did not finish (it panicked): the keys may hold
+    /// fragments.
+    dirty: bool,
 }
 
 impl Clone for Rasterizer {
@@ -562,8 +567,12 @@ impl Rasterizer {
         if self.keys.len() < n {
             self.keys.resize_with(n, || AtomicU64::new(EMPTY_KEY));
         }
+        if self.dirty {
+            let keys = &self.keys;
+            keys.par_iter().with_min_len(8192).for_each(|k| k.store(EMPTY_KEY, Ordering::Relaxed));
+        }
+        self.dirty = true;
         let keys = &self.keys[..n];
-        keys.par_iter().with_min_len(8192).for_each(|k| k.store(EMPTY_KEY, Ordering::Relaxed));
         let snapped = &self.snapped;
         let arch = pulp::Arch::new();
         triangles.par_chunks(CHUNK).enumerate().for_each(|(c, chunk)| {
@@ -582,6 +591,7 @@ impl Rasterizer {
             .for_each(|(y, ((triangle, bary), depth))| {
                 arch.dispatch(ResolveRow { resolve: &resolve, y, triangle, bary, depth });
             });
+        self.dirty = false;
     }
 }
 
@@ -615,13 +625,23 @@ impl pulp::WithSimd for ResolveRow<'_> {
         for (g, (keys, ((tri, bary), depth))) in keys.chunks(LANES).zip(rows).enumerate() {
             let mut ids = [EMPTY; LANES];
             let mut vs = [DUMMY; LANES];
+            let mut any = false;
             for (i, k) in keys.iter().enumerate() {
-                let k = k.load(Ordering::Relaxed);
-                if k != EMPTY_KEY {
-                    ids[i] = k as u32;
+                let key = k.load(Ordering::Relaxed);
+                if key != EMPTY_KEY {
+                    // Empty again for the next call.
+                    k.store(EMPTY_KEY, Ordering::Relaxed);
+                    ids[i] = key as u32;
                     vs[i] =
                         resolve.triangles[ids[i] as usize].map(|v| resolve.vertices[v as usize]);
+                    any = true;
                 }
+            }
+            if !any {
+                tri.fill(EMPTY);
+                bary.fill([0.0; 2]);
+                depth.fill(1.0);
+                continue;
             }
             let (b, d) = resolve_lanes(&vs, g * LANES, y);
             for i in 0..tri.len() {
@@ -788,6 +808,29 @@ mod tests {
             let (x, y) = ((i % 64) as f32 + 0.5, (i / 64) as f32 + 0.5);
             assert!((px - x).abs() < 0.02 && (py - y).abs() < 0.02, "{px},{py} vs {x},{y}");
         }
+    }
+
+    #[test]
+    fn a_call_that_panicked_leaves_no_fragments_behind() {
+        let mesh = sample::icosphere(12);
+        let cam = Camera::framing(Vec3::new(0.3, 0.5, 1.0), 1.2, DEFAULT_FOV);
+        let (_, reference, pv) = render(&mesh, &cam, 64, Cull::None);
+        let mut r = Rasterizer::default();
+        let mut frame = Frame::default();
+        frame.reset(64, 64);
+        // Every triangle, then one with a vertex that does not exist: the
+        // call panics after it has written keys.
+        let mut bad = mesh.triangles.clone();
+        bad.push([0, 1, pv.len() as u32]);
+        let panicked = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            r.rasterize_into(&pv, &bad, Cull::None, &mut frame);
+        }));
+        assert!(panicked.is_err());
+        // The same rasterizer on an empty mesh, then on the mesh.
+        r.rasterize_into(&pv, &[], Cull::None, &mut frame);
+        assert!(frame.triangle.iter().all(|&t| t == EMPTY));
+        r.rasterize_into(&pv, &mesh.triangles, Cull::None, &mut frame);
+        assert_eq!(frame, reference);
     }
 
     fn arb_soup() -> impl Strategy<Value = (Vec<Projected>, Vec<[u32; 3]>)> {

@@ -24,7 +24,7 @@
 //! [`RenderSaved`], so the backward pass takes none of them again.
 
 use crate::lanes::{F8, LANES, V8};
-use crate::raster::{Cull, EMPTY, Frame, Projected, Rasterizer, project_into};
+use crate::raster::{Cull, EMPTY, Frame, Projected, Rasterizer, project};
 use crate::sh::Sh9;
 use glam::{Mat4, Vec3};
 use rayon::prelude::*;
@@ -411,6 +411,7 @@ pub struct RenderSaved {
     vertex_sum: Vec<Vec3>,
     normals: Vec<Vec3>,
     shaded: Vec<Vec3>,
+    /// The antialiased image at the internal resolution (supersampling only).
     antialiased: Vec<Vec3>,
     records: Vec<AaRecord>,
     /// Per pixel, the silhouette edges of its triangle (bit `k`: edge `k`).
@@ -535,8 +536,6 @@ impl Renderer {
         out: &mut Image,
     ) {
         assert_eq!(positions.len(), self.vertex_count, "one position per vertex");
-        saved.positions.clear();
-        saved.positions.extend_from_slice(positions);
         saved.sh = Some(*sh);
         saved.params.clone_from(params);
         saved.triangle_count = self.triangles.len();
@@ -545,8 +544,21 @@ impl Renderer {
         saved.width = w;
         saved.height = h;
         saved.matrix = camera.view_projection(params.width as f32 / params.height as f32);
+        // The positions are kept for the backward pass while they are read
+        // for the projection.
+        saved.positions.resize(positions.len(), Vec3::ZERO);
         saved.projected.resize(positions.len(), Projected::default());
-        project_into(positions, &saved.matrix, w, h, &mut saved.projected);
+        let (m, half) = (&saved.matrix, (w as f32 * 0.5, h as f32 * 0.5));
+        saved
+            .positions
+            .par_iter_mut()
+            .zip(saved.projected.par_iter_mut())
+            .zip(positions.par_iter())
+            .with_min_len(4096)
+            .for_each(|((kept, o), p)| {
+                *kept = *p;
+                *o = project(*p, m, half);
+            });
         // The rasterizer writes every pixel: sizes only, no clearing.
         saved.frame.resize(w, h);
         saved.rasterizer.rasterize_into(
@@ -557,17 +569,28 @@ impl Renderer {
         );
         self.normals(positions, saved);
         self.shade(sh, params, saved);
-        saved.antialiased.clone_from(&saved.shaded);
         saved.records.clear();
         if params.antialias {
             self.antialias(saved);
         }
+        // The shaded image with the antialiasing blends, straight into `out`
+        // at the output resolution.
+        let blend = |image: &mut Vec<Vec3>, saved: &RenderSaved| {
+            image.clone_from(&saved.shaded);
+            for r in &saved.records {
+                let (t, s) = (r.target as usize, r.source as usize);
+                image[t] += (saved.shaded[s] - saved.shaded[t]) * r.alpha;
+            }
+        };
         out.width = params.width;
         out.height = params.height;
-        out.data.resize((params.width * params.height) as usize, Vec3::ZERO);
         if s == 1 {
-            out.data.copy_from_slice(&saved.antialiased);
+            blend(&mut out.data, saved);
         } else {
+            let mut antialiased = std::mem::take(&mut saved.antialiased);
+            blend(&mut antialiased, saved);
+            saved.antialiased = antialiased;
+            out.data.resize((params.width * params.height) as usize, Vec3::ZERO);
             let src = &saved.antialiased;
             out.data.par_chunks_mut(params.width as usize).enumerate().for_each(|(y, row)| {
                 for (x, o) in row.iter_mut().enumerate() {
@@ -686,10 +709,6 @@ impl Renderer {
         saved.records.clear();
         for row in &saved.row_records[..h] {
             saved.records.extend_from_slice(row);
-        }
-        for r in &saved.records {
-            let (t, s) = (r.target as usize, r.source as usize);
-            saved.antialiased[t] += (saved.shaded[s] - saved.shaded[t]) * r.alpha;
         }
     }
 
