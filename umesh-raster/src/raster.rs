@@ -397,24 +397,33 @@ impl TrianglePass<'_> {
                 *c = t.map(|v| self.snapped[v as usize]);
             }
             let hits = self.small_lanes(&corners);
-            for ((hit, t), c) in hits.iter().zip(group).zip(&corners) {
-                match hit.mask {
-                    0 => {}
-                    LaneHit::SLOW => self.scalar(id, t, *c),
-                    mask => {
-                        if let Some(ip) = Interp::new(self.corners(t)) {
-                            let mut m = mask;
-                            while m != 0 {
-                                let k = m.trailing_zeros();
-                                m &= m - 1;
-                                let (x, y) = (hit.x0 + (k & 1) as i32, hit.y0 + (k >> 1) as i32);
-                                self.fragment(&ip, id, i64::from(x), i64::from(y));
-                            }
-                        }
+            // The lanes with covered pixels, as bits: one loop over them
+            // instead of a hard-to-predict branch per lane.
+            let (mut live, mut slow) = (0u32, 0u32);
+            for (i, hit) in hits.iter().enumerate() {
+                live |= u32::from(hit.mask != 0 && hit.mask != LaneHit::SLOW) << i;
+                slow |= u32::from(hit.mask == LaneHit::SLOW) << i;
+            }
+            while slow != 0 {
+                let i = slow.trailing_zeros() as usize;
+                slow &= slow - 1;
+                self.scalar(id + i as u32, &group[i], corners[i]);
+            }
+            while live != 0 {
+                let i = live.trailing_zeros() as usize;
+                live &= live - 1;
+                let hit = hits[i];
+                if let Some(ip) = Interp::new(self.corners(&group[i])) {
+                    let mut m = hit.mask;
+                    while m != 0 {
+                        let k = m.trailing_zeros();
+                        m &= m - 1;
+                        let (x, y) = (hit.x0 + (k & 1) as i32, hit.y0 + (k >> 1) as i32);
+                        self.fragment(&ip, id + i as u32, i64::from(x), i64::from(y));
                     }
                 }
-                id += 1;
             }
+            id += LANES as u32;
         }
         for t in groups.remainder() {
             self.scalar(id, t, t.map(|v| self.snapped[v as usize]));
