@@ -86,6 +86,10 @@ pub struct Frame {
     pub bary: Vec<[f32; 2]>,
     /// NDC depth (1 where empty).
     pub depth: Vec<f32>,
+    /// The vertex indices of each pixel's triangle (`[EMPTY; 3]` where
+    /// empty): what per-pixel passes read in pixel order instead of looking
+    /// the triangle up.
+    pub corners: Vec<[u32; 3]>,
 }
 
 impl Frame {
@@ -100,6 +104,8 @@ impl Frame {
         self.bary.resize(n, [0.0; 2]);
         self.depth.clear();
         self.depth.resize(n, 1.0);
+        self.corners.clear();
+        self.corners.resize(n, [EMPTY; 3]);
     }
 
     /// Gives the buffers the size of a `width × height` frame without
@@ -112,6 +118,7 @@ impl Frame {
         self.triangle.resize(n, EMPTY);
         self.bary.resize(n, [0.0; 2]);
         self.depth.resize(n, 1.0);
+        self.corners.resize(n, [EMPTY; 3]);
     }
 }
 
@@ -308,7 +315,13 @@ fn for_each_covered(s: &Setup, mut hit: impl FnMut(i64, i64)) {
 /// Rasterizes one triangle into the whole frame, in the order of the scalar
 /// reference: a fragment wins if it is strictly nearer than what the pixel
 /// holds.
-fn raster_triangle(id: u32, s: &Setup, v: &[Projected; 3], width: usize, frame: &mut Frame) {
+fn raster_triangle(
+    (id, t): (u32, [u32; 3]),
+    s: &Setup,
+    v: &[Projected; 3],
+    width: usize,
+    frame: &mut Frame,
+) {
     let Some(ip) = Interp::new(*v) else { return };
     for_each_covered(s, |x, y| {
         let (l, d) = ip.at(x, y);
@@ -316,6 +329,7 @@ fn raster_triangle(id: u32, s: &Setup, v: &[Projected; 3], width: usize, frame: 
         if d < frame.depth[i] && d >= -1.0 {
             frame.depth[i] = d;
             frame.triangle[i] = id;
+            frame.corners[i] = t;
             frame.bary[i] = ip.bary(l);
         }
     });
@@ -596,9 +610,10 @@ impl Rasterizer {
             .par_chunks_mut(w)
             .zip(frame.bary.par_chunks_mut(w))
             .zip(frame.depth.par_chunks_mut(w))
+            .zip(frame.corners.par_chunks_mut(w))
             .enumerate()
-            .for_each(|(y, ((triangle, bary), depth))| {
-                arch.dispatch(ResolveRow { resolve: &resolve, y, triangle, bary, depth });
+            .for_each(|(y, (((triangle, bary), depth), corners))| {
+                arch.dispatch(ResolveRow { resolve: &resolve, y, triangle, bary, depth, corners });
             });
         self.dirty = false;
     }
@@ -620,6 +635,7 @@ struct ResolveRow<'a> {
     triangle: &'a mut [u32],
     bary: &'a mut [[f32; 2]],
     depth: &'a mut [f32],
+    corners: &'a mut [[u32; 3]],
 }
 
 impl pulp::WithSimd for ResolveRow<'_> {
@@ -627,12 +643,17 @@ impl pulp::WithSimd for ResolveRow<'_> {
 
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _: S) {
-        let Self { resolve, y, triangle, bary, depth } = self;
+        let Self { resolve, y, triangle, bary, depth, corners } = self;
         let keys = &resolve.keys[y * resolve.width..][..resolve.width];
-        let rows =
-            triangle.chunks_mut(LANES).zip(bary.chunks_mut(LANES)).zip(depth.chunks_mut(LANES));
-        for (g, (keys, ((tri, bary), depth))) in keys.chunks(LANES).zip(rows).enumerate() {
+        let rows = triangle
+            .chunks_mut(LANES)
+            .zip(bary.chunks_mut(LANES))
+            .zip(depth.chunks_mut(LANES))
+            .zip(corners.chunks_mut(LANES));
+        for (g, (keys, (((tri, bary), depth), corners))) in keys.chunks(LANES).zip(rows).enumerate()
+        {
             let mut ids = [EMPTY; LANES];
+            let mut ts = [[EMPTY; 3]; LANES];
             let mut vs = [DUMMY; LANES];
             let mut any = false;
             for (i, k) in keys.iter().enumerate() {
@@ -641,8 +662,8 @@ impl pulp::WithSimd for ResolveRow<'_> {
                     // Empty again for the next call.
                     k.store(EMPTY_KEY, Ordering::Relaxed);
                     ids[i] = key as u32;
-                    vs[i] =
-                        resolve.triangles[ids[i] as usize].map(|v| resolve.vertices[v as usize]);
+                    ts[i] = resolve.triangles[ids[i] as usize];
+                    vs[i] = ts[i].map(|v| resolve.vertices[v as usize]);
                     any = true;
                 }
             }
@@ -650,10 +671,12 @@ impl pulp::WithSimd for ResolveRow<'_> {
                 tri.fill(EMPTY);
                 bary.fill([0.0; 2]);
                 depth.fill(1.0);
+                corners.fill([EMPTY; 3]);
                 continue;
             }
             let (b, d) = resolve_lanes(&vs, g * LANES, y);
             for i in 0..tri.len() {
+                corners[i] = ts[i];
                 (tri[i], bary[i], depth[i]) =
                     if ids[i] == EMPTY { (EMPTY, [0.0; 2], 1.0) } else { (ids[i], b[i], d[i]) };
             }
@@ -716,7 +739,7 @@ pub fn rasterize_reference(
     for (id, t) in triangles.iter().enumerate() {
         let v = [vertices[t[0] as usize], vertices[t[1] as usize], vertices[t[2] as usize]];
         if let Some(s) = setup(v, width, height, cull) {
-            raster_triangle(id as u32, &s, &v, width as usize, frame);
+            raster_triangle((id as u32, *t), &s, &v, width as usize, frame);
         }
     }
 }
@@ -976,6 +999,7 @@ mod tests {
                     r.rasterize_into(&vertices, &triangles, cull, &mut fast);
                 });
                 prop_assert_eq!(&fast.triangle, &reference.triangle);
+                prop_assert_eq!(&fast.corners, &reference.corners);
                 let bits = |f: &Frame| -> Vec<u32> {
                     f.depth.iter().map(|d| d.to_bits()).chain(f.bary.iter().flat_map(|b| b.map(f32::to_bits))).collect()
                 };

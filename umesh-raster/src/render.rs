@@ -224,7 +224,6 @@ impl pulp::WithSimd for ShadeGradRow<'_> {
 
 /// The inputs of the shading pass.
 struct ShadePass<'a> {
-    triangles: &'a [[u32; 3]],
     frame: &'a Frame,
     normals: &'a [Vec3],
     sh: &'a Sh9,
@@ -256,7 +255,7 @@ impl pulp::WithSimd for ShadeRow<'_> {
             for i in 0..out.len() {
                 let t = frame.triangle[base + i];
                 if t != EMPTY {
-                    for (k, v) in pass.triangles[t as usize].into_iter().enumerate() {
+                    for (k, v) in frame.corners[base + i].into_iter().enumerate() {
                         let n = pass.normals[v as usize];
                         (c[k].x.0[i], c[k].y.0[i], c[k].z.0[i]) = (n.x, n.y, n.z);
                     }
@@ -306,6 +305,7 @@ struct SilhouetteRow<'a> {
     renderer: &'a Renderer,
     pv: &'a [Projected],
     triangles: &'a [u32],
+    corners: &'a [[u32; 3]],
     masks: &'a mut [u8],
 }
 
@@ -314,8 +314,9 @@ impl pulp::WithSimd for SilhouetteRow<'_> {
 
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _: S) {
-        let SilhouetteRow { renderer, pv, triangles, masks } = self;
-        for (ts, ms) in triangles.chunks(LANES).zip(masks.chunks_mut(LANES)) {
+        let SilhouetteRow { renderer, pv, triangles, corners, masks } = self;
+        let rows = triangles.chunks(LANES).zip(corners.chunks(LANES));
+        for ((ts, cs), ms) in rows.zip(masks.chunks_mut(LANES)) {
             // Per corner and per edge's wing vertex (the opposite corner
             // where there is none: x·x < 0 never holds), x and y on lanes.
             let (mut cx, mut cy) = ([F8::default(); 3], [F8::default(); 3]);
@@ -324,7 +325,7 @@ impl pulp::WithSimd for SilhouetteRow<'_> {
                 if t == EMPTY {
                     continue;
                 }
-                let tri = renderer.triangles[t as usize];
+                let tri = cs[i];
                 let wings = renderer.wings[t as usize];
                 for k in 0..3 {
                     let p = pv[tri[k] as usize];
@@ -611,9 +612,9 @@ impl Renderer {
         let nv = self.vertex_count;
         saved.seen.reset(nv);
         let seen = &saved.seen.0;
-        saved.frame.triangle.par_iter().with_min_len(4096).for_each(|&t| {
-            if t != EMPTY {
-                for i in self.triangles[t as usize] {
+        saved.frame.corners.par_iter().with_min_len(4096).for_each(|c| {
+            if c[0] != EMPTY {
+                for &i in c {
                     seen[i as usize].store(true, Ordering::Relaxed);
                 }
             }
@@ -655,7 +656,6 @@ impl Renderer {
         saved.shaded.resize(n, Vec3::ZERO);
         let w = saved.width as usize;
         let pass = ShadePass {
-            triangles: &self.triangles,
             frame: &saved.frame,
             normals: &saved.normals,
             sh,
@@ -679,9 +679,9 @@ impl Renderer {
         saved
             .silhouettes
             .par_chunks_mut(w.max(1))
-            .zip(frame.triangle.par_chunks(w.max(1)))
-            .for_each(|(masks, triangles)| {
-                arch.dispatch(SilhouetteRow { renderer: self, pv, triangles, masks });
+            .zip(frame.triangle.par_chunks(w.max(1)).zip(frame.corners.par_chunks(w.max(1))))
+            .for_each(|(masks, (triangles, corners))| {
+                arch.dispatch(SilhouetteRow { renderer: self, pv, triangles, corners, masks });
             });
         let sil = &saved.silhouettes;
         saved.row_records.resize_with(h, Vec::new);
@@ -1118,7 +1118,7 @@ impl Renderer {
         let mut d_e = V8::default();
         for l in 0..LANES {
             let i = pixels[l.min(n - 1)];
-            let tri = self.triangles[frame.triangle[i] as usize];
+            let tri = frame.corners[i];
             tris[l] = tri;
             let [b1, b2] = frame.bary[i];
             (b[0].0[l], b[1].0[l], b[2].0[l]) = (1.0 - b1 - b2, b1, b2);
