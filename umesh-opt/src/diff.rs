@@ -470,18 +470,54 @@ pub struct Start<'a> {
     pub input_parts: Option<&'a [u32]>,
 }
 
-/// Renders `mesh` from every camera (one renderer, one saved state).
-fn render_views(mesh: &TriMesh, cameras: &[Camera], sh: &Sh9, params: &RenderParams) -> Vec<Image> {
+/// Renders `mesh` from every camera (one renderer, one saved state), each
+/// image kept in half precision.
+fn render_views(
+    mesh: &TriMesh,
+    cameras: &[Camera],
+    sh: &Sh9,
+    params: &RenderParams,
+) -> Vec<HalfImage> {
     let renderer = Renderer::new(mesh);
     let mut saved = RenderSaved::default();
+    let mut img = Image::default();
     cameras
         .iter()
         .map(|cam| {
-            let mut img = Image::default();
             renderer.forward(&mesh.positions, cam, sh, params, &mut saved, &mut img);
-            img
+            HalfImage::of(&img)
         })
         .collect()
+}
+
+/// A reference render in half precision: half the memory of `f32` (the
+/// 192 references of igea at 512² took 600 MB), for a relative error of
+/// 2⁻¹¹, which is some 30 dB below the differences the loss sees.
+#[derive(Clone, Debug)]
+struct HalfImage {
+    width: u32,
+    height: u32,
+    /// RGB, row-major.
+    data: Vec<half::f16>,
+}
+
+impl HalfImage {
+    fn of(img: &Image) -> Self {
+        use half::slice::HalfFloatSliceExt;
+        let flat: &[f32] = bytemuck::cast_slice(&img.data);
+        let mut data = vec![half::f16::ZERO; flat.len()];
+        data.convert_from_f32_slice(flat);
+        Self { width: img.width, height: img.height, data }
+    }
+
+    /// Back to `f32` into `out` (its buffer reused).
+    fn expand_into(&self, out: &mut Image) {
+        use half::slice::HalfFloatSliceExt;
+        out.width = self.width;
+        out.height = self.height;
+        out.data.resize(self.data.len() / 3, Vec3::ZERO);
+        self.data.convert_to_f32_slice(bytemuck::cast_slice_mut(&mut out.data));
+    }
 }
 
 /// Directions of `mesh`'s vertices of the kind `kind`.
@@ -681,7 +717,7 @@ struct Objective<'a> {
     v_base: &'a [Vec3],
     triangles: &'a [[u32; 3]],
     cameras: &'a [Camera],
-    references: &'a [Image],
+    references: &'a [HalfImage],
     sh: &'a Sh9,
     render: &'a RenderParams,
     shell_weight: f64,
@@ -705,6 +741,8 @@ struct Work {
     rsaved: RenderSaved,
     scratch: BackwardScratch,
     img: Image,
+    /// The batch view's reference, expanded to `f32`.
+    reference: Image,
     d_img: Vec<Vec3>,
     g_view: Vec<Vec3>,
     g_micro: Vec<Vec3>,
@@ -771,7 +809,8 @@ impl Objective<'_> {
         let mut l1 = 0.0;
         for &v in batch {
             let t = Instant::now();
-            let (cam, reference) = (&self.cameras[v], &self.references[v]);
+            let cam = &self.cameras[v];
+            self.references[v].expand_into(&mut w.reference);
             lvl.renderer.forward(
                 &w.micro_pos,
                 cam,
@@ -780,7 +819,7 @@ impl Objective<'_> {
                 &mut w.rsaved,
                 &mut w.img,
             );
-            l1 += l1_loss(&w.img, reference, &mut w.d_img);
+            l1 += l1_loss(&w.img, &w.reference, &mut w.d_img);
             timings.render_forward += t.elapsed().as_secs_f64();
             let t = Instant::now();
             // The backward's only failure is a mismatched state, which this
@@ -1883,6 +1922,24 @@ mod tests {
     /// L1, regularizers, pull-back — against central differences of the
     /// objective along random directions of `(Ō, D̄)`.
     #[test]
+    fn half_precision_references_keep_eleven_bits() {
+        let data: Vec<Vec3> = (0..97)
+            .map(|i| {
+                Vec3::new(i as f32 / 97.0, 0.8 * (i as f32 * 0.37).sin().abs(), 1e-3 * i as f32)
+            })
+            .collect();
+        let img = Image { width: 97, height: 1, data };
+        let mut back = Image::default();
+        HalfImage::of(&img).expand_into(&mut back);
+        assert_eq!((back.width, back.height, back.data.len()), (97, 1, 97));
+        for (a, b) in img.data.iter().zip(&back.data) {
+            for (x, y) in a.to_array().into_iter().zip(b.to_array()) {
+                assert!((x - y).abs() <= x.abs() * 2f32.powi(-11) + 1e-7, "{x} {y}");
+            }
+        }
+    }
+
+    #[test]
     fn the_whole_chain_matches_finite_differences() {
         let original = unit_sphere();
         let staged = staged_of(&original, 16.0, 1, Directions::MaxVisibility);
@@ -1892,24 +1949,7 @@ mod tests {
         let sh = Sh9::default_environment();
         let render = RenderParams { width: 48, height: 48, ..Default::default() };
         let cameras = camera::training_views(2, camera::DEFAULT_FOV);
-        let references: Vec<Image> = {
-            let r = Renderer::new(&original);
-            cameras
-                .iter()
-                .map(|c| {
-                    let mut img = Image::default();
-                    r.forward(
-                        &original.positions,
-                        c,
-                        &sh,
-                        &render,
-                        &mut RenderSaved::default(),
-                        &mut img,
-                    );
-                    img
-                })
-                .collect()
-        };
+        let references = render_views(&original, &cameras, &sh, &render);
         let directions = staged.micro.directions.clone();
         let topo = &staged.micro.topology;
         let positions = staged.micro.positions();
