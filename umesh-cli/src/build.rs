@@ -37,6 +37,15 @@ pub enum InitArg {
     Zero,
 }
 
+/// Image losses of the differentiable construction.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum LossArg {
+    /// Mean absolute difference (the paper's).
+    L1,
+    /// Mean squared difference, what PSNR measures.
+    L2,
+}
+
 /// Level-of-detail criteria.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum LodArg {
@@ -259,6 +268,10 @@ pub struct BuildOptions {
     /// the staged base mesh in place).
     #[arg(long, default_value_t = 0.0, value_parser = parse_non_negative)]
     offsets_lr_scale: f64,
+    /// diff: the image term of the loss (the paper: l1; l2 is what PSNR
+    /// measures, and measured better).
+    #[arg(long, value_enum, default_value_t = LossArg::L2)]
+    loss: LossArg,
     /// diff: weight of the isotropy loss of the offset base mesh.
     #[arg(long, default_value_t = 100.0, value_parser = parse_non_negative)]
     iso_weight: f64,
@@ -423,6 +436,10 @@ pub fn run(args: &BuildArgs) -> Result<()> {
         progressive: args.options.progressive,
         reparam: !args.options.no_reparam,
         offsets_lr_scale: args.options.offsets_lr_scale,
+        loss: match args.options.loss {
+            LossArg::L1 => umesh_opt::ImageLoss::L1,
+            LossArg::L2 => umesh_opt::ImageLoss::L2,
+        },
         shell_weight: if args.options.no_shell_loss { 0.0 } else { args.options.shell_weight },
         iso_weight: if args.options.no_iso_loss { 0.0 } else { args.options.iso_weight },
         shading_iterations: args.options.shading_iterations,

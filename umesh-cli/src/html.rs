@@ -335,7 +335,7 @@ pub(crate) fn write(dir: &Path, r: &Report<'_>, overwrite: Overwrite) -> Result<
         html.push_str("<h2 id=\"loss\">Loss curves</h2>\n<p>One point per iteration; dashed lines where the level rose.</p>\n");
         type Series = (&'static str, fn(&CurvePoint) -> f64);
         let series: [Series; 3] = [
-            ("L1 image loss (batch mean)", |p| p.l1),
+            ("image loss (batch mean)", |p| p.image),
             ("shell variance (unweighted)", |p| p.shell),
             ("isotropy (unweighted)", |p| p.iso),
         ];

@@ -79,7 +79,7 @@ fn diff_trains_and_stays_near_its_staged_start() {
     assert_eq!(curve.len(), 120);
     // The training loss at the final level: its last stretch below its first.
     let last_level: Vec<f64> =
-        curve.iter().filter(|p| p["level"] == 2).map(|p| p["l1"].as_f64().unwrap()).collect();
+        curve.iter().filter(|p| p["level"] == 2).map(|p| p["image"].as_f64().unwrap()).collect();
     assert!(last_level.len() >= 40, "{} iterations at the final level", last_level.len());
     let mean = |s: &[f64]| s.iter().sum::<f64>() / s.len() as f64;
     let (head, tail) = (mean(&last_level[..16]), mean(&last_level[last_level.len() - 16..]));

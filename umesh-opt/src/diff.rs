@@ -36,7 +36,9 @@ use umesh_core::{
 };
 use umesh_laplace::{Form, Reparam, ReparamParams, SolveScratch};
 use umesh_lod::micro_face_count;
-use umesh_raster::{BackwardScratch, Image, RenderParams, RenderSaved, Renderer, Sh9, l1_loss};
+use umesh_raster::{
+    BackwardScratch, Image, RenderParams, RenderSaved, Renderer, Sh9, l1_loss, l2_loss,
+};
 use umesh_subdiv::{Saved, Tessellation, init_new_displacements, repair_levels_on, resample};
 
 /// How the optimization starts.
@@ -48,6 +50,28 @@ pub enum Init {
     Staged,
     /// Zero displacement on the decimated base (the paper's start).
     Zero,
+}
+
+/// The image term of the loss.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum ImageLoss {
+    /// Mean absolute difference (the paper's).
+    L1,
+    /// Mean squared difference: what PSNR measures (the default, measured
+    /// better on nefertiti, ogre and igea, BENCHMARKS.md).
+    #[default]
+    L2,
+}
+
+impl ImageLoss {
+    /// The loss of `image` against `reference`, its gradient into `grad`.
+    fn eval(self, image: &Image, reference: &Image, grad: &mut Vec<Vec3>) -> f64 {
+        match self {
+            Self::L1 => l1_loss(image, reference, grad),
+            Self::L2 => l2_loss(image, reference, grad),
+        }
+    }
 }
 
 /// Options of [`optimize`]; the defaults are the paper's schedule.
@@ -73,6 +97,8 @@ pub struct DiffParams {
     pub lambda_base: f64,
     /// λ₂ of `(I + λ₂L^ℓ)` on the micro-mesh.
     pub lambda_disp: f64,
+    /// The image term: the paper's L1, or L2.
+    pub loss: ImageLoss,
     /// Weight of the shell-variance loss.
     pub shell_weight: f64,
     /// Weight of the isotropy loss.
@@ -131,6 +157,9 @@ impl Default for DiffParams {
             final_iterations: 50,
             lambda_base: 10.0,
             lambda_disp: 10.0,
+            // PSNR is a mean squared difference: L2 let the render loop
+            // help on all three meshes where L1 cost igea and ogre.
+            loss: ImageLoss::L2,
             shell_weight: 10.0,
             iso_weight: 100.0,
             shading_iterations: 200,
@@ -170,7 +199,7 @@ pub enum DiffError {
     NonFinite {
         /// The iteration.
         iteration: u32,
-        /// The term (`l1`, `shell`, `iso`, or `gradient`).
+        /// The term (`image`, `shell`, `iso`, or `gradient`).
         term: &'static str,
     },
     /// A Laplacian could not be factorized.
@@ -260,8 +289,8 @@ pub struct CurvePoint {
     pub iteration: u32,
     /// Level of the tessellation.
     pub level: u8,
-    /// Mean L1 image loss over the batch.
-    pub l1: f64,
+    /// Mean image loss over the batch ([`DiffParams::loss`]).
+    pub image: f64,
     /// Shell-variance loss (unweighted).
     pub shell: f64,
     /// Isotropy loss (unweighted).
@@ -720,6 +749,7 @@ struct Objective<'a> {
     references: &'a [HalfImage],
     sh: &'a Sh9,
     render: &'a RenderParams,
+    loss: ImageLoss,
     shell_weight: f64,
     iso_weight: f64,
 }
@@ -759,7 +789,7 @@ struct Work {
 /// The loss terms of one evaluation, unweighted (the gradients carry the
 /// weights).
 struct Terms {
-    l1: f64,
+    image: f64,
     shell: f64,
     iso: f64,
 }
@@ -806,7 +836,7 @@ impl Objective<'_> {
         w.g_micro.clear();
         w.g_micro.resize(n, Vec3::ZERO);
         w.g_view.resize(n, Vec3::ZERO);
-        let mut l1 = 0.0;
+        let mut image = 0.0;
         for &v in batch {
             let t = Instant::now();
             let cam = &self.cameras[v];
@@ -819,7 +849,7 @@ impl Objective<'_> {
                 &mut w.rsaved,
                 &mut w.img,
             );
-            l1 += l1_loss(&w.img, &w.reference, &mut w.d_img);
+            image += self.loss.eval(&w.img, &w.reference, &mut w.d_img);
             timings.render_forward += t.elapsed().as_secs_f64();
             let t = Instant::now();
             // The backward's only failure is a mismatched state, which this
@@ -836,7 +866,7 @@ impl Objective<'_> {
         for g in &mut w.g_micro {
             *g *= inv_batch;
         }
-        l1 /= batch.len().max(1) as f64;
+        image /= batch.len().max(1) as f64;
 
         // Backward through the tessellation, then the regularizers.
         let t = Instant::now();
@@ -847,7 +877,7 @@ impl Objective<'_> {
         let t = Instant::now();
         let shell = lvl.shell.loss_and_grad(&w.d32, self.shell_weight, &mut w.g_d);
         let iso = isotropy_loss(&w.positions, self.triangles, self.iso_weight, &mut w.g_offsets);
-        for (term, x) in [("l1", l1), ("shell", shell), ("iso", iso)] {
+        for (term, x) in [("image", image), ("shell", shell), ("iso", iso)] {
             if !x.is_finite() {
                 return Err(DiffError::NonFinite { iteration: it, term });
             }
@@ -866,7 +896,7 @@ impl Objective<'_> {
         solve_into(reparam_base, &w.g_o64, 3, &mut w.g_obar, &mut w.solve_scratch, it)?;
         solve_into(lvl.reparam.as_ref(), &w.g_d64, 1, &mut w.g_dbar, &mut w.solve_scratch, it)?;
         timings.solves += t.elapsed().as_secs_f64();
-        Ok(Terms { l1, shell, iso })
+        Ok(Terms { image, shell, iso })
     }
 }
 
@@ -882,7 +912,7 @@ fn to_f32(x: &[f64]) -> Vec<f32> {
 /// Optimizes the micro-mesh of `original` (normalized, cleaned) from
 /// `start` to uniform level `level`.
 ///
-/// Progress: stage `"optimize"`, then `"optimize L<level> <l1>"` per
+/// Progress: stage `"optimize"`, then `"optimize L<level> <loss>"` per
 /// iteration (iterations done of all).
 ///
 /// # Errors
@@ -1104,6 +1134,7 @@ pub fn optimize_with(
         references: &references,
         sh: &sh,
         render: &render,
+        loss: params.loss,
         shell_weight: params.shell_weight,
         iso_weight: params.iso_weight,
     };
@@ -1331,7 +1362,7 @@ pub fn optimize_with(
         opt_d.set_lr(lr_d_now);
 
         let batch: Vec<usize> = (0..params.batch).map(|_| views.take()).collect();
-        let Terms { l1, shell, iso } = objective.evaluate(
+        let Terms { image, shell, iso } = objective.evaluate(
             &lvl,
             reparam_base.as_ref(),
             &directions,
@@ -1351,7 +1382,7 @@ pub fn optimize_with(
         curve.push(CurvePoint {
             iteration: it,
             level: lvl.level,
-            l1,
+            image,
             shell,
             iso,
             lr_offsets: if frozen { 0.0 } else { lr_o },
@@ -1364,7 +1395,7 @@ pub fn optimize_with(
             }
             _ => level_time.push((lvl.level, it_start.elapsed(), 1)),
         }
-        let stage = format!("optimize L{} {l1:.4}", lvl.level);
+        let stage = format!("optimize L{} {image:.4}", lvl.level);
         progress(&stage, u64::from(it) + 1, u64::from(params.iterations));
     }
     debug_assert_eq!(lvl.level, last_level);
@@ -1787,7 +1818,7 @@ mod tests {
         let out = optimize(&original, &start, 1, &params, &|_, _, _| {}).unwrap();
         assert_eq!(out.curve.len(), 40);
         assert_eq!(out.micro.topology.max_level(), 1);
-        assert!(out.curve.iter().all(|p| p.l1.is_finite()));
+        assert!(out.curve.iter().all(|p| p.image.is_finite()));
         // Same seed and threads: the same result.
         let again = optimize(&original, &start, 1, &params, &|_, _, _| {}).unwrap();
         assert_eq!(again.micro, out.micro);
@@ -1969,6 +2000,7 @@ mod tests {
             references: &references,
             sh: &sh,
             render: &render,
+            loss: params.loss,
             shell_weight: params.shell_weight,
             iso_weight: params.iso_weight,
         };
@@ -1990,7 +2022,7 @@ mod tests {
                 )
                 .unwrap();
             // The terms come unweighted, the gradients weighted.
-            t.l1 + params.shell_weight * t.shell + params.iso_weight * t.iso
+            t.image + params.shell_weight * t.shell + params.iso_weight * t.iso
         };
         eval(&o0, &d_bar0, &mut w);
         let (g_o, g_d) = (w.g_obar.clone(), w.g_dbar.clone());

@@ -38,8 +38,8 @@ mod schedule;
 pub mod select;
 
 pub use diff::{
-    Checkpoint, DiffError, DiffParams, Hooks, Init, SaveCheckpoint, ShadingFit, optimize,
-    optimize_with,
+    Checkpoint, DiffError, DiffParams, Hooks, ImageLoss, Init, SaveCheckpoint, ShadingFit,
+    optimize, optimize_with,
 };
 pub use optim::{Adam, Optimizer, OptimizerState, UniformAdam};
 pub use pipeline::{

@@ -37,6 +37,6 @@ pub mod sh;
 
 pub use raster::{Cull, EMPTY, Frame, Projected, Rasterizer, project_into, rasterize_reference};
 pub use render::{
-    BackwardError, BackwardScratch, Image, RenderParams, RenderSaved, Renderer, l1_loss,
+    BackwardError, BackwardScratch, Image, RenderParams, RenderSaved, Renderer, l1_loss, l2_loss,
 };
 pub use sh::Sh9;

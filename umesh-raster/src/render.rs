@@ -100,6 +100,25 @@ pub fn l1_loss(image: &Image, reference: &Image, grad: &mut Vec<Vec3>) -> f64 {
     sum / n
 }
 
+/// Mean squared difference over pixels and channels (what PSNR measures),
+/// and its gradient with respect to `image` written into `grad`.
+///
+/// # Panics
+/// When the sizes differ.
+pub fn l2_loss(image: &Image, reference: &Image, grad: &mut Vec<Vec3>) -> f64 {
+    assert_eq!(image.data.len(), reference.data.len(), "image sizes");
+    let n = (image.data.len() * 3) as f64;
+    grad.resize(image.data.len(), Vec3::ZERO);
+    let scale = (2.0 / n) as f32;
+    let mut sum = 0.0f64;
+    for ((g, a), b) in grad.iter_mut().zip(&image.data).zip(&reference.data) {
+        let d = *a - *b;
+        sum += f64::from(d.length_squared());
+        *g = d * scale;
+    }
+    sum / n
+}
+
 /// `∂loss/∂image` at the forward pass's internal resolution: each output
 /// pixel's gradient spread over its 2 × 2 samples when supersampled.
 fn internal_gradient(saved: &RenderSaved, d_image: &[Vec3], g: &mut Vec<Vec3>) {
@@ -1308,6 +1327,38 @@ mod tests {
             assert_eq!(got.to_array().map(f32::to_bits), want.to_array().map(f32::to_bits), "{i}");
         }
         assert!(covered > 300 && covered < 61 * 37, "{covered}");
+    }
+
+    /// Both image losses' gradients match central differences, pixel by
+    /// pixel and channel by channel.
+    #[test]
+    fn image_losses_match_finite_differences() {
+        let data = |k: f32| -> Vec<Vec3> {
+            (0..12)
+                .map(|i| Vec3::new(0.1 * i as f32, k * (i as f32).sin(), 0.3 - 0.05 * i as f32))
+                .collect()
+        };
+        let image = Image { width: 4, height: 3, data: data(0.5) };
+        let reference = Image { width: 4, height: 3, data: data(0.7) };
+        type Loss = fn(&Image, &Image, &mut Vec<Vec3>) -> f64;
+        for loss in [l1_loss as Loss, l2_loss as Loss] {
+            let mut grad = Vec::new();
+            loss(&image, &reference, &mut grad);
+            let h = 1e-3;
+            for i in 0..12 {
+                for c in 0..3 {
+                    let at = |delta: f32| {
+                        let mut moved = image.clone();
+                        moved.data[i][c] += delta;
+                        loss(&moved, &reference, &mut Vec::new())
+                    };
+                    let fd = (at(h) - at(-h)) / (2.0 * f64::from(h));
+                    let an = f64::from(grad[i][c]);
+                    assert!((fd - an).abs() <= 1e-3 * an.abs().max(1e-2), "{i} {c}: {fd} vs {an}");
+                }
+            }
+        }
+        assert!(l2_loss(&image, &image, &mut Vec::new()) == 0.0);
     }
 
     /// The lanes' silhouette masks equal the scalar test on a mesh with
