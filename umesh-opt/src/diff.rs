@@ -137,11 +137,12 @@ pub struct DiffParams {
 impl Default for DiffParams {
     /// Chosen by measurement on nefertiti, ogre and igea (BENCHMARKS.md),
     /// not the paper's schedule: from the staged bake, the shading fit,
-    /// then 400 iterations at the final level with 192 views (nefertiti
-    /// +0.54 dB over the staged build; the paper's progressive schedule
-    /// ended 0.2 dB lower). The paper's schedule is `progressive: true`,
-    /// `iterations: 1600`, `final_iterations: 200`, `views: 48`,
-    /// `lr: 2e-3`, `shading_iterations: 0`.
+    /// then 400 iterations at the final level with 192 views and the L2
+    /// image loss (nefertiti +0.62 dB over the staged build; the paper's
+    /// progressive schedule ended 0.2 dB lower). The paper's schedule is
+    /// `progressive: true`, `iterations: 1600`, `final_iterations: 200`,
+    /// `views: 48`, `lr: 2e-3`, `loss: ImageLoss::L1`,
+    /// `shading_iterations: 0`.
     fn default() -> Self {
         Self {
             iterations: 400,

@@ -87,17 +87,9 @@ impl Image {
 /// # Panics
 /// When the sizes differ.
 pub fn l1_loss(image: &Image, reference: &Image, grad: &mut Vec<Vec3>) -> f64 {
-    assert_eq!(image.data.len(), reference.data.len(), "image sizes");
-    let n = (image.data.len() * 3) as f64;
-    grad.resize(image.data.len(), Vec3::ZERO);
-    let scale = (1.0 / n) as f32;
-    let mut sum = 0.0f64;
-    for ((g, a), b) in grad.iter_mut().zip(&image.data).zip(&reference.data) {
-        let d = *a - *b;
-        sum += f64::from(d.abs().element_sum());
-        *g = Vec3::new(sign(d.x), sign(d.y), sign(d.z)) * scale;
-    }
-    sum / n
+    pixel_mean(image, reference, grad, 1.0, |d| {
+        (d.abs().element_sum(), Vec3::new(sign(d.x), sign(d.y), sign(d.z)))
+    })
 }
 
 /// Mean squared difference over pixels and channels (what PSNR measures),
@@ -106,15 +98,27 @@ pub fn l1_loss(image: &Image, reference: &Image, grad: &mut Vec<Vec3>) -> f64 {
 /// # Panics
 /// When the sizes differ.
 pub fn l2_loss(image: &Image, reference: &Image, grad: &mut Vec<Vec3>) -> f64 {
+    pixel_mean(image, reference, grad, 2.0, |d| (d.length_squared(), d))
+}
+
+/// The mean over pixels and channels of `f(image − reference).0`, and
+/// `f(…).1 · k / n` per pixel into `grad` (`n` values in all).
+fn pixel_mean(
+    image: &Image,
+    reference: &Image,
+    grad: &mut Vec<Vec3>,
+    k: f64,
+    f: impl Fn(Vec3) -> (f32, Vec3),
+) -> f64 {
     assert_eq!(image.data.len(), reference.data.len(), "image sizes");
     let n = (image.data.len() * 3) as f64;
     grad.resize(image.data.len(), Vec3::ZERO);
-    let scale = (2.0 / n) as f32;
+    let scale = (k / n) as f32;
     let mut sum = 0.0f64;
     for ((g, a), b) in grad.iter_mut().zip(&image.data).zip(&reference.data) {
-        let d = *a - *b;
-        sum += f64::from(d.length_squared());
-        *g = d * scale;
+        let (loss, slope) = f(*a - *b);
+        sum += f64::from(loss);
+        *g = slope * scale;
     }
     sum / n
 }
