@@ -6,7 +6,8 @@
 //!
 //! One iteration: solve `O = A₁⁻¹Ō`, `D = A₂⁻¹D̄`; tessellate
 //! `V^ℓ = S(V+O) + (S N) ⊙ D`; render a batch of training views and take
-//! the L1 distance to the cached reference renders of the original;
+//! the image loss (L2 by default, the paper's L1 on request) against the
+//! cached reference renders of the original;
 //! backward through the renderer and the tessellation; add the
 //! regularizers' gradients; pull back through the two solves; step
 //! UniformAdam on `Ō` and `D̄`. At each milestone the level rises by one:
@@ -309,7 +310,7 @@ pub struct DiffTimings {
     pub reference: f64,
     /// Tessellation forward and backward.
     pub tessellation: f64,
-    /// Renderer forward passes (and the L1 loss).
+    /// Renderer forward passes (and the image loss).
     pub render_forward: f64,
     /// Renderer backward passes.
     pub render_backward: f64,
@@ -796,7 +797,7 @@ struct Terms {
 }
 
 impl Objective<'_> {
-    /// The loss at `(Ō, D̄)` over the views `batch` (the mean L1 plus the
+    /// The loss at `(Ō, D̄)` over the views `batch` (the mean image loss plus the
     /// weighted regularizers) and its gradient with respect to `Ō` and `D̄`
     /// into `w.g_obar` and `w.g_dbar`: solves, tessellation, renders and
     /// their backward, the tessellation's backward, the regularizers, and
@@ -833,7 +834,7 @@ impl Objective<'_> {
         lvl.tess.forward(&w.positions, directions, &w.d32, &mut w.saved, &mut w.micro_pos);
         timings.tessellation += t.elapsed().as_secs_f64();
 
-        // Render the batch: L1 and its gradient with respect to V^ℓ.
+        // Render the batch: the image loss and its gradient with respect to V^ℓ.
         w.g_micro.clear();
         w.g_micro.resize(n, Vec3::ZERO);
         w.g_view.resize(n, Vec3::ZERO);
@@ -1994,64 +1995,70 @@ mod tests {
         let tess = Tessellation::uniform(base, 1).unwrap();
         let (d, lvl) = new_level(&base.positions, &directions, tess, d0, &params, 0).unwrap();
         let reparam_base = reparam_of(base, params.lambda_base, 0).unwrap();
-        let objective = Objective {
-            v_base: &base.positions,
-            triangles: &base.triangles,
-            cameras: &cameras,
-            references: &references,
-            sh: &sh,
-            render: &render,
-            loss: params.loss,
-            shell_weight: params.shell_weight,
-            iso_weight: params.iso_weight,
-        };
-        let o0 = vec![0.0; 3 * nb];
-        let d_bar0 = to_differential(lvl.reparam.as_ref(), &d, 1);
-        let mut w = Work::default();
-        let mut timings = DiffTimings::default();
-        let mut eval = |o: &[f64], db: &[f64], w: &mut Work| {
-            let t = objective
-                .evaluate(
-                    &lvl,
-                    Some(&reparam_base),
-                    &directions,
-                    (o, db),
-                    &[0, 1],
-                    w,
-                    &mut timings,
-                    0,
-                )
-                .unwrap();
-            // The terms come unweighted, the gradients weighted.
-            t.image + params.shell_weight * t.shell + params.iso_weight * t.iso
-        };
-        eval(&o0, &d_bar0, &mut w);
-        let (g_o, g_d) = (w.g_obar.clone(), w.g_dbar.clone());
-        let mut rng = SplitMix64::new(3);
-        for (what, scale_o, scale_d) in
-            [("offsets", 1.0, 0.0), ("displacements", 0.0, 1.0), ("both", 1.0, 1.0)]
-        {
-            let del_o: Vec<f64> = (0..o0.len()).map(|_| scale_o * (rng.unit() - 0.5)).collect();
-            let del_d: Vec<f64> = (0..d_bar0.len()).map(|_| scale_d * (rng.unit() - 0.5)).collect();
-            let an: f64 =
-                g_o.iter().zip(&del_o).chain(g_d.iter().zip(&del_d)).map(|(g, d)| g * d).sum();
-            let shifted = |h: f64| -> (Vec<f64>, Vec<f64>) {
-                let o = o0.iter().zip(&del_o).map(|(x, d)| x + h * d).collect();
-                let db = d_bar0.iter().zip(&del_d).map(|(x, d)| x + h * d).collect();
-                (o, db)
+        // Both image losses; L2's changes are smaller against the f32
+        // rounding of the renders, so its smallest step is larger.
+        for (loss, steps) in [(ImageLoss::L1, [1e-4, 1e-5]), (ImageLoss::L2, [1e-4, 3e-5])] {
+            let objective = Objective {
+                v_base: &base.positions,
+                triangles: &base.triangles,
+                cameras: &cameras,
+                references: &references,
+                sh: &sh,
+                render: &render,
+                loss,
+                shell_weight: params.shell_weight,
+                iso_weight: params.iso_weight,
             };
-            let mut probe = |h: f64| {
-                let (o, db) = shifted(h);
-                eval(&o, &db, &mut w)
+            let o0 = vec![0.0; 3 * nb];
+            let d_bar0 = to_differential(lvl.reparam.as_ref(), &d, 1);
+            let mut w = Work::default();
+            let mut timings = DiffTimings::default();
+            let mut eval = |o: &[f64], db: &[f64], w: &mut Work| {
+                let t = objective
+                    .evaluate(
+                        &lvl,
+                        Some(&reparam_base),
+                        &directions,
+                        (o, db),
+                        &[0, 1],
+                        w,
+                        &mut timings,
+                        0,
+                    )
+                    .unwrap();
+                // The terms come unweighted, the gradients weighted.
+                t.image + params.shell_weight * t.shell + params.iso_weight * t.iso
             };
-            // Steps of 1e-4 and 1e-5: larger ones change pixel coverage,
-            // smaller ones drown in f32 rounding (measured: 2–4 % off here).
-            for h in [1e-4, 1e-5] {
-                let fd = (probe(h) - probe(-h)) / (2.0 * h);
-                assert!(
-                    (fd - an).abs() <= 0.08 * fd.abs().max(an.abs()),
-                    "{what}, step {h}: finite difference {fd} vs analytic {an}"
-                );
+            eval(&o0, &d_bar0, &mut w);
+            let (g_o, g_d) = (w.g_obar.clone(), w.g_dbar.clone());
+            let mut rng = SplitMix64::new(3);
+            for (what, scale_o, scale_d) in
+                [("offsets", 1.0, 0.0), ("displacements", 0.0, 1.0), ("both", 1.0, 1.0)]
+            {
+                let del_o: Vec<f64> = (0..o0.len()).map(|_| scale_o * (rng.unit() - 0.5)).collect();
+                let del_d: Vec<f64> =
+                    (0..d_bar0.len()).map(|_| scale_d * (rng.unit() - 0.5)).collect();
+                let an: f64 =
+                    g_o.iter().zip(&del_o).chain(g_d.iter().zip(&del_d)).map(|(g, d)| g * d).sum();
+                let shifted = |h: f64| -> (Vec<f64>, Vec<f64>) {
+                    let o = o0.iter().zip(&del_o).map(|(x, d)| x + h * d).collect();
+                    let db = d_bar0.iter().zip(&del_d).map(|(x, d)| x + h * d).collect();
+                    (o, db)
+                };
+                let mut probe = |h: f64| {
+                    let (o, db) = shifted(h);
+                    eval(&o, &db, &mut w)
+                };
+                // Larger steps change pixel coverage, smaller ones drown in
+                // f32 rounding (measured: 2–4 % off here with L1; with L2,
+                // 16 % at 1e-5).
+                for h in steps {
+                    let fd = (probe(h) - probe(-h)) / (2.0 * h);
+                    assert!(
+                        (fd - an).abs() <= 0.08 * fd.abs().max(an.abs()),
+                        "{loss:?}, {what}, step {h}: finite difference {fd} vs analytic {an}"
+                    );
+                }
             }
         }
     }
