@@ -557,6 +557,27 @@ impl Lists {
     }
 }
 
+/// The staged build's snapping onto the input vertices the micro-mesh
+/// misses most, for a micro-mesh made another way (the differentiable
+/// construction's result): `input_parts` labels the input's faces and
+/// `parts` the base's as [`Staged::input_parts`] and [`Staged::parts`] do
+/// (`None`: one part). Returns how many micro-vertices moved.
+pub fn snap_outliers_of(
+    micro: &mut MicroMesh,
+    input: &TriMesh,
+    input_parts: Option<&[u32]>,
+    parts: Option<&[u32]>,
+) -> usize {
+    let labels = |given: Option<&[u32]>, n: usize| match given {
+        Some(p) if p.len() == n => p.to_vec(),
+        _ => vec![0; n],
+    };
+    let input_parts = labels(input_parts, input.face_count());
+    let parts = labels(parts, micro.base.face_count());
+    let surface = Surface::with_groups(input, &input_parts);
+    snap_outliers(micro, input, &surface, &input_parts, &parts)
+}
+
 /// Pulls the micro-mesh onto the input vertices it misses most (see the
 /// crate docs); each micro-vertex moves at most once, along its shell line,
 /// to the UNORM11 step nearest the outlier. Returns how many moved.

@@ -237,9 +237,10 @@ pub struct BuildOptions {
     /// How decimation treats the input's boundaries (holes and open borders).
     #[arg(long, value_enum, default_value_t = BoundariesArg::Auto)]
     boundaries: BoundariesArg,
-    /// Keep every staged micro-vertex where its cast hit the input: do not
-    /// pull the micro-mesh onto the input vertices it misses most (sharp
-    /// creases, narrow ridges and grooves).
+    /// Keep every micro-vertex where its cast hit the input (or, with
+    /// --method diff, where the optimization put it): do not pull the
+    /// micro-mesh onto the input vertices it misses most (sharp creases,
+    /// narrow ridges and grooves).
     #[arg(long)]
     no_snap: bool,
     /// diff: iterations in all (the paper: 1600).

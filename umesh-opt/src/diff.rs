@@ -499,6 +499,10 @@ pub struct Start<'a> {
     /// (`umesh_bake::Staged::input_parts`), for carrying the original's
     /// detail into the result; `None`: one part.
     pub input_parts: Option<&'a [u32]>,
+    /// Pull each finished micro-mesh onto the original's vertices it misses
+    /// most (sharp creases, narrow ridges), as the staged build does
+    /// (`umesh_bake::snap_outliers_of`).
+    pub snap_outliers: bool,
 }
 
 /// Renders `mesh` from every camera (one renderer, one saved state), each
@@ -1166,7 +1170,13 @@ pub fn optimize_with(
     let mut level_time: Vec<(u8, Duration, u32)> = Vec::new();
     let mut shading_fit: Option<ShadingFit> = hooks.resume.and_then(|c| c.shading.clone());
     let mut shaded: Option<StoredMicro> = hooks.resume.and_then(|c| c.shaded.clone());
-    let finish = Finish { base, original, parts: start.parts, input_parts: start.input_parts };
+    let finish = Finish {
+        base,
+        original,
+        parts: start.parts,
+        input_parts: start.input_parts,
+        snap_outliers: start.snap_outliers,
+    };
     // The shading fit, then the micro-mesh it gives as a candidate of the
     // held-out selection; with adaptive levels none (the last decision may
     // change the levels, and the candidates would differ in size).
@@ -1436,6 +1446,7 @@ struct Finish<'a> {
     original: &'a TriMesh,
     parts: Option<&'a [u32]>,
     input_parts: Option<&'a [u32]>,
+    snap_outliers: bool,
 }
 
 impl Finish<'_> {
@@ -1443,7 +1454,7 @@ impl Finish<'_> {
     /// quantized, and every micro-vertex cast along its line of the file's
     /// model onto the surface of `d`: with `from` (the level's start on the
     /// input, as base positions and displacements) carrying the input's
-    /// detail over; inverted prismoids unfolded.
+    /// detail over; inverted prismoids unfolded; snapped onto the outliers.
     fn micro_mesh(
         &self,
         tess: &Tessellation,
@@ -1481,6 +1492,11 @@ impl Finish<'_> {
             umesh_bake::rebake_onto(&mut micro, &onto);
         }
         umesh_bake::widen_inverted_onto(&mut micro, &onto);
+        if self.snap_outliers {
+            // As the staged build does: onto the input vertices the
+            // micro-mesh misses most.
+            umesh_bake::snap_outliers_of(&mut micro, self.original, self.input_parts, self.parts);
+        }
         micro
     }
 }
@@ -1745,6 +1761,7 @@ mod tests {
             displacements: Some(&staged.displacements),
             lod: None,
             input_parts: Some(&staged.input_parts),
+            snap_outliers: true,
         }
     }
 

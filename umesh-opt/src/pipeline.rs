@@ -88,8 +88,9 @@ pub struct BuildParams {
     pub allow_dropped_components: bool,
     /// How decimation treats the input's boundaries.
     pub boundaries: BoundaryMode,
-    /// Pull the staged micro-mesh onto the input vertices it misses most
-    /// (sharp creases, narrow ridges and grooves; `umesh_bake` docs).
+    /// Pull the micro-mesh (staged, and with `--method diff` the result
+    /// too) onto the input vertices it misses most (sharp creases, narrow
+    /// ridges and grooves; `umesh_bake` docs).
     pub snap_outliers: bool,
     /// Options of the differentiable method (used with [`Method::Diff`]).
     pub diff: DiffParams,
@@ -526,6 +527,7 @@ pub fn construct_with(
                 parts: Some(&staged.parts),
                 displacements: Some(&staged.displacements),
                 input_parts: Some(&staged.input_parts),
+                snap_outliers: params.snap_outliers,
             };
             let out = optimize_with(&mesh, &start, params.level, &params.diff, progress, hooks)
                 .map_err(BuildError::Diff)?;
