@@ -95,17 +95,11 @@ pub struct Frame {
 impl Frame {
     /// Resizes and clears the buffers (reusing their memory).
     pub fn reset(&mut self, width: u32, height: u32) {
-        let n = (width * height) as usize;
-        self.width = width;
-        self.height = height;
         self.triangle.clear();
-        self.triangle.resize(n, EMPTY);
         self.bary.clear();
-        self.bary.resize(n, [0.0; 2]);
         self.depth.clear();
-        self.depth.resize(n, 1.0);
         self.corners.clear();
-        self.corners.resize(n, [EMPTY; 3]);
+        self.resize(width, height);
     }
 
     /// Gives the buffers the size of a `width × height` frame without

@@ -219,10 +219,9 @@ impl pulp::WithSimd for ShadeGradRow<'_> {
     fn with_simd<S: pulp::Simd>(self, _: S) {
         let ShadeGradRow { renderer, y, w, row, g_shaded, k, sh, saved } = self;
         let frame = &saved.frame;
-        let live = |i: usize| frame.triangle[i] != EMPTY && g_shaded[i] != Vec3::ZERO;
         let mut batch = [0usize; LANES];
         let (mut n, mut done) = (0, 0);
-        for i in (y * w..(y + 1) * w).filter(|&i| live(i)) {
+        for i in (y * w..(y + 1) * w).filter(|&i| live(frame, g_shaded, i)) {
             batch[n] = i;
             n += 1;
             if n == LANES {
@@ -301,6 +300,23 @@ impl pulp::WithSimd for ShadeRow<'_> {
             }
         }
     }
+}
+
+/// `shaded` with the antialiasing blends of `records`, into `image`.
+fn blend(shaded: &[Vec3], records: &[AaRecord], image: &mut Vec<Vec3>) {
+    image.clear();
+    image.extend_from_slice(shaded);
+    for r in records {
+        let (t, s) = (r.target as usize, r.source as usize);
+        image[t] += (shaded[s] - shaded[t]) * r.alpha;
+    }
+}
+
+/// Whether pixel `i` has a shading gradient: covered, with a colour
+/// gradient.
+#[inline(always)]
+fn live(frame: &Frame, g_shaded: &[Vec3], i: usize) -> bool {
+    frame.triangle[i] != EMPTY && g_shaded[i] != Vec3::ZERO
 }
 
 /// Of two pixels whose triangles differ, the covered pixel of the nearer
@@ -599,21 +615,12 @@ impl Renderer {
         }
         // The shaded image with the antialiasing blends, straight into `out`
         // at the output resolution.
-        let blend = |image: &mut Vec<Vec3>, saved: &RenderSaved| {
-            image.clone_from(&saved.shaded);
-            for r in &saved.records {
-                let (t, s) = (r.target as usize, r.source as usize);
-                image[t] += (saved.shaded[s] - saved.shaded[t]) * r.alpha;
-            }
-        };
         out.width = params.width;
         out.height = params.height;
         if s == 1 {
-            blend(&mut out.data, saved);
+            blend(&saved.shaded, &saved.records, &mut out.data);
         } else {
-            let mut antialiased = std::mem::take(&mut saved.antialiased);
-            blend(&mut antialiased, saved);
-            saved.antialiased = antialiased;
+            blend(&saved.shaded, &saved.records, &mut saved.antialiased);
             out.data.resize((params.width * params.height) as usize, Vec3::ZERO);
             let src = &saved.antialiased;
             out.data.par_chunks_mut(params.width as usize).enumerate().for_each(|(y, row)| {
@@ -876,10 +883,11 @@ impl Renderer {
         // colour gradient), in pixel order, rows in parallel.
         let k = params.albedo / std::f32::consts::PI;
         let frame = &saved.frame;
-        let live = |i: usize| frame.triangle[i] != EMPTY && g_shaded[i] != Vec3::ZERO;
         row_counts.clear();
         row_counts.par_extend(
-            (0..h).into_par_iter().map(|y| (y * w..(y + 1) * w).filter(|&i| live(i)).count()),
+            (0..h)
+                .into_par_iter()
+                .map(|y| (y * w..(y + 1) * w).filter(|&i| live(frame, g_shaded, i)).count()),
         );
         pixels.resize(row_counts.iter().sum(), PixelGrad::DEAD);
         let mut rows = Vec::with_capacity(h);
