@@ -719,6 +719,11 @@ fn build_metrics(json: &serde_json::Value) -> Vec<crate::html::Metric> {
     let mut metrics = vec![
         Metric::new("PSNR (dB)", "evaluation.psnr"),
         Metric::new("PSNR, covered pixels (dB)", "evaluation.psnr_masked"),
+        Metric::new(
+            "PSNR, only the silhouette band's error (dB)",
+            "evaluation.psnr_silhouettes_only",
+        ),
+        Metric::new("PSNR, only the interior's error (dB)", "evaluation.psnr_interior_only"),
         Metric::new("geometry error, mean (/ diagonal)", "evaluation.error_avg"),
         Metric::new("geometry error, max (/ diagonal)", "evaluation.error_max"),
         Metric::new("shell volume (normalized)", "shell_volume"),

@@ -151,6 +151,9 @@ fn write_html(
     let metrics = vec![
         Metric::new("PSNR (dB)", "psnr"),
         Metric::new("PSNR, covered pixels (dB)", "psnr_masked"),
+        Metric::new("silhouette band's share of the squared error", "silhouette_error_share"),
+        Metric::new("PSNR, only the silhouette band's error (dB)", "psnr_silhouettes_only"),
+        Metric::new("PSNR, only the interior's error (dB)", "psnr_interior_only"),
         Metric::new("geometry error, mean (/ diagonal)", "error_avg"),
         Metric::new("geometry error, max (/ diagonal)", "error_max"),
         Metric::new("shell volume (normalized)", "shell_volume"),
@@ -247,6 +250,12 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         fmt(e.psnr_masked),
         args.views,
         args.res
+    );
+    println!(
+        "  silhouette band     {:.0} % of the squared error; PSNR with only its error {}, with only the interior's {}",
+        100.0 * e.silhouettes.share,
+        fmt(e.silhouettes.psnr_band_only),
+        fmt(e.silhouettes.psnr_interior_only)
     );
     println!(
         "  shell volume        {:.4e} (normalized; {} inverted prismoids)",

@@ -262,6 +262,9 @@ fn eval_reports_the_stable_keys_and_images() {
     for key in [
         "psnr",
         "psnr_masked",
+        "silhouette_error_share",
+        "psnr_silhouettes_only",
+        "psnr_interior_only",
         "shell_volume",
         "inverted_prismoids",
         "error_avg",
@@ -277,6 +280,8 @@ fn eval_reports_the_stable_keys_and_images() {
         assert!(v.get(key).is_some(), "missing {key}");
     }
     assert!(v["psnr"].as_f64().unwrap() > 25.0, "{}", v["psnr"]);
+    let share = v["silhouette_error_share"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&share), "{share}");
     assert!(v["error_avg"].as_f64().unwrap() < 0.01);
     assert_eq!(v["per_view_psnr"].as_array().unwrap().len(), 2);
     assert!(images.join("view_001.png").exists());

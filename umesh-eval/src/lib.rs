@@ -171,7 +171,8 @@ impl Serialize for Percentiles<'_> {
 
 /// Everything [`evaluate`] measures. Serializes to the flat keys of
 /// `umesh eval --json` (docs/reports.md): `psnr`, `psnr_masked`,
-/// `per_view_psnr`, `per_view_psnr_masked`, `shell_volume`,
+/// `per_view_psnr`, `per_view_psnr_masked`, `silhouette_error_share`,
+/// `psnr_silhouettes_only`, `psnr_interior_only`, `shell_volume`,
 /// `inverted_prismoids`, `error_avg`, `error_max`, `error_percentiles`,
 /// `isotropy_base`, `isotropy_micro`, `base_faces`, `micro_faces`,
 /// `level_histogram`.
@@ -183,6 +184,8 @@ pub struct Evaluation {
     pub psnr_masked: f64,
     /// Per view: (PSNR, masked PSNR).
     pub per_view: Vec<(f64, f64)>,
+    /// Where the squared difference of the renders is, pooled over views.
+    pub silhouettes: ErrorSplit,
     /// Shell volume in normalized units (the original's bounding-box
     /// diagonal is 1).
     pub shell_volume: f64,
@@ -209,6 +212,67 @@ pub struct Evaluation {
     pub level_maps: Vec<Vec<u8>>,
 }
 
+/// The renders' squared difference split between the **silhouette band**
+/// (every pixel whose 3 × 3 neighbourhood either image leaves partly
+/// uncovered: the outlines, their antialiasing and the background) and the
+/// **interior** (the pixels whose whole neighbourhood both cover), pooled
+/// over the views.
+///
+/// At one sample per pixel the band is where sub-pixel differences of the
+/// outline flip whole pixels: the original moved by 0.04 pixel along its
+/// normals renders at 47 dB against itself (nefertiti, BENCHMARKS.md), so
+/// the band bounds what any micro-mesh of a different triangulation reaches,
+/// and the two PSNRs say which part a change moved.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ErrorSplit {
+    /// The band's share of the squared difference (0 when there is none).
+    pub share: f64,
+    /// PSNR of the pooled views with only the band's difference (the
+    /// interior equal).
+    pub psnr_band_only: f64,
+    /// PSNR with only the interior's difference (the band equal).
+    pub psnr_interior_only: f64,
+}
+
+/// Squared differences `(band, interior)` of one view, and the values
+/// counted (three per pixel).
+fn band_and_interior(
+    a: &Image,
+    b: &Image,
+    covered_a: &[bool],
+    covered_b: &[bool],
+) -> (f64, f64, usize) {
+    let (w, h) = (a.width as usize, a.height as usize);
+    let both = |x: usize, y: usize| covered_a[y * w + x] && covered_b[y * w + x];
+    let (mut band, mut interior) = (0.0f64, 0.0f64);
+    for y in 0..h {
+        for x in 0..w {
+            let i = y * w + x;
+            let d = a.data[i].clamp(Vec3::ZERO, Vec3::ONE) - b.data[i].clamp(Vec3::ZERO, Vec3::ONE);
+            let e = f64::from(d.length_squared());
+            let inside = x > 0
+                && y > 0
+                && x + 1 < w
+                && y + 1 < h
+                && (y - 1..=y + 1).all(|yy| (x - 1..=x + 1).all(|xx| both(xx, yy)));
+            if inside {
+                interior += e;
+            } else {
+                band += e;
+            }
+        }
+    }
+    (band, interior, 3 * w * h)
+}
+
+/// PSNR of a pooled squared difference over `n` values.
+fn pooled_psnr(sum: f64, n: usize) -> f64 {
+    if n == 0 || sum == 0.0 {
+        return f64::INFINITY;
+    }
+    10.0 * (1.0 / (sum / n as f64)).log10()
+}
+
 /// A pixel of a level map where no micro-triangle is seen.
 pub const NO_LEVEL: u8 = u8::MAX;
 
@@ -218,11 +282,14 @@ impl Serialize for Evaluation {
         let column = |k: fn(&(f64, f64)) -> f64| -> Vec<Psnr> {
             self.per_view.iter().map(|v| Psnr(k(v))).collect()
         };
-        let mut m = s.serialize_map(Some(14))?;
+        let mut m = s.serialize_map(Some(17))?;
         m.serialize_entry("psnr", &Psnr(self.psnr))?;
         m.serialize_entry("psnr_masked", &Psnr(self.psnr_masked))?;
         m.serialize_entry("per_view_psnr", &column(|v| v.0))?;
         m.serialize_entry("per_view_psnr_masked", &column(|v| v.1))?;
+        m.serialize_entry("silhouette_error_share", &self.silhouettes.share)?;
+        m.serialize_entry("psnr_silhouettes_only", &Psnr(self.silhouettes.psnr_band_only))?;
+        m.serialize_entry("psnr_interior_only", &Psnr(self.silhouettes.psnr_interior_only))?;
         m.serialize_entry("shell_volume", &self.shell_volume)?;
         m.serialize_entry("inverted_prismoids", &self.inverted_prismoids)?;
         m.serialize_entry("error_avg", &self.error.avg)?;
@@ -280,7 +347,7 @@ pub fn evaluate(
 
     let (shell_volume, inverted_prismoids) = m.shell_volume();
     let error = geometry_error(&orig, &tess, progress).ok_or(EvalError::NoExtent)?;
-    let (per_view, images, level_maps) =
+    let (per_view, silhouettes, images, level_maps) =
         psnr_views(&orig, &tess, &level_of, &cams, params, progress);
     let mean = |f: fn(&(f64, f64)) -> f64| {
         per_view.iter().map(f).sum::<f64>() / per_view.len().max(1) as f64
@@ -289,6 +356,7 @@ pub fn evaluate(
         psnr: mean(|v| v.0),
         psnr_masked: mean(|v| v.1),
         per_view,
+        silhouettes,
         shell_volume,
         inverted_prismoids,
         error,
@@ -321,8 +389,9 @@ pub fn psnr(a: &Image, b: &Image, mask: Option<&[bool]>) -> f64 {
     10.0 * (1.0 / (sum / n as f64)).log10()
 }
 
-/// Per-view (PSNR, masked PSNR) and, when kept, the image pairs.
-type ViewResults = (Vec<(f64, f64)>, Vec<(Image, Image)>, Vec<Vec<u8>>);
+/// Per-view (PSNR, masked PSNR), the pooled split and, when kept, the image
+/// pairs and level maps.
+type ViewResults = (Vec<(f64, f64)>, ErrorSplit, Vec<(Image, Image)>, Vec<Vec<u8>>);
 
 fn psnr_views(
     orig: &TriMesh,
@@ -370,15 +439,23 @@ fn psnr_views(
     let b = render_all(tess, p.keep_images.then_some(level_of), "render micro-mesh");
     let mut out = Vec::with_capacity(cams.len());
     let (mut images, mut level_maps) = (Vec::new(), Vec::new());
+    let (mut band, mut interior, mut n) = (0.0, 0.0, 0);
     for ((ia, ca, _), (ib, cb, lb)) in a.into_iter().zip(b) {
         let mask: Vec<bool> = ca.iter().zip(&cb).map(|(x, y)| *x || *y).collect();
         out.push((psnr(&ia, &ib, None), psnr(&ia, &ib, Some(&mask))));
+        let (sb, si, k) = band_and_interior(&ia, &ib, &ca, &cb);
+        (band, interior, n) = (band + sb, interior + si, n + k);
         if p.keep_images {
             images.push((ia, ib));
             level_maps.push(lb);
         }
     }
-    (out, images, level_maps)
+    let split = ErrorSplit {
+        share: if band + interior > 0.0 { band / (band + interior) } else { 0.0 },
+        psnr_band_only: pooled_psnr(band, n),
+        psnr_interior_only: pooled_psnr(interior, n),
+    };
+    (out, split, images, level_maps)
 }
 
 /// Geometry error of `micro` with respect to the vertices of `original`
@@ -560,6 +637,9 @@ mod tests {
             "psnr_masked",
             "per_view_psnr",
             "per_view_psnr_masked",
+            "silhouette_error_share",
+            "psnr_silhouettes_only",
+            "psnr_interior_only",
             "shell_volume",
             "inverted_prismoids",
             "error_avg",
@@ -577,8 +657,37 @@ mod tests {
         assert_eq!(keys, want);
         // Identical renders: PSNR is infinite, written as "inf".
         assert_eq!(v["psnr"], "inf");
+        assert_eq!(v["psnr_silhouettes_only"], "inf");
+        assert_eq!(v["silhouette_error_share"], 0.0);
         assert_eq!(v["per_view_psnr"].as_array().unwrap().len(), 2);
         assert!(v["error_percentiles"]["p99"].is_number());
+    }
+
+    #[test]
+    fn the_split_puts_outline_pixels_in_the_band() {
+        // 5 × 5: the original covers all, the micro-mesh all but a corner.
+        let (w, h) = (5u32, 5u32);
+        let a = Image::filled(w, h, Vec3::splat(0.5));
+        let mut b = a.clone();
+        let ca = vec![true; 25];
+        let mut cb = ca.clone();
+        cb[0] = false;
+        b.data[0] = Vec3::ZERO;
+        // The centre pixel (2, 2) is interior; (1, 1) touches the corner.
+        b.data[12] = Vec3::splat(0.6);
+        let (band, interior, n) = band_and_interior(&a, &b, &ca, &cb);
+        assert_eq!(n, 75);
+        assert!((interior - 0.03).abs() < 1e-6, "{interior}");
+        assert!((band - 0.75).abs() < 1e-6, "{band}");
+        b.data[6] = Vec3::splat(0.6);
+        let (band2, interior2, _) = band_and_interior(&a, &b, &ca, &cb);
+        assert!((band2 - band - 0.03).abs() < 1e-6 && interior2 == interior);
+        // The pooled PSNRs add up to the whole: 10^(−p/10) sums.
+        let (sb, si) = (pooled_psnr(band, n), pooled_psnr(interior, n));
+        let whole = pooled_psnr(band + interior, n);
+        let sum = 10f64.powf(-sb / 10.0) + 10f64.powf(-si / 10.0);
+        assert!((10f64.powf(-whole / 10.0) - sum).abs() < 1e-12);
+        assert_eq!(pooled_psnr(0.0, n), f64::INFINITY);
     }
 
     #[test]

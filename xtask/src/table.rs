@@ -584,6 +584,7 @@ mod tests {
                 psnr,
                 psnr_masked: psnr,
                 per_view: vec![(psnr, psnr)],
+                silhouettes: umesh_eval::ErrorSplit::default(),
                 shell_volume: 0.0,
                 inverted_prismoids: 0,
                 error: umesh_eval::GeometryError { avg: 0.0, max: 0.0, percentiles: Vec::new() },
