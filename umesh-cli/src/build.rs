@@ -259,7 +259,7 @@ pub struct BuildOptions {
     #[arg(long, default_value_t = 10.0, value_parser = parse_non_negative)]
     lambda_base: f64,
     /// diff: λ of the micro-mesh's (I + λL).
-    #[arg(long, default_value_t = 10.0, value_parser = parse_non_negative)]
+    #[arg(long, default_value_t = 1.0, value_parser = parse_non_negative)]
     lambda_disp: f64,
     /// diff: learning rate of the displacements at the start (the paper:
     /// 2e-3 for offsets and displacements).
@@ -291,6 +291,10 @@ pub struct BuildOptions {
     /// start.
     #[arg(long, default_value_t = 3.0, value_parser = parse_non_negative)]
     shading_anchor: f64,
+    /// diff: weight of the shading fit's surface term, the input's vertices
+    /// on the micro-surface (0: off).
+    #[arg(long, default_value_t = 1.0, value_parser = parse_non_negative)]
+    shading_surface: f64,
     /// diff: seed of the view order.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -446,6 +450,7 @@ pub fn run(args: &BuildArgs) -> Result<()> {
         shading_iterations: args.options.shading_iterations,
         shading_lr: args.options.shading_lr,
         shading_anchor: args.options.shading_anchor,
+        shading_surface: args.options.shading_surface,
         validation_views: usize::from(args.options.validation_views),
         ..defaults
     };

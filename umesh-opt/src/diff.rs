@@ -24,7 +24,7 @@
 //! a given thread count, so a seed and a thread count give bit-identical
 //! results.
 
-use crate::losses::{NormalMatch, ShellVariance, isotropy_loss};
+use crate::losses::{NormalMatch, ShellVariance, SurfaceFit, isotropy_loss};
 use crate::optim::OptimizerState;
 use crate::optim::{Adam, Optimizer, UniformAdam};
 use glam::{DVec3, Vec3};
@@ -115,6 +115,10 @@ pub struct DiffParams {
     /// Weight of the shading fit's anchor (`mean |p − p₀|² / e²` against
     /// `mean |n − t|²`).
     pub shading_anchor: f64,
+    /// Weight of the shading fit's surface term ([`SurfaceFit`]: the
+    /// original's vertices on the micro-surface, `mean r² / e²` against
+    /// `mean |n − t|²`; 0: off).
+    pub shading_surface: f64,
     /// Training views (a Fibonacci sphere).
     pub views: usize,
     /// Views per iteration.
@@ -158,7 +162,10 @@ impl Default for DiffParams {
             decay_displacements: 0.95,
             final_iterations: 50,
             lambda_base: 10.0,
-            lambda_disp: 10.0,
+            // Measured with the shading fit's surface term (BENCHMARKS.md,
+            // session 10): 0.3 / 1 / 3 / 10 / 30 gave 44.94 / 45.06 /
+            // 45.03 / 44.98 / 44.73 dB on nefertiti before it.
+            lambda_disp: 1.0,
             // PSNR is a mean squared difference: L2 let the render loop
             // help on all three meshes where L1 cost igea and ogre.
             loss: ImageLoss::L2,
@@ -167,6 +174,9 @@ impl Default for DiffParams {
             shading_iterations: 200,
             shading_lr: 3e-3,
             shading_anchor: 3.0,
+            // Measured on nefertiti (BENCHMARKS.md): 0.5 / 1 / 2 / 10 gave
+            // 44.93 / 45.14 / 44.99 / the staged bake, from the fit alone.
+            shading_surface: 1.0,
             views: 192,
             batch: 4,
             // The evaluation's resolution: 256² gave 0.4–0.5 dB less.
@@ -256,6 +266,7 @@ impl DiffParams {
             ("iso_weight", self.iso_weight),
             ("shading_lr", self.shading_lr),
             ("shading_anchor", self.shading_anchor),
+            ("shading_surface", self.shading_surface),
             ("offsets_lr_scale", self.offsets_lr_scale),
         ] {
             if !(v >= 0.0 && v.is_finite()) {
@@ -653,6 +664,16 @@ pub struct ShadingFit {
     pub loss_after: f64,
     /// Mean distance a micro-vertex moved, in mean micro-edge lengths.
     pub moved: f64,
+    /// The original's vertices matched to the micro-surface by the surface
+    /// term (0 without it).
+    #[serde(default)]
+    pub surface_points: usize,
+    /// The surface term `weight · mean r² / e²` before and after.
+    #[serde(default)]
+    pub surface_before: f64,
+    /// After.
+    #[serde(default)]
+    pub surface_after: f64,
 }
 
 /// The shading fit: `params.shading_iterations` Adam steps on the
@@ -689,8 +710,22 @@ fn fit_shading(
         params.shading_anchor as f32,
     );
     let unit = f64::from(nm.unit());
+    let surface = (params.shading_surface > 0.0).then(|| {
+        SurfaceFit::new(
+            &micro,
+            &source.original.positions,
+            &source.normals,
+            params.shading_surface as f32,
+            unit as f32,
+        )
+    });
     let mut opt = Adam::new(n, params.shading_lr * unit);
-    let mut fit = ShadingFit { iteration, targets: with_target, ..ShadingFit::default() };
+    let mut fit = ShadingFit {
+        iteration,
+        targets: with_target,
+        surface_points: surface.as_ref().map_or(0, SurfaceFit::len),
+        ..ShadingFit::default()
+    };
     let nb = positions.len();
     w.micro_pos.resize(n, Vec3::ZERO);
     for step in 0..=params.shading_iterations {
@@ -700,14 +735,18 @@ fn fit_shading(
         w.g_micro.clear();
         w.g_micro.resize(n, Vec3::ZERO);
         let loss = nm.loss_and_grad(&w.micro_pos, 1.0, &mut w.g_micro);
-        if !loss.total().is_finite() {
+        let on_surface =
+            surface.as_ref().map_or(0.0, |s| s.loss_and_grad(&w.micro_pos, 1.0, &mut w.g_micro));
+        if !(loss.total() + on_surface).is_finite() {
             return Err(DiffError::NonFinite { iteration, term: "shading" });
         }
         if step == 0 {
             fit.loss_before = loss.normal;
+            fit.surface_before = on_surface;
         }
         if step == params.shading_iterations {
             fit.loss_after = loss.normal;
+            fit.surface_after = on_surface;
             break;
         }
         w.g_d.resize(n, 0.0);
@@ -734,7 +773,7 @@ fn fit_shading(
 
 /// Barycentric weights of `p` (on the triangle's plane) in `a b c`, clamped
 /// to the triangle; the first corner's for a degenerate one.
-fn barycentric(p: Vec3, a: Vec3, b: Vec3, c: Vec3) -> [f32; 3] {
+pub(crate) fn barycentric(p: Vec3, a: Vec3, b: Vec3, c: Vec3) -> [f32; 3] {
     let (e1, e2, d) = (b - a, c - a, p - a);
     let (d11, d12, d22) = (e1.dot(e1), e1.dot(e2), e2.dot(e2));
     let (d1, d2) = (d.dot(e1), d.dot(e2));
@@ -1993,7 +2032,12 @@ mod tests {
     fn the_whole_chain_matches_finite_differences() {
         let original = unit_sphere();
         let staged = staged_of(&original, 16.0, 1, Directions::MaxVisibility);
-        let params = DiffParams { views: 2, train_res: 48, ..Default::default() };
+        // λ = 10 for both solves: a directional step through a smoother
+        // reparameterization flips fewer of the 48² pixels, whose hard
+        // coverage a finite difference cannot follow (the code path is the
+        // same for any λ).
+        let params =
+            DiffParams { views: 2, train_res: 48, lambda_disp: 10.0, ..Default::default() };
         let base = &staged.micro.base;
         let nb = base.vertex_count();
         let sh = Sh9::default_environment();

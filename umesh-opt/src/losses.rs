@@ -11,7 +11,8 @@
 //!
 //! and ours, the shading fit's objective: **shading normals**
 //! `L_n = mean_v |n_v − t_v|²` with an anchor to the start
-//! ([`NormalMatch`]).
+//! ([`NormalMatch`]), and the original's vertices on the micro-surface,
+//! `L_s = mean r² / e²` ([`SurfaceFit`]).
 //!
 //! Both are means, not the paper's sums: with sums, a base mesh of a few
 //! thousand vertices makes the regularizers 10³× the L1 image loss at the
@@ -24,7 +25,7 @@
 
 use glam::Vec3;
 use rayon::prelude::*;
-use umesh_core::MicroTopology;
+use umesh_core::{MicroTopology, TriMesh};
 
 /// The micro-vertex sets `P^v` of every base vertex, built once per level
 /// assignment.
@@ -342,6 +343,133 @@ impl NormalMatch {
     }
 }
 
+/// The original's vertices on the micro-surface: for every vertex `x` of
+/// the original with a corresponding micro-face, the point-to-plane distance
+/// `r = n · (Σ b_k p_k − x)` to that face, the face, the barycentrics `b` of
+/// the closest point and the face's unit normal `n` taken once, at the
+/// start; `L_s = weight · mean r² / e²` (`e`: the start's mean micro-edge,
+/// the anchor's unit).
+///
+/// A micro-mesh cast onto the original interpolates it: its vertices lie on
+/// the original's facets, and the original's own vertices, where its
+/// outlines turn, stand above the chords between them (nefertiti: of the
+/// 16 evaluation views' pixels that only one render covers, the original
+/// covers 546 and the micro-mesh 61). This term lets the micro-surface pass
+/// through them in the least-squares sense instead (BENCHMARKS.md,
+/// "Differentiable construction, session 10").
+#[derive(Clone, Debug)]
+pub struct SurfaceFit {
+    /// Per point: the micro-face's corners, the barycentrics, the face's
+    /// unit normal and the point.
+    samples: Vec<Sample>,
+    /// `refs[offsets[v] .. offsets[v + 1]]`: `sample · 3 + corner` for the
+    /// samples on the faces around micro-vertex `v`.
+    offsets: Vec<u32>,
+    refs: Vec<u32>,
+    weight: f32,
+    unit: f32,
+}
+
+/// A point of [`SurfaceFit`]: its micro-face's corners, barycentrics and
+/// unit normal, and the point.
+type Sample = ([u32; 3], [f32; 3], Vec3, Vec3);
+
+impl SurfaceFit {
+    /// The term for `points` (with their unit `normals`) on `micro`: each
+    /// point matched to its closest point on `micro` when that is within
+    /// `unit` and on a face within 60° of the point's normal (a point of
+    /// another part or of the other side of a thin part has no match).
+    ///
+    /// # Panics
+    /// When `normals` does not have one entry per point.
+    #[must_use]
+    pub fn new(micro: &TriMesh, points: &[Vec3], normals: &[Vec3], weight: f32, unit: f32) -> Self {
+        assert_eq!(points.len(), normals.len(), "one normal per point");
+        let surface = umesh_query::Surface::new(micro);
+        let found: Vec<Option<Sample>> = points
+            .par_iter()
+            .zip(normals.par_iter())
+            .with_min_len(1024)
+            .map_init(umesh_query::Scratch::default, |scratch, (&x, &nx)| {
+                let hit = surface.closest_point(x, scratch)?;
+                if hit.distance_squared > unit * unit {
+                    return None;
+                }
+                let t = micro.triangles[hit.face as usize];
+                let [a, b, c] = t.map(|i| micro.positions[i as usize]);
+                let n = (b - a).cross(c - a).normalize_or_zero();
+                if n.dot(nx) < 0.5 {
+                    return None;
+                }
+                Some((t, crate::diff::barycentric(hit.point, a, b, c), n, x))
+            })
+            .collect();
+        let samples: Vec<_> = found.into_iter().flatten().collect();
+        let nv = micro.vertex_count();
+        let mut offsets = vec![0u32; nv + 1];
+        for (t, ..) in &samples {
+            for &v in t {
+                offsets[v as usize + 1] += 1;
+            }
+        }
+        for v in 0..nv {
+            offsets[v + 1] += offsets[v];
+        }
+        let mut fill = offsets.clone();
+        let mut refs = vec![0u32; offsets[nv] as usize];
+        for (i, (t, ..)) in samples.iter().enumerate() {
+            for (k, &v) in t.iter().enumerate() {
+                refs[fill[v as usize] as usize] = (i * 3 + k) as u32;
+                fill[v as usize] += 1;
+            }
+        }
+        Self { samples, offsets, refs, weight, unit }
+    }
+
+    /// Points with a match.
+    #[must_use]
+    pub fn len(&self) -> usize {
+        self.samples.len()
+    }
+
+    /// Whether no point has a match.
+    #[must_use]
+    pub fn is_empty(&self) -> bool {
+        self.samples.is_empty()
+    }
+
+    /// `L_s` at `positions`, with `scale` times its gradient added to
+    /// `grad`. Deterministic for any thread count.
+    ///
+    /// # Panics
+    /// When `positions` or `grad` do not have one entry per micro-vertex.
+    pub fn loss_and_grad(&self, positions: &[Vec3], scale: f64, grad: &mut [Vec3]) -> f64 {
+        let nv = self.offsets.len() - 1;
+        assert!(positions.len() == nv && grad.len() == nv, "one entry per vertex");
+        let r: Vec<f32> = self
+            .samples
+            .par_iter()
+            .with_min_len(4096)
+            .map(|(t, b, n, x)| {
+                let p = positions[t[0] as usize] * b[0]
+                    + positions[t[1] as usize] * b[1]
+                    + positions[t[2] as usize] * b[2];
+                n.dot(p - *x)
+            })
+            .collect();
+        let k = self.weight / (self.unit * self.unit * self.samples.len().max(1) as f32);
+        let kg = 2.0 * k * scale as f32;
+        grad.par_iter_mut().enumerate().with_min_len(4096).for_each(|(v, g)| {
+            for &c in &self.refs[self.offsets[v] as usize..self.offsets[v + 1] as usize] {
+                let (i, corner) = ((c / 3) as usize, (c % 3) as usize);
+                let (_, b, n, _) = &self.samples[i];
+                *g += *n * (kg * r[i] * b[corner]);
+            }
+        });
+        r.iter().map(|&x| f64::from(k * x * x)).sum()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -386,6 +514,45 @@ mod tests {
         assert_eq!(dedup.len(), set0.len());
         // Vertex 0 of an icosahedron: 5 faces of 6 micro-vertices, shared.
         assert_eq!(set0.len(), 1 + 5 + 5 + 5);
+    }
+
+    #[test]
+    fn surface_fit_gradient_matches_finite_differences() {
+        // The micro-surface: a bumpy sphere; the points: a sphere's
+        // vertices a little outside it, with their normals.
+        let mut m = sample::icosphere(2);
+        for (i, p) in m.positions.iter_mut().enumerate() {
+            *p *= 1.0 + 0.02 * (i as f32 * 1.7).sin();
+        }
+        let points: Vec<Vec3> = sample::icosphere(3).positions.iter().map(|p| *p * 1.01).collect();
+        let normals: Vec<Vec3> = points.iter().map(|p| p.normalize()).collect();
+        let fit = SurfaceFit::new(&m, &points, &normals, 2.0, 0.5);
+        assert_eq!(fit.len(), points.len(), "every point is matched");
+        let mut g = vec![Vec3::ZERO; m.vertex_count()];
+        let l0 = fit.loss_and_grad(&m.positions, 1.0, &mut g);
+        assert!(l0 > 0.0);
+        let h = 1e-3f32;
+        for v in [0usize, 3, 11, 25, 41] {
+            for axis in 0..3 {
+                let (mut a, mut b) = (m.positions.clone(), m.positions.clone());
+                a[v][axis] += h;
+                b[v][axis] -= h;
+                let mut s = vec![Vec3::ZERO; m.vertex_count()];
+                let fd = (fit.loss_and_grad(&a, 1.0, &mut s) - fit.loss_and_grad(&b, 1.0, &mut s))
+                    / (2.0 * f64::from(h));
+                let an = f64::from(g[v][axis]);
+                assert!((fd - an).abs() <= 1e-2 * fd.abs().max(1e-3), "{v}/{axis}: {fd} vs {an}");
+            }
+        }
+        // Points on the micro-surface cost nothing; points too far or
+        // facing away have no match.
+        let own = SurfaceFit::new(&m, &m.positions, &umesh_core::vertex_normals(&m), 2.0, 0.5);
+        let mut g = vec![Vec3::ZERO; m.vertex_count()];
+        assert!(own.loss_and_grad(&m.positions, 1.0, &mut g) < 1e-10);
+        let far: Vec<Vec3> = points.iter().map(|p| *p * 3.0).collect();
+        assert!(SurfaceFit::new(&m, &far, &normals, 1.0, 0.5).is_empty());
+        let away: Vec<Vec3> = normals.iter().map(|n| -*n).collect();
+        assert!(SurfaceFit::new(&m, &points, &away, 1.0, 0.5).is_empty());
     }
 
     #[test]
