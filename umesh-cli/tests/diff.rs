@@ -110,7 +110,9 @@ fn a_harmful_optimization_gives_back_the_staged_result() {
         .output()
         .unwrap();
     assert!(staged.status.success(), "{}", String::from_utf8_lossy(&staged.stderr));
-    // A learning rate far too large: the held-out views get worse.
+    // A learning rate far too large: the held-out views get worse. No
+    // shading fit, whose result would be a third candidate (and on this
+    // sphere a better one than the staged bake).
     let diff = |out: &str, validation: &str| {
         umesh()
             .arg("build")
@@ -119,7 +121,8 @@ fn a_harmful_optimization_gives_back_the_staged_result() {
             .arg(d.join(out))
             .args(common)
             .args(["--method", "diff", "--iterations", "12", "--train-res", "64", "--views", "8"])
-            .args(["--batch", "2", "--lr", "0.5", "--validation-views", validation])
+            .args(["--batch", "2", "--lr", "0.5", "--shading-iterations", "0"])
+            .args(["--validation-views", validation])
             .output()
             .unwrap()
     };
