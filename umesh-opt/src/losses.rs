@@ -135,6 +135,30 @@ pub fn isotropy_loss(
     loss / count
 }
 
+/// For each of `n` vertices, the corners of `triangles` it is:
+/// `corners[offsets[v] .. offsets[v + 1]]` holds `triangle · 3 + corner`,
+/// ascending.
+fn corner_lists(triangles: &[[u32; 3]], n: usize) -> (Vec<u32>, Vec<u32>) {
+    let mut offsets = vec![0u32; n + 1];
+    for t in triangles {
+        for &v in t {
+            offsets[v as usize + 1] += 1;
+        }
+    }
+    for v in 0..n {
+        offsets[v + 1] += offsets[v];
+    }
+    let mut fill = offsets.clone();
+    let mut corners = vec![0u32; offsets[n] as usize];
+    for (f, t) in triangles.iter().enumerate() {
+        for (k, &v) in t.iter().enumerate() {
+            corners[fill[v as usize] as usize] = (f * 3 + k) as u32;
+            fill[v as usize] += 1;
+        }
+    }
+    (offsets, corners)
+}
+
 /// Shading normals to match: for every micro-vertex, the unit normal the
 /// original is shaded with at the corresponding point of its surface (its
 /// area-weighted vertex normals interpolated there and normalized, as the
@@ -220,23 +244,7 @@ impl NormalMatch {
             (sum / (3 * triangles.len().max(1)) as f64).max(1e-30) as f32
         };
         let n = targets.len();
-        let mut offsets = vec![0u32; n + 1];
-        for t in triangles {
-            for &v in t {
-                offsets[v as usize + 1] += 1;
-            }
-        }
-        for v in 0..n {
-            offsets[v + 1] += offsets[v];
-        }
-        let mut fill = offsets.clone();
-        let mut corners = vec![0u32; offsets[n] as usize];
-        for (f, t) in triangles.iter().enumerate() {
-            for (k, &v) in t.iter().enumerate() {
-                corners[fill[v as usize] as usize] = (f * 3 + k) as u32;
-                fill[v as usize] += 1;
-            }
-        }
+        let (offsets, corners) = corner_lists(triangles, n);
         let count = targets.iter().filter(|t| **t != Vec3::ZERO).count();
         Self {
             triangles: triangles.to_vec(),
@@ -405,24 +413,8 @@ impl SurfaceFit {
             })
             .collect();
         let samples: Vec<_> = found.into_iter().flatten().collect();
-        let nv = micro.vertex_count();
-        let mut offsets = vec![0u32; nv + 1];
-        for (t, ..) in &samples {
-            for &v in t {
-                offsets[v as usize + 1] += 1;
-            }
-        }
-        for v in 0..nv {
-            offsets[v + 1] += offsets[v];
-        }
-        let mut fill = offsets.clone();
-        let mut refs = vec![0u32; offsets[nv] as usize];
-        for (i, (t, ..)) in samples.iter().enumerate() {
-            for (k, &v) in t.iter().enumerate() {
-                refs[fill[v as usize] as usize] = (i * 3 + k) as u32;
-                fill[v as usize] += 1;
-            }
-        }
+        let faces: Vec<[u32; 3]> = samples.iter().map(|s| s.0).collect();
+        let (offsets, refs) = corner_lists(&faces, micro.vertex_count());
         Self { samples, offsets, refs, weight, unit }
     }
 
