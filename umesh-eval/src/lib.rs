@@ -248,8 +248,7 @@ fn band_and_interior(
     for y in 0..h {
         for x in 0..w {
             let i = y * w + x;
-            let d = a.data[i].clamp(Vec3::ZERO, Vec3::ONE) - b.data[i].clamp(Vec3::ZERO, Vec3::ONE);
-            let e = f64::from(d.length_squared());
+            let e = squared_difference(a.data[i], b.data[i]);
             let inside = x > 0
                 && y > 0
                 && x + 1 < w
@@ -265,7 +264,7 @@ fn band_and_interior(
     (band, interior, 3 * w * h)
 }
 
-/// PSNR of a pooled squared difference over `n` values.
+/// PSNR of a squared difference summed over `n` values (infinite for none).
 fn pooled_psnr(sum: f64, n: usize) -> f64 {
     if n == 0 || sum == 0.0 {
         return f64::INFINITY;
@@ -379,14 +378,17 @@ pub fn psnr(a: &Image, b: &Image, mask: Option<&[bool]>) -> f64 {
         if mask.is_some_and(|m| !m[i]) {
             continue;
         }
-        let d = x.clamp(Vec3::ZERO, Vec3::ONE) - y.clamp(Vec3::ZERO, Vec3::ONE);
-        sum += f64::from(d.length_squared());
+        sum += squared_difference(*x, *y);
         n += 3;
     }
-    if n == 0 || sum == 0.0 {
-        return f64::INFINITY;
-    }
-    10.0 * (1.0 / (sum / n as f64)).log10()
+    pooled_psnr(sum, n)
+}
+
+/// The squared difference of two pixels, clamped to [0, 1] as PSNR counts
+/// them.
+fn squared_difference(x: Vec3, y: Vec3) -> f64 {
+    let d = x.clamp(Vec3::ZERO, Vec3::ONE) - y.clamp(Vec3::ZERO, Vec3::ONE);
+    f64::from(d.length_squared())
 }
 
 /// Per-view (PSNR, masked PSNR), the pooled split and, when kept, the image

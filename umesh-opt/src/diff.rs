@@ -162,9 +162,9 @@ impl Default for DiffParams {
             decay_displacements: 0.95,
             final_iterations: 50,
             lambda_base: 10.0,
-            // Measured with the shading fit's surface term (BENCHMARKS.md,
-            // session 10): 0.3 / 1 / 3 / 10 / 30 gave 44.94 / 45.06 /
-            // 45.03 / 44.98 / 44.73 dB on nefertiti before it.
+            // Swept on nefertiti before the shading fit's surface term
+            // (BENCHMARKS.md, session 10): 0.3 / 1 / 3 / 10 / 30 gave
+            // 44.94 / 45.06 / 45.03 / 44.98 / 44.73 dB.
             lambda_disp: 1.0,
             // PSNR is a mean squared difference: L2 let the render loop
             // help on all three meshes where L1 cost igea and ogre.
