@@ -295,6 +295,11 @@ pub struct BuildOptions {
     /// on the micro-surface (0: off).
     #[arg(long, default_value_t = 1.0, value_parser = parse_non_negative)]
     shading_surface: f64,
+    /// diff: let the result's shell grow past the staged bake's (by
+    /// default each base vertex's bounds are narrowed to within the staged
+    /// build's, so the shell is never thicker).
+    #[arg(long)]
+    no_staged_shell: bool,
     /// diff: seed of the view order.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -452,6 +457,7 @@ pub fn run(args: &BuildArgs) -> Result<()> {
         shading_anchor: args.options.shading_anchor,
         shading_surface: args.options.shading_surface,
         validation_views: usize::from(args.options.validation_views),
+        within_staged_shell: !args.options.no_staged_shell,
         ..defaults
     };
     let params = BuildParams {

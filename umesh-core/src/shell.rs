@@ -198,6 +198,38 @@ impl MicroMesh {
         self.bias.iter().all(|&b| b == 0.0) && self.scale.iter().all(|&s| s == 1.0)
     }
 
+    /// Narrows each base vertex's bounds to their overlap with `outer`'s and
+    /// quantizes the micro-vertices again: a micro-vertex outside `outer`'s
+    /// shell moves onto it, the others stay within a quantization step.
+    /// The shell becomes no thicker than `outer`'s at any base vertex.
+    /// Returns the number of base vertices whose bounds narrowed, or `None`
+    /// (nothing changed) where the two do not share base positions and
+    /// directions (bounds along other lines do not compare).
+    pub fn narrow_to_shell_of(&mut self, outer: &Self) -> Option<usize> {
+        if self.base.positions != outer.base.positions || self.directions != outer.directions {
+            return None;
+        }
+        let exact = self.positions();
+        let mut narrowed = 0;
+        for v in 0..self.bias.len() {
+            let (lo, hi) = (self.bias[v], self.bias[v] + self.scale[v]);
+            let (olo, ohi) = (outer.bias[v], outer.bias[v] + outer.scale[v]);
+            if lo >= olo && hi <= ohi {
+                continue;
+            }
+            // Where the two do not overlap, the nearest edge of `outer`'s.
+            let nlo = lo.max(olo).min(ohi);
+            let nhi = hi.min(ohi).max(nlo);
+            self.bias[v] = nlo;
+            self.scale[v] = (nhi - nlo).max(MIN_SCALE);
+            narrowed += 1;
+        }
+        if narrowed > 0 {
+            self.values = self.quantize(&exact);
+        }
+        Some(narrowed)
+    }
+
     /// Applies the affine map `p ↦ p·k + c` to positions (directions and
     /// bounds scale with `k`: the model is linear), e.g. back to input units.
     pub fn transform(&mut self, k: f32, c: Vec3) {
@@ -263,6 +295,50 @@ mod tests {
         }
         let (v2, _) = m.shell_volume();
         assert!((v - v2).abs() < 1e-6 * v.max(1.0));
+    }
+
+    #[test]
+    fn narrowing_keeps_the_shell_within_the_outer_one() {
+        let (m, _) = sphere_micro(2);
+        // The same lines, displaced ±2 % around the sphere: a thicker shell.
+        let d: Vec<f32> = (0..m.topology.vertex_count())
+            .map(|id| {
+                let p = m.positions()[id];
+                let n = m.topology.interpolate(id as u32, &m.directions);
+                let wobble = if id % 2 == 0 { 0.02 } else { -0.02 };
+                (p - m.topology.interpolate(id as u32, &m.base.positions)).dot(n)
+                    / n.length_squared()
+                    + wobble
+            })
+            .collect();
+        let thick = MicroMesh::fit(m.base.clone(), m.directions.clone(), m.topology.clone(), &d);
+        assert!(thick.shell_volume().0 > m.shell_volume().0);
+
+        let mut narrowed = thick.clone();
+        let count = narrowed.narrow_to_shell_of(&m).unwrap();
+        assert!(count > 0);
+        for v in 0..m.bias.len() {
+            let eps = 1e-6 * (1.0 + m.bias[v].abs() + m.scale[v]);
+            assert!(narrowed.bias[v] >= m.bias[v] - eps, "{v}");
+            assert!(narrowed.bias[v] + narrowed.scale[v] <= m.bias[v] + m.scale[v] + eps, "{v}");
+        }
+        assert!(narrowed.shell_volume().0 <= m.shell_volume().0 * (1.0 + 1e-6));
+        // Every micro-vertex moved by at most the wobble (onto the shell).
+        for (a, b) in narrowed.positions().iter().zip(thick.positions()) {
+            assert!(a.distance(b) <= 0.021 * 1.5, "{}", a.distance(b));
+        }
+
+        // A shell inside the outer one is kept as it is.
+        let mut same = m.clone();
+        assert_eq!(same.narrow_to_shell_of(&thick), Some(0));
+        assert_eq!(same, m);
+        assert_eq!(same.narrow_to_shell_of(&m), Some(0));
+        // Other lines do not compare.
+        let mut other = thick.clone();
+        other.directions[0] *= 2.0;
+        let before = other.clone();
+        assert_eq!(other.narrow_to_shell_of(&m), None);
+        assert_eq!(other, before);
     }
 
     #[test]

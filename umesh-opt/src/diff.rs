@@ -137,6 +137,11 @@ pub struct DiffParams {
     /// the shading fit's result are compared at the end, the best one kept
     /// ([`crate::select`]); 0 keeps the optimized one unchecked.
     pub validation_views: usize,
+    /// Narrow each result's bounds, base vertex by base vertex, to within
+    /// the staged bake's ([`MicroMesh::narrow_to_shell_of`]; started from
+    /// the staged bake with the base mesh in place): the shell is never
+    /// thicker than the staged build's.
+    pub within_staged_shell: bool,
 }
 
 impl Default for DiffParams {
@@ -188,6 +193,9 @@ impl Default for DiffParams {
             // 16 views measure a difference of means to about ±0.15 dB
             // (per-view differences scatter by 0.5–0.6 dB on nefertiti).
             validation_views: 48,
+            // Measured (BENCHMARKS.md, session 11): the shells become
+            // thinner than the staged build's for 0.01–0.03 dB.
+            within_staged_shell: true,
         }
     }
 }
@@ -1215,6 +1223,7 @@ pub fn optimize_with(
         parts: start.parts,
         input_parts: start.input_parts,
         snap_outliers: start.snap_outliers,
+        shell: start.staged.filter(|_| params.within_staged_shell),
     };
     // The shading fit, then the micro-mesh it gives as a candidate of the
     // held-out selection; with adaptive levels none (the last decision may
@@ -1486,6 +1495,8 @@ struct Finish<'a> {
     parts: Option<&'a [u32]>,
     input_parts: Option<&'a [u32]>,
     snap_outliers: bool,
+    /// The shell every result is narrowed to (the staged bake's).
+    shell: Option<&'a MicroMesh>,
 }
 
 impl Finish<'_> {
@@ -1493,7 +1504,8 @@ impl Finish<'_> {
     /// quantized, and every micro-vertex cast along its line of the file's
     /// model onto the surface of `d`: with `from` (the level's start on the
     /// input, as base positions and displacements) carrying the input's
-    /// detail over; inverted prismoids unfolded; snapped onto the outliers.
+    /// detail over; inverted prismoids unfolded; snapped onto the outliers;
+    /// narrowed to the staged bake's shell.
     fn micro_mesh(
         &self,
         tess: &Tessellation,
@@ -1535,6 +1547,11 @@ impl Finish<'_> {
             // As the staged build does: onto the input vertices the
             // micro-mesh misses most.
             umesh_bake::snap_outliers_of(&mut micro, self.original, self.input_parts, self.parts);
+        }
+        if let Some(outer) = self.shell {
+            // A no-op where the base mesh moved (its lines are not the
+            // staged bake's).
+            micro.narrow_to_shell_of(outer);
         }
         micro
     }
@@ -1834,6 +1851,41 @@ mod tests {
         ] {
             assert!(matches!(bad.validate(), Err(DiffError::Parameter { .. })), "{bad:?}");
         }
+    }
+
+    #[test]
+    fn results_stay_within_the_staged_shell() {
+        let original = unit_sphere();
+        let staged = staged_of(&original, 16.0, 2, Directions::MaxVisibility);
+        let start = start_of(&staged, Directions::MaxVisibility);
+        // Steps large enough to leave the staged shell.
+        let params = DiffParams {
+            iterations: 20,
+            final_iterations: 2,
+            lr: 3e-2,
+            views: 4,
+            batch: 1,
+            train_res: 48,
+            shading_iterations: 20,
+            shading_lr: 0.1,
+            validation_views: 0,
+            ..Default::default()
+        };
+        let s = &staged.micro;
+        let inside = |m: &MicroMesh| {
+            (0..s.bias.len()).all(|v| {
+                let eps = 1e-6 * (1.0 + s.bias[v].abs() + s.scale[v]);
+                m.bias[v] >= s.bias[v] - eps
+                    && m.bias[v] + m.scale[v] <= s.bias[v] + s.scale[v] + eps
+            })
+        };
+        let out = optimize(&original, &start, 2, &params, &|_, _, _| {}).unwrap();
+        assert!(inside(&out.micro));
+        assert!(inside(out.shaded.as_ref().unwrap()));
+        assert!(out.micro.shell_volume().0 <= s.shell_volume().0 * (1.0 + 1e-6));
+        let free = DiffParams { within_staged_shell: false, ..params };
+        let out = optimize(&original, &start, 2, &free, &|_, _, _| {}).unwrap();
+        assert!(!inside(&out.micro), "the steps stayed within the shell: the test tests nothing");
     }
 
     #[test]
