@@ -201,7 +201,9 @@ impl MicroMesh {
     /// Narrows each base vertex's bounds to their overlap with `outer`'s and
     /// quantizes the micro-vertices again: a micro-vertex outside `outer`'s
     /// shell moves onto it, the others stay within a quantization step.
-    /// The shell becomes no thicker than `outer`'s at any base vertex.
+    /// The shell becomes no thicker than `outer`'s at any base vertex, and
+    /// no prismoid upright in both becomes inverted (its corners take
+    /// `outer`'s bounds where their overlap would invert it).
     /// Returns the number of base vertices whose bounds narrowed, or `None`
     /// (nothing changed) where the two do not share base positions and
     /// directions (bounds along other lines do not compare).
@@ -224,9 +226,32 @@ impl MicroMesh {
             self.scale[v] = (nhi - nlo).max(MIN_SCALE);
             narrowed += 1;
         }
-        if narrowed > 0 {
-            self.values = self.quantize(&exact);
+        if narrowed == 0 {
+            return Some(0);
         }
+        // Bounds mixed from the two can invert a prismoid that neither
+        // inverts (with lines far from parallel); its corners then take
+        // `outer`'s bounds, until no such prismoid is left (at worst all of
+        // `outer`'s, which inverts none of them).
+        loop {
+            let mut changed = false;
+            for f in 0..self.base.face_count() {
+                if self.prismoid_volume(f) >= 0.0 || outer.prismoid_volume(f) < 0.0 {
+                    continue;
+                }
+                for &v in &self.base.triangles[f] {
+                    let v = v as usize;
+                    if (self.bias[v], self.scale[v]) != (outer.bias[v], outer.scale[v]) {
+                        (self.bias[v], self.scale[v]) = (outer.bias[v], outer.scale[v]);
+                        changed = true;
+                    }
+                }
+            }
+            if !changed {
+                break;
+            }
+        }
+        self.values = self.quantize(&exact);
         Some(narrowed)
     }
 
@@ -339,6 +364,33 @@ mod tests {
         let before = other.clone();
         assert_eq!(other.narrow_to_shell_of(&m), None);
         assert_eq!(other, before);
+    }
+
+    #[test]
+    fn narrowing_inverts_no_prismoid() {
+        // Lines far from parallel, where the overlap of two upright shells'
+        // bounds is an inverted prismoid (found by a search).
+        let base = TriMesh::new(vec![Vec3::ZERO, Vec3::X, Vec3::Y], vec![[0, 1, 2]]);
+        let directions =
+            vec![Vec3::new(-1.0, 0.0, 1.0), Vec3::new(-0.75, 0.25, 1.0), Vec3::new(0.75, 0.5, 1.0)];
+        let topology = MicroTopology::uniform(&base, 0).unwrap();
+        let with = |bias: [f32; 3], top: [f32; 3]| MicroMesh {
+            base: base.clone(),
+            directions: directions.clone(),
+            bias: bias.to_vec(),
+            scale: (0..3).map(|k| top[k] - bias[k]).collect(),
+            topology: topology.clone(),
+            values: vec![0.5; 3],
+        };
+        let mut m = with([-0.75, -1.0, 0.0], [0.5, 0.75, 1.0]);
+        let outer = with([-0.75, 0.5, 0.0], [-0.25, 1.0, 0.75]);
+        assert!(m.prismoid_volume(0) > 0.0 && outer.prismoid_volume(0) > 0.0);
+        // The plain overlap of the two is inverted.
+        let overlap = with([-0.75, 0.5, 0.0], [-0.25, 0.75, 0.75]);
+        assert!(overlap.prismoid_volume(0) < 0.0);
+        assert_eq!(m.narrow_to_shell_of(&outer), Some(3));
+        assert!(m.prismoid_volume(0) >= 0.0, "{}", m.prismoid_volume(0));
+        assert!(m.shell_volume().0 <= outer.shell_volume().0 * (1.0 + 1e-6));
     }
 
     #[test]

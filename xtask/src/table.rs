@@ -324,6 +324,11 @@ pub fn ablations() -> Vec<(&'static str, BuildParams)> {
         ("diff, no isotropy loss", with(|p| p.diff.iso_weight = 0.0)),
         ("diff, progressive", with(|p| p.diff.progressive = true)),
         ("diff, no shading fit", with(|p| p.diff.shading_iterations = 0)),
+        ("diff, no surface term in the shading fit", with(|p| p.diff.shading_surface = 0.0)),
+        (
+            "diff, shell not narrowed to the staged one",
+            with(|p| p.diff.within_staged_shell = false),
+        ),
         ("diff, L1 image loss (the paper's)", with(|p| p.diff.loss = umesh_opt::ImageLoss::L1)),
         (
             "diff, shading fit only",
