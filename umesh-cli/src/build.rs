@@ -244,7 +244,7 @@ pub struct BuildOptions {
     #[arg(long)]
     no_snap: bool,
     /// diff: iterations in all (the paper: 1600).
-    #[arg(long, default_value_t = 400, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
+    #[arg(long, default_value_t = 800, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
     iterations: u32,
     /// diff: training views (a Fibonacci sphere; the paper: 48).
     #[arg(long, default_value_t = 192, value_parser = clap::value_parser!(u16).range(1..=4096))]

@@ -147,7 +147,7 @@ pub struct DiffParams {
 impl Default for DiffParams {
     /// Chosen by measurement on nefertiti, ogre and igea (BENCHMARKS.md),
     /// not the paper's schedule: from the staged bake, the shading fit,
-    /// then 400 iterations at the final level with 192 views and the L2
+    /// then 800 iterations at the final level with 192 views and the L2
     /// image loss (nefertiti +0.62 dB over the staged build; the paper's
     /// progressive schedule ended 0.2 dB lower). The paper's schedule is
     /// `progressive: true`, `iterations: 1600`, `final_iterations: 200`,
@@ -155,7 +155,10 @@ impl Default for DiffParams {
     /// `shading_iterations: 0`.
     fn default() -> Self {
         Self {
-            iterations: 400,
+            // 800 against 400 (BENCHMARKS.md, session 11): +0.01 / +0.03 /
+            // +0.08 dB on nefertiti / ogre / igea, igea's build 2.6 → 5.3
+            // minutes; 1200 gave igea 0.01 dB more.
+            iterations: 800,
             milestones: vec![50, 150, 400, 800],
             // Measured on nefertiti (BENCHMARKS.md): from the staged bake,
             // moving the base costs more than it gains (the isotropy loss
@@ -165,7 +168,7 @@ impl Default for DiffParams {
             offsets_lr_scale: 0.0,
             decay_offsets: 0.8,
             decay_displacements: 0.95,
-            final_iterations: 50,
+            final_iterations: 100,
             lambda_base: 10.0,
             // Swept on nefertiti before the shading fit's surface term
             // (BENCHMARKS.md, session 10): 0.3 / 1 / 3 / 10 / 30 gave
@@ -1844,7 +1847,7 @@ mod tests {
             DiffParams { lr: f64::NAN, ..d() },
             DiffParams { batch: 193, ..d() },
             DiffParams { train_res: 8, ..d() },
-            DiffParams { final_iterations: 400, ..d() },
+            DiffParams { final_iterations: 800, ..d() },
             DiffParams { milestones: vec![50, 50], ..d() },
             DiffParams { lambda_disp: -1.0, ..d() },
             DiffParams { decay_offsets: 0.0, ..d() },
