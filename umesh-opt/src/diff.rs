@@ -1507,8 +1507,8 @@ impl Finish<'_> {
     /// quantized, and every micro-vertex cast along its line of the file's
     /// model onto the surface of `d`: with `from` (the level's start on the
     /// input, as base positions and displacements) carrying the input's
-    /// detail over; inverted prismoids unfolded; snapped onto the outliers;
-    /// narrowed to the staged bake's shell.
+    /// detail over; inverted prismoids unfolded; narrowed to the staged
+    /// bake's shell; snapped onto the outliers.
     fn micro_mesh(
         &self,
         tess: &Tessellation,
@@ -1546,15 +1546,16 @@ impl Finish<'_> {
             umesh_bake::rebake_onto(&mut micro, &onto);
         }
         umesh_bake::widen_inverted_onto(&mut micro, &onto);
-        if self.snap_outliers {
-            // As the staged build does: onto the input vertices the
-            // micro-mesh misses most.
-            umesh_bake::snap_outliers_of(&mut micro, self.original, self.input_parts, self.parts);
-        }
         if let Some(outer) = self.shell {
             // A no-op where the base mesh moved (its lines are not the
             // staged bake's).
             micro.narrow_to_shell_of(outer);
+        }
+        if self.snap_outliers {
+            // As the staged build does: onto the input vertices the
+            // micro-mesh misses most (within the shell: each micro-vertex
+            // moves along its line, between values 0 and 1).
+            umesh_bake::snap_outliers_of(&mut micro, self.original, self.input_parts, self.parts);
         }
         micro
     }
