@@ -202,8 +202,8 @@ impl MicroMesh {
     /// quantizes the micro-vertices again: a micro-vertex outside `outer`'s
     /// shell moves onto it, the others stay within a quantization step.
     /// The shell becomes no thicker than `outer`'s at any base vertex, and
-    /// no prismoid upright in both becomes inverted (its corners take
-    /// `outer`'s bounds where their overlap would invert it).
+    /// every prismoid upright in `outer` is upright in the result (where
+    /// the overlap would invert one, its corners take `outer`'s bounds).
     /// Returns the number of base vertices whose bounds narrowed, or `None`
     /// (nothing changed) where the two do not share base positions and
     /// directions (bounds along other lines do not compare).
@@ -233,10 +233,11 @@ impl MicroMesh {
         // inverts (with lines far from parallel); its corners then take
         // `outer`'s bounds, until no such prismoid is left (at worst all of
         // `outer`'s, which inverts none of them).
+        let outer_volumes = outer.prismoid_volumes();
         loop {
             let mut changed = false;
-            for f in 0..self.base.face_count() {
-                if self.prismoid_volume(f) >= 0.0 || outer.prismoid_volume(f) < 0.0 {
+            for (f, &outer_volume) in outer_volumes.iter().enumerate() {
+                if outer_volume < 0.0 || self.prismoid_volume(f) >= 0.0 {
                     continue;
                 }
                 for &v in &self.base.triangles[f] {
@@ -326,9 +327,10 @@ mod tests {
     fn narrowing_keeps_the_shell_within_the_outer_one() {
         let (m, _) = sphere_micro(2);
         // The same lines, displaced ±2 % around the sphere: a thicker shell.
+        let positions = m.positions();
         let d: Vec<f32> = (0..m.topology.vertex_count())
             .map(|id| {
-                let p = m.positions()[id];
+                let p = positions[id];
                 let n = m.topology.interpolate(id as u32, &m.directions);
                 let wobble = if id % 2 == 0 { 0.02 } else { -0.02 };
                 (p - m.topology.interpolate(id as u32, &m.base.positions)).dot(n)
