@@ -5,17 +5,8 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-fn umesh() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_umesh"))
-}
-
-/// A fresh scratch folder for one test.
-fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("umesh-bad-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+mod common;
+use common::{Scratch, umesh};
 
 fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
@@ -41,7 +32,7 @@ fn build(input: &Path, out: &Path, extra: &[&str]) -> Output {
 
 #[test]
 fn tiny_meshes_build_instead_of_aborting() {
-    let d = scratch("tiny");
+    let d = Scratch::new("bad-tiny");
     let cases = [
         ("tri.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n"),
         ("quad.obj", "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3\nf 1 3 4\n"),
@@ -62,7 +53,7 @@ fn tiny_meshes_build_instead_of_aborting() {
 
 #[test]
 fn bad_flags_are_usage_errors_before_any_work() {
-    let d = scratch("flags");
+    let d = Scratch::new("bad-flags");
     let input = d.join("tri.obj");
     std::fs::write(&input, "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n").unwrap();
     for flags in [
@@ -98,7 +89,7 @@ fn built(d: &Path) -> (PathBuf, PathBuf) {
 
 #[test]
 fn eval_checks_its_options_and_outputs_first() {
-    let d = scratch("eval");
+    let d = Scratch::new("bad-eval");
     let (input, gltf) = built(&d);
     let eval =
         |extra: &[&str]| umesh().arg("eval").arg(&input).arg(&gltf).args(extra).output().unwrap();
@@ -144,7 +135,7 @@ fn eval_checks_its_options_and_outputs_first() {
 
 #[test]
 fn inputs_beyond_single_precision_are_refused() {
-    let d = scratch("huge");
+    let d = Scratch::new("bad-huge");
     let input = d.join("huge.obj");
     std::fs::write(
         &input,
@@ -165,7 +156,7 @@ fn inputs_beyond_single_precision_are_refused() {
 
 #[test]
 fn a_byte_order_mark_does_not_shift_obj_indices() {
-    let d = scratch("bom");
+    let d = Scratch::new("bad-bom");
     let input = d.join("bom.obj");
     // Four vertices, the last unused: with the BOM misread, the first `v`
     // line would be lost and the face would silently use the wrong ones.
@@ -179,7 +170,7 @@ fn a_byte_order_mark_does_not_shift_obj_indices() {
 
 #[test]
 fn tessellate_refuses_an_empty_mesh_and_creates_its_folder() {
-    let d = scratch("tess");
+    let d = Scratch::new("bad-tess");
     let input = d.join("degenerate.obj");
     std::fs::write(&input, "v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\n").unwrap();
     let out = d.join("sub/dir/t.glb");
@@ -197,7 +188,7 @@ fn tessellate_refuses_an_empty_mesh_and_creates_its_folder() {
 
 #[test]
 fn collapsed_components_are_kept_and_reported() {
-    let d = scratch("components");
+    let d = Scratch::new("bad-components");
     let mut mesh = umesh_core::sample::icosphere(12);
     for k in 0..10 {
         let small = umesh_core::sample::icosphere(1);
@@ -236,7 +227,7 @@ fn collapsed_components_are_kept_and_reported() {
 
 #[test]
 fn a_failed_build_leaves_no_partial_set() {
-    let d = scratch("partial");
+    let d = Scratch::new("bad-partial");
     let input = d.join("tet.obj");
     umesh_io::write_mesh(&input, &umesh_core::zoo::tetrahedron(), umesh_io::Overwrite::Yes)
         .unwrap();
@@ -251,7 +242,7 @@ fn a_failed_build_leaves_no_partial_set() {
 
 #[test]
 fn an_interrupted_build_removes_its_temporary_files() {
-    let d = scratch("interrupt");
+    let d = Scratch::new("bad-interrupt");
     let input = d.join("big.ply");
     umesh_io::write_mesh(
         &input,
@@ -299,7 +290,7 @@ fn an_interrupted_build_removes_its_temporary_files() {
 
 #[test]
 fn gltf_uris_outside_the_folder_are_refused() {
-    let d = scratch("uri");
+    let d = Scratch::new("bad-uri");
     let gltf = r#"{"asset":{"version":"2.0"},"buffers":[{"uri":"../../../../etc/passwd","byteLength":36}],
         "bufferViews":[{"buffer":0,"byteLength":36}],
         "accessors":[{"bufferView":0,"componentType":5126,"count":3,"type":"VEC3","min":[0,0,0],"max":[1,1,1]}],
@@ -330,7 +321,7 @@ fn messages_and_help_read_well() {
     let h = umesh().args(["build", "--help"]).output().unwrap();
     assert!(String::from_utf8_lossy(&h.stdout).contains("-l, --level"));
 
-    let d = scratch("messages");
+    let d = Scratch::new("bad-messages");
     let one = d.join("one.obj");
     std::fs::write(&one, "v 0 0 0\nf 1 2 3\n").unwrap();
     let run = umesh().arg("info").arg(&one).output().unwrap();
@@ -355,7 +346,7 @@ fn messages_and_help_read_well() {
 
 #[test]
 fn view_files_sort_in_view_order_past_a_thousand() {
-    let d = scratch("views");
+    let d = Scratch::new("bad-views");
     let tet = d.join("tet.obj");
     umesh_io::write_mesh(&tet, &umesh_core::zoo::tetrahedron(), umesh_io::Overwrite::Yes).unwrap();
     let run = umesh()
@@ -371,7 +362,7 @@ fn view_files_sort_in_view_order_past_a_thousand() {
 
 #[test]
 fn reports_record_paths_relative_to_the_output_folder() {
-    let d = scratch("relative");
+    let d = Scratch::new("bad-relative");
     let (_, gltf) = built(&d);
     let report: serde_json::Value =
         serde_json::from_slice(&std::fs::read(gltf.parent().unwrap().join("report.json")).unwrap())

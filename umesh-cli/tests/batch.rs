@@ -3,20 +3,11 @@
 //! killed in the middle of a build and run again.
 
 use serde_json::Value;
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::path::Path;
 use std::time::{Duration, Instant};
 
-fn umesh() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_umesh"))
-}
-
-fn scratch(test: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("umesh-batch-{test}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+mod common;
+use common::{Scratch, umesh};
 
 fn sphere(path: &Path, freq: u32) {
     let mesh = umesh_core::sample::noisy_sphere(freq, 2);
@@ -43,7 +34,7 @@ fn status_of(s: &Value, folder: &str) -> String {
 
 #[test]
 fn two_shards_cover_the_list_once_and_report_the_bad_mesh() {
-    let dir = scratch("shards");
+    let dir = Scratch::new("batch-shards");
     let meshes = dir.join("in");
     std::fs::create_dir_all(&meshes).unwrap();
     sphere(&meshes.join("a.ply"), 6);
@@ -113,7 +104,7 @@ fn two_shards_cover_the_list_once_and_report_the_bad_mesh() {
 
 #[test]
 fn a_killed_batch_resumes_where_it_stopped() {
-    let dir = scratch("killed");
+    let dir = Scratch::new("batch-killed");
     // A text list, relative to its own folder, with a repeated stem.
     std::fs::create_dir_all(dir.join("x")).unwrap();
     sphere(&dir.join("small.ply"), 6);

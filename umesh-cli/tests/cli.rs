@@ -1,21 +1,12 @@
 //! End-to-end tests of the `umesh` binary: output schema, exit codes, errors.
 
-use std::path::PathBuf;
-use std::process::Command;
-
-fn umesh() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_umesh"))
-}
-
-fn temp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("umesh-cli-test-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d.join(name)
-}
+mod common;
+use common::{Scratch, umesh};
 
 #[test]
 fn info_json_has_the_stable_keys() {
-    let path = temp("split_cube.obj");
+    let s = Scratch::new("cli");
+    let path = s.join("split_cube.obj");
     umesh_io::write_mesh(&path, &umesh_core::zoo::duplicated_vertices(), umesh_io::Overwrite::Yes)
         .unwrap();
     let out = umesh().args(["info", "--json"]).arg(&path).output().unwrap();
@@ -54,9 +45,10 @@ fn info_without_files_reports_the_sample() {
 
 #[test]
 fn a_bad_file_fails_with_its_name_and_line_but_others_are_reported() {
-    let bad = temp("bad.obj");
+    let s = Scratch::new("cli");
+    let bad = s.join("bad.obj");
     std::fs::write(&bad, "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 7\n").unwrap();
-    let good = temp("tet.ply");
+    let good = s.join("tet.ply");
     umesh_io::write_mesh(&good, &umesh_core::zoo::tetrahedron(), umesh_io::Overwrite::Yes).unwrap();
     let out = umesh().args(["info", "--json"]).arg(&bad).arg(&good).output().unwrap();
     assert_eq!(out.status.code(), Some(1));
@@ -76,12 +68,12 @@ fn a_bad_file_fails_with_its_name_and_line_but_others_are_reported() {
 
 #[test]
 fn tessellate_writes_a_watertight_mixed_tessellation() {
-    let input = temp("tess_cube.obj");
+    let s = Scratch::new("cli");
+    let input = s.join("tess_cube.obj");
     umesh_io::write_mesh(&input, &umesh_core::zoo::cube(), umesh_io::Overwrite::Yes).unwrap();
-    let levels = temp("tess_levels.txt");
+    let levels = s.join("tess_levels.txt");
     std::fs::write(&levels, "3 0 0 0\n0 0 0 0 0 0 0 0\n").unwrap();
-    let out = temp("tess_cube.glb");
-    let _ = std::fs::remove_file(&out);
+    let out = s.join("tess_cube.glb");
     let run = umesh()
         .arg("tessellate")
         .arg(&input)
@@ -108,7 +100,7 @@ fn tessellate_writes_a_watertight_mixed_tessellation() {
         .unwrap();
     assert_eq!(again.status.code(), Some(1));
     assert_eq!(umesh_io::read_mesh(&out).unwrap().mesh, m);
-    let bad = temp("tess_bad_levels.txt");
+    let bad = s.join("tess_bad_levels.txt");
     std::fs::write(&bad, "1 2 x").unwrap();
     let run = umesh()
         .arg("tessellate")
@@ -116,7 +108,7 @@ fn tessellate_writes_a_watertight_mixed_tessellation() {
         .arg("--levels")
         .arg(&bad)
         .arg("-o")
-        .arg(temp("x.glb"))
+        .arg(s.join("x.glb"))
         .output()
         .unwrap();
     assert!(String::from_utf8_lossy(&run.stderr).contains("tess_bad_levels.txt:1: 'x'"));
@@ -124,9 +116,9 @@ fn tessellate_writes_a_watertight_mixed_tessellation() {
 
 #[test]
 fn render_writes_pngs() {
-    let dir = temp("renders");
-    let _ = std::fs::remove_dir_all(&dir);
-    let mesh = temp("render_cube.ply");
+    let s = Scratch::new("cli");
+    let dir = s.join("renders");
+    let mesh = s.join("render_cube.ply");
     umesh_io::write_mesh(&mesh, &umesh_core::zoo::cube(), umesh_io::Overwrite::Yes).unwrap();
     let run = umesh()
         .arg("render")
@@ -156,15 +148,15 @@ fn render_writes_pngs() {
 
 #[test]
 fn build_writes_every_output_and_refuses_to_overwrite() {
-    let input = temp("build_in.ply");
+    let s = Scratch::new("cli");
+    let input = s.join("build_in.ply");
     umesh_io::write_mesh(
         &input,
         &umesh_core::sample::noisy_sphere(10, 2),
         umesh_io::Overwrite::Yes,
     )
     .unwrap();
-    let dir = temp("build_out");
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = s.join("build_out");
     let run = umesh()
         .arg("build")
         .arg(&input)
@@ -226,15 +218,15 @@ fn build_writes_every_output_and_refuses_to_overwrite() {
 
 #[test]
 fn eval_reports_the_stable_keys_and_images() {
-    let input = temp("eval_in.ply");
+    let s = Scratch::new("cli");
+    let input = s.join("eval_in.ply");
     umesh_io::write_mesh(
         &input,
         &umesh_core::sample::noisy_sphere(10, 4),
         umesh_io::Overwrite::Yes,
     )
     .unwrap();
-    let dir = temp("eval_build");
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = s.join("eval_build");
     let run = umesh()
         .arg("build")
         .arg(&input)
@@ -243,10 +235,8 @@ fn eval_reports_the_stable_keys_and_images() {
         .output()
         .unwrap();
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
-    let json_path = temp("eval.json");
-    let images = temp("eval_images");
-    let _ = std::fs::remove_file(&json_path);
-    let _ = std::fs::remove_dir_all(&images);
+    let json_path = s.join("eval.json");
+    let images = s.join("eval_images");
     let run = umesh()
         .arg("eval")
         .arg(&input)

@@ -9,19 +9,9 @@
 //! not for the improvement still to come.
 
 use std::path::PathBuf;
-use std::process::Command;
 
-fn umesh() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_umesh"))
-}
-
-/// A fresh folder for one test (tests run in parallel in one process).
-fn scratch(test: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("umesh-diff-{test}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+mod common;
+use common::{Scratch, umesh};
 
 /// `DIR/sphere.ply`: the noisy sphere with `20·freq²` faces.
 fn sphere(dir: &std::path::Path, freq: u32) -> PathBuf {
@@ -47,7 +37,7 @@ fn psnr(input: &PathBuf, gltf: &PathBuf, json: &PathBuf) -> f64 {
 
 #[test]
 fn diff_trains_and_stays_near_its_staged_start() {
-    let d = scratch("train");
+    let d = Scratch::new("diff-train");
     let input = sphere(&d, 24);
     let common = ["--ratio", "16", "--level", "2"];
     let staged = umesh()
@@ -98,7 +88,7 @@ fn diff_trains_and_stays_near_its_staged_start() {
 
 #[test]
 fn a_harmful_optimization_gives_back_the_staged_result() {
-    let d = scratch("select");
+    let d = Scratch::new("diff-select");
     let input = sphere(&d, 16);
     let common = ["--ratio", "16", "--level", "2", "--no-eval"];
     let staged = umesh()
@@ -159,7 +149,7 @@ fn a_harmful_optimization_gives_back_the_staged_result() {
 
 #[test]
 fn bad_optimizer_options_are_usage_errors() {
-    let d = scratch("usage");
+    let d = Scratch::new("diff-usage");
     for flags in [
         &["--iterations", "0"][..],
         &["--train-res", "8"],
@@ -196,7 +186,7 @@ fn bad_optimizer_options_are_usage_errors() {
 /// through; the checkpoint is gone afterwards.
 #[test]
 fn a_killed_build_resumes_to_the_same_files() {
-    let d = scratch("resume");
+    let d = Scratch::new("diff-resume");
     let input = sphere(&d, 16);
     let args = |out: &PathBuf| {
         let mut c = umesh();

@@ -4,18 +4,10 @@
 //! with the nearest counts and leaves nothing behind; the differentiable
 //! method meets a budget too.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::path::Path;
 
-fn umesh() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_umesh"))
-}
-
-fn temp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("umesh-lod-test-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d.join(name)
-}
+mod common;
+use common::{Scratch, umesh};
 
 /// Builds into `dir` with `args`; the report.
 fn build(dir: &Path, args: &[&str]) -> serde_json::Value {
@@ -47,11 +39,12 @@ fn check_file(dir: &Path, report: &serde_json::Value) -> Vec<u8> {
 
 #[test]
 fn a_budget_gives_mixed_levels_within_three_percent() {
-    let uniform = build(&temp("uniform"), &["--level", "3"]);
+    let s = Scratch::new("lod");
+    let uniform = build(&s.join("uniform"), &["--level", "3"]);
     let n = uniform["counts"]["micro_faces"].as_u64().unwrap();
     assert!(uniform["lod"].is_null());
     for criterion in ["visual", "chamfer"] {
-        let dir = temp(criterion);
+        let dir = s.join(criterion);
         let r = build(
             &dir,
             &[
@@ -79,7 +72,7 @@ fn a_budget_gives_mixed_levels_within_three_percent() {
     }
     // A threshold instead of a budget: a higher one stops more faces.
     let low = build(
-        &temp("t-low"),
+        &s.join("t-low"),
         &[
             "--level",
             "4",
@@ -94,7 +87,7 @@ fn a_budget_gives_mixed_levels_within_three_percent() {
         ],
     );
     let high = build(
-        &temp("t-high"),
+        &s.join("t-high"),
         &[
             "--level",
             "4",
@@ -114,7 +107,8 @@ fn a_budget_gives_mixed_levels_within_three_percent() {
 
 #[test]
 fn an_unreachable_budget_is_refused_and_leaves_nothing() {
-    let dir = temp("unreachable");
+    let s = Scratch::new("lod");
+    let dir = s.join("unreachable");
     let out = umesh()
         .args(["build", "--no-eval", "--level", "2", "--micro-faces", "100000000", "-o"])
         .arg(&dir)
@@ -132,7 +126,8 @@ fn an_unreachable_budget_is_refused_and_leaves_nothing() {
 
 #[test]
 fn the_differentiable_method_meets_a_budget() {
-    let dir = temp("diff");
+    let s = Scratch::new("lod");
+    let dir = s.join("diff");
     let r = build(
         &dir,
         &[
@@ -167,7 +162,7 @@ fn the_differentiable_method_meets_a_budget() {
 
     // At the final level from the start (the default schedule): the run
     // starts from the staged bake's adaptive levels.
-    let dir = temp("diff-final");
+    let dir = s.join("diff-final");
     let r = build(
         &dir,
         &[

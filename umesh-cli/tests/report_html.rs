@@ -3,19 +3,10 @@
 //! number in its metrics table is report.json's (to the digits shown).
 
 use serde_json::Value;
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::path::Path;
 
-fn umesh() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_umesh"))
-}
-
-fn scratch(test: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("umesh-html-{test}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+mod common;
+use common::{Scratch, umesh};
 
 /// Every `attr="…"` value in `html`.
 fn attributes<'a>(html: &'a str, attr: &str) -> Vec<&'a str> {
@@ -88,7 +79,7 @@ fn check(dir: &Path, json: &Value, sections: &[&str]) -> String {
 
 #[test]
 fn a_staged_build_writes_a_report_whose_numbers_are_report_json() {
-    let dir = scratch("staged");
+    let dir = Scratch::new("html-staged");
     let out = umesh().args(["build", "-o"]).arg(&dir).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let json: Value =
@@ -119,7 +110,7 @@ fn a_staged_build_writes_a_report_whose_numbers_are_report_json() {
 
 #[test]
 fn no_eval_builds_have_a_report_without_views() {
-    let dir = scratch("no-eval");
+    let dir = Scratch::new("html-no-eval");
     let out = umesh().args(["build", "--no-eval", "-l", "2", "-o"]).arg(&dir).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let json: Value =
@@ -132,7 +123,7 @@ fn no_eval_builds_have_a_report_without_views() {
 
 #[test]
 fn an_lod_build_report_shows_its_levels() {
-    let dir = scratch("lod");
+    let dir = Scratch::new("html-lod");
     let args = ["build", "--no-eval", "-l", "3", "--micro-faces", "30000", "--lod-views", "8"];
     let out = umesh().args(args).args(["--lod-res", "64", "-o"]).arg(&dir).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
@@ -145,7 +136,7 @@ fn an_lod_build_report_shows_its_levels() {
 
 #[test]
 fn a_diff_build_report_has_its_loss_curves() {
-    let dir = scratch("diff");
+    let dir = Scratch::new("html-diff");
     let out = umesh()
         .args(["build", "--method", "diff", "--progressive", "-l", "2", "--iterations", "8"])
         .args(["--views", "4", "--batch", "1", "--train-res", "32", "-o"])
@@ -162,7 +153,7 @@ fn a_diff_build_report_has_its_loss_curves() {
 
 #[test]
 fn eval_html_writes_the_same_report_for_any_micromesh() {
-    let dir = scratch("eval");
+    let dir = Scratch::new("html-eval");
     let built = dir.join("built");
     let input = dir.join("sphere.ply");
     umesh_io::write_mesh(

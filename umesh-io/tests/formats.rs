@@ -6,14 +6,14 @@ use base64::Engine;
 use glam::Vec3;
 use proptest::prelude::*;
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::Path;
+use tempfile::TempDir;
 use umesh_core::{TriMesh, zoo};
 use umesh_io::{Error, Format, Overwrite, read_mesh, read_mesh_bytes, write_mesh};
 
-fn temp_dir(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("umesh-io-test-{tag}-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d
+/// A fresh folder for one test, removed when dropped.
+fn temp_dir(tag: &str) -> TempDir {
+    tempfile::Builder::new().prefix(&format!("umesh-io-test-{tag}-")).tempdir().unwrap()
 }
 
 fn bytes_of(name: &str, text: &str) -> umesh_io::Result<umesh_io::LoadedMesh> {
@@ -33,7 +33,7 @@ fn zoo_round_trips_through_every_writer() {
     let dir = temp_dir("roundtrip");
     for (name, mesh) in zoo::all() {
         for ext in ["obj", "ply", "glb"] {
-            let path = dir.join(format!("{name}.{ext}"));
+            let path = dir.path().join(format!("{name}.{ext}"));
             write_mesh(&path, &mesh, Overwrite::Yes).unwrap();
             let back = read_mesh(&path).unwrap();
             assert_eq!(back.mesh, mesh, "{name}.{ext}");
@@ -41,13 +41,12 @@ fn zoo_round_trips_through_every_writer() {
             assert_eq!(back.format, Format::from_extension(ext).unwrap());
         }
     }
-    std::fs::remove_dir_all(dir).unwrap();
 }
 
 #[test]
 fn gzip_is_read_transparently() {
     let dir = temp_dir("gz");
-    let path = dir.join("cube.obj");
+    let path = dir.path().join("cube.obj");
     write_mesh(&path, &zoo::cube(), Overwrite::Yes).unwrap();
     let raw = std::fs::read(&path).unwrap();
     let mut enc = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
@@ -58,7 +57,6 @@ fn gzip_is_read_transparently() {
     assert_eq!(loaded.mesh, zoo::cube());
     let msg = error_of("cube.obj.gz", &gz[..gz.len() / 2]);
     assert!(msg.contains("cube.obj.gz") && msg.contains("gzip"), "{msg}");
-    std::fs::remove_dir_all(dir).unwrap();
 }
 
 #[test]
@@ -281,15 +279,15 @@ fn gltf_applies_node_transforms_and_mirrors_winding() {
 #[test]
 fn gltf_external_buffer_and_errors() {
     let dir = temp_dir("gltf");
-    let glb = dir.join("cube.glb");
+    let glb = dir.path().join("cube.glb");
     write_mesh(&glb, &zoo::cube(), Overwrite::Yes).unwrap();
     // Re-express the GLB as .gltf + .bin with a percent-encoded name.
     let g = gltf::Gltf::open(&glb).unwrap();
-    std::fs::write(dir.join("my cube.bin"), g.blob.as_ref().unwrap()).unwrap();
+    std::fs::write(dir.path().join("my cube.bin"), g.blob.as_ref().unwrap()).unwrap();
     let mut json: serde_json::Value =
         serde_json::from_slice(&g.as_json().to_vec().unwrap()).unwrap();
     json["buffers"][0]["uri"] = "my%20cube.bin".into();
-    let gltf_path = dir.join("cube.gltf");
+    let gltf_path = dir.path().join("cube.gltf");
     std::fs::write(&gltf_path, json.to_string()).unwrap();
     assert_eq!(read_mesh(&gltf_path).unwrap().mesh, zoo::cube());
 
@@ -305,27 +303,26 @@ fn gltf_external_buffer_and_errors() {
     assert!(msg.contains("x.gltf") && msg.contains("invalid glTF"), "{msg}");
     let msg = error_of("x.glb", b"glTF\x02\x00\x00\x00\x10\x00\x00\x00junkjunk");
     assert!(msg.contains("x.glb"), "{msg}");
-    std::fs::remove_dir_all(dir).unwrap();
 }
 
 #[test]
 fn writes_are_atomic_and_do_not_overwrite() {
     let dir = temp_dir("atomic");
-    let path = dir.join("t.obj");
+    let path = dir.path().join("t.obj");
     write_mesh(&path, &zoo::tetrahedron(), Overwrite::No).unwrap();
     let err = write_mesh(&path, &zoo::cube(), Overwrite::No).unwrap_err();
     assert!(matches!(err, Error::Exists { .. }));
     assert_eq!(read_mesh(&path).unwrap().mesh, zoo::tetrahedron());
-    let failed = umesh_io::write_atomic(&dir.join("x.obj"), Overwrite::Yes, |w| {
+    let failed = umesh_io::write_atomic(&dir.path().join("x.obj"), Overwrite::Yes, |w| {
         w.write_all(b"partial")?;
         Err(std::io::Error::other("disk on fire"))
     });
     assert!(failed.unwrap_err().to_string().contains("disk on fire"));
-    let left: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name()).collect();
+    let left: Vec<_> =
+        std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
     assert_eq!(left, vec![std::ffi::OsString::from("t.obj")]);
-    assert!(write_mesh(dir.join("x.stl"), &zoo::cube(), Overwrite::Yes).is_err());
-    assert!(write_mesh(dir.join("no/such/dir.obj"), &zoo::cube(), Overwrite::Yes).is_err());
-    std::fs::remove_dir_all(dir).unwrap();
+    assert!(write_mesh(dir.path().join("x.stl"), &zoo::cube(), Overwrite::Yes).is_err());
+    assert!(write_mesh(dir.path().join("no/such/dir.obj"), &zoo::cube(), Overwrite::Yes).is_err());
 }
 
 #[test]
@@ -337,10 +334,9 @@ fn unknown_format_is_an_error() {
 fn valid_samples() -> Vec<(&'static str, Vec<u8>)> {
     let mut glb = Vec::new();
     let dir = temp_dir("samples");
-    let p = dir.join("c.glb");
+    let p = dir.path().join("c.glb");
     write_mesh(&p, &zoo::cube(), Overwrite::Yes).unwrap();
     glb.extend(std::fs::read(&p).unwrap());
-    let _ = std::fs::remove_dir_all(dir);
     vec![
         ("s.ply", binary_square(false)),
         ("s.ply", binary_square(true)),
@@ -390,7 +386,7 @@ proptest! {
         );
         let dir = temp_dir("prop");
         for ext in ["obj", "ply", "glb"] {
-            let path = dir.join(format!("m.{ext}"));
+            let path = dir.path().join(format!("m.{ext}"));
             write_mesh(&path, &mesh, Overwrite::Yes).unwrap();
             prop_assert_eq!(&read_mesh(&path).unwrap().mesh, &mesh);
         }

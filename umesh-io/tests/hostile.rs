@@ -3,27 +3,26 @@
 //! byte-order mark, read correctly) — never a panic, hang or silent
 //! garbage.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
+use tempfile::TempDir;
 use umesh_core::{MicroMesh, MicroTopology, sample, vertex_normals};
 use umesh_io::{
     MicromeshOptions, Overwrite, ReadOptions, read_mesh, read_mesh_bytes, read_micromesh,
     read_micromesh_with, write_micromesh,
 };
 
-fn folder(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("umesh-hostile-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+/// A fresh folder for one test, removed when dropped.
+fn folder(name: &str) -> TempDir {
+    tempfile::Builder::new().prefix(&format!("umesh-hostile-{name}-")).tempdir().unwrap()
 }
 
-fn written(name: &str) -> PathBuf {
+fn written(name: &str) -> TempDir {
     let base = sample::icosphere(2);
     let topo = MicroTopology::uniform(&base, 1).unwrap();
     let d: Vec<f32> = (0..topo.vertex_count()).map(|i| 0.01 * (i % 7) as f32).collect();
     let m = MicroMesh::fit(base.clone(), vertex_normals(&base), topo, &d);
     let dir = folder(name);
-    write_micromesh(&dir, "m", &m, MicromeshOptions::default(), Overwrite::Yes).unwrap();
+    write_micromesh(dir.path(), "m", &m, MicromeshOptions::default(), Overwrite::Yes).unwrap();
     dir
 }
 
@@ -45,7 +44,7 @@ const GROUPS: u32 = 0x39ee40d0;
 #[test]
 fn a_huge_group_scale_is_an_error_not_a_hang() {
     let dir = written("scale");
-    let path = dir.join("m.bary");
+    let path = dir.path().join("m.bary");
     let mut bary = std::fs::read(&path).unwrap();
     let info = property_info(&bary, GROUPS);
     let groups = le64(&bary, info + 16) as usize;
@@ -54,14 +53,14 @@ fn a_huge_group_scale_is_an_error_not_a_hang() {
     bary[groups + 24..groups + 28].copy_from_slice(&3e38f32.to_le_bytes());
     bary[groups + 40..groups + 44].copy_from_slice(&3e38f32.to_le_bytes());
     std::fs::write(&path, &bary).unwrap();
-    let e = read_micromesh(dir.join("m.gltf")).unwrap_err().to_string();
+    let e = read_micromesh(dir.path().join("m.gltf")).unwrap_err().to_string();
     assert!(e.contains("m.bary") && e.contains("not finite"), "{e}");
 }
 
 #[test]
 fn wrapping_property_lengths_are_errors() {
     let dir = written("wrap");
-    let path = dir.join("m.bary");
+    let path = dir.path().join("m.bary");
     let good = std::fs::read(&path).unwrap();
     let count = le64(&good, 32) as usize / 64;
     // Every property in turn, the last one included.
@@ -100,9 +99,9 @@ fn a_byte_order_mark_is_skipped_in_obj_and_ply() {
 #[test]
 fn buffer_uris_outside_the_folder_are_refused_unless_allowed() {
     let dir = folder("uri");
-    let outside = dir.join("outside.bin");
+    let outside = dir.path().join("outside.bin");
     std::fs::write(&outside, [0u8; 36]).unwrap();
-    let inner = dir.join("inner");
+    let inner = dir.path().join("inner");
     std::fs::create_dir_all(&inner).unwrap();
     let gltf = r#"{"asset":{"version":"2.0"},"buffers":[{"uri":"../outside.bin","byteLength":36}],
         "bufferViews":[{"buffer":0,"byteLength":36}],
@@ -121,11 +120,11 @@ fn buffer_uris_outside_the_folder_are_refused_unless_allowed() {
     }
     // A micromap URI likewise.
     let mm = written("uri-mm");
-    let text = std::fs::read_to_string(mm.join("m.gltf")).unwrap();
-    std::fs::write(mm.join("m.gltf"), text.replace("\"m.bary\"", "\"../m.bary\"")).unwrap();
-    let e = read_micromesh(mm.join("m.gltf")).unwrap_err().to_string();
+    let text = std::fs::read_to_string(mm.path().join("m.gltf")).unwrap();
+    std::fs::write(mm.path().join("m.gltf"), text.replace("\"m.bary\"", "\"../m.bary\"")).unwrap();
+    let e = read_micromesh(mm.path().join("m.gltf")).unwrap_err().to_string();
     assert!(e.contains("outside the glTF's folder"), "{e}");
-    let e = read_micromesh_with(mm.join("m.gltf"), &allowed).unwrap_err().to_string();
+    let e = read_micromesh_with(mm.path().join("m.gltf"), &allowed).unwrap_err().to_string();
     assert!(!e.contains("outside the glTF's folder"), "{e}");
 }
 
@@ -142,9 +141,9 @@ fn non_finite_micro_meshes_are_never_written() {
     let mut m = MicroMesh::fit(base.clone(), vertex_normals(&base), topo, &[0.0; 12]);
     m.base.positions[3].x = f32::INFINITY;
     let dir = folder("nonfinite");
-    let e = write_micromesh(&dir, "m", &m, MicromeshOptions::default(), Overwrite::Yes)
+    let e = write_micromesh(dir.path(), "m", &m, MicromeshOptions::default(), Overwrite::Yes)
         .unwrap_err()
         .to_string();
     assert!(e.contains("non-finite base positions"), "{e}");
-    assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 0);
+    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
 }

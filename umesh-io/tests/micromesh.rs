@@ -28,11 +28,11 @@ proptest! {
         if fold {
             m.fold_bounds();
         }
-        let dir = std::env::temp_dir().join(format!("umesh-mm-{}-{seed}-{bird}-{glb}-{fold}-{pack16}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let scratch = tempfile::Builder::new().prefix("umesh-mm-").tempdir().unwrap();
+        let dir = scratch.path();
         let layout = if bird { Layout::BirdCurve } else { Layout::UMajor };
         let values = if pack16 { BaryValues::Pack16 } else { BaryValues::PackedAlign32 };
-        let w = write_micromesh(&dir, "m", &m, MicromeshOptions { glb, layout, values }, Overwrite::Yes).unwrap();
+        let w = write_micromesh(dir, "m", &m, MicromeshOptions { glb, layout, values }, Overwrite::Yes).unwrap();
         let back = read_micromesh(dir.join(if glb { "m.glb" } else { "m.gltf" })).unwrap();
         prop_assert_eq!(back.topology.levels(), m.topology.levels());
         prop_assert_eq!(&back.base, &m.base);
@@ -43,19 +43,17 @@ proptest! {
         }
         let files = if glb { 2 } else { 3 };
         prop_assert!(w.bary_bytes > 0 && w.files.len() == files);
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
 
 #[test]
 fn refuses_to_overwrite_and_reports_missing_bary() {
     let m = micro(&[1, 2], 3);
-    let dir = std::env::temp_dir().join(format!("umesh-mm-over-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    write_micromesh(&dir, "x", &m, MicromeshOptions::default(), Overwrite::Yes).unwrap();
-    assert!(write_micromesh(&dir, "x", &m, MicromeshOptions::default(), Overwrite::No).is_err());
+    let scratch = tempfile::Builder::new().prefix("umesh-mm-over-").tempdir().unwrap();
+    let dir = scratch.path();
+    write_micromesh(dir, "x", &m, MicromeshOptions::default(), Overwrite::Yes).unwrap();
+    assert!(write_micromesh(dir, "x", &m, MicromeshOptions::default(), Overwrite::No).is_err());
     std::fs::remove_file(dir.join("x.bary")).unwrap();
     let e = read_micromesh(dir.join("x.gltf")).unwrap_err().to_string();
     assert!(e.contains("x.bary"), "{e}");
-    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -225,7 +225,9 @@ fn check_builds(
     info: &[Value],
     failures: &mut Vec<String>,
 ) -> Result<usize> {
-    let out = std::env::temp_dir().join(format!("umesh-dataset-build-{}", std::process::id()));
+    // Removed when dropped, whichever way this returns.
+    let scratch = tempfile::Builder::new().prefix("umesh-dataset-build-").tempdir()?;
+    let out = scratch.path().join("out");
     let mut count = 0;
     for (row, obj) in rows.iter().zip(info) {
         let input = data.join("meshes").join(&row.file);
@@ -267,7 +269,6 @@ fn check_builds(
             );
         }
     }
-    let _ = std::fs::remove_dir_all(&out);
     Ok(count)
 }
 
@@ -286,7 +287,8 @@ fn check_lod_build(
         failures.push(format!("{file} is not in MANIFEST.md"));
         return Ok(0);
     };
-    let out = std::env::temp_dir().join(format!("umesh-dataset-lod-{}", std::process::id()));
+    let scratch = tempfile::Builder::new().prefix("umesh-dataset-lod-").tempdir()?;
+    let out = scratch.path().join("out");
     let budget: usize = 1560 * 256;
     let extra = ["--no-eval", "--level", "5", "--micro-faces", &budget.to_string()];
     let run = run_build(umesh, &data.join("meshes").join(file), &out, &extra)?;
@@ -318,7 +320,6 @@ fn check_lod_build(
             }
         }
     }
-    let _ = std::fs::remove_dir_all(&out);
     Ok(1)
 }
 

@@ -73,9 +73,9 @@ pub fn run(readme: &Path, data: &Path, umesh: &Path) -> Result<usize> {
     if lines.is_empty() {
         bail!("{}: no `umesh` command found in its sh code blocks", readme.display());
     }
-    let scratch = std::env::temp_dir().join(format!("umesh-readme-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&scratch);
-    std::fs::create_dir_all(&scratch)?;
+    // Removed when dropped, also when a command fails.
+    let folder = tempfile::Builder::new().prefix("umesh-readme-").tempdir()?;
+    let scratch = folder.path();
     for (name, file) in INPUTS {
         link(&data.join(file), &scratch.join(name))?;
     }
@@ -91,7 +91,7 @@ pub fn run(readme: &Path, data: &Path, umesh: &Path) -> Result<usize> {
     for line in &lines {
         let out = std::process::Command::new("bash")
             .args(["-c", line])
-            .current_dir(&scratch)
+            .current_dir(scratch)
             .env("PATH", &path)
             .stdin(std::process::Stdio::null())
             .output()
@@ -105,7 +105,6 @@ pub fn run(readme: &Path, data: &Path, umesh: &Path) -> Result<usize> {
         }
         println!("ok    README: {line}");
     }
-    let _ = std::fs::remove_dir_all(&scratch);
     Ok(lines.len())
 }
 
