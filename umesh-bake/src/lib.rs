@@ -66,7 +66,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 use umesh_core::micro::MAX_LEVEL;
 use umesh_core::{
-    EdgeTopology, LevelError, MicroMesh, MicroTopology, Progress, TriMesh, VertexRings,
+    EdgeTopology, LevelError, Lists, MicroMesh, MicroTopology, Progress, TriMesh, VertexRings,
     vertex_normals,
 };
 use umesh_query::{Facing, Scratch, Surface};
@@ -527,36 +527,6 @@ const SNAP_MOVES: usize = 3;
 /// closer to the outlier (relative).
 const SNAP_GAIN: f32 = 0.9;
 
-/// Lists of `u32` per key, in one buffer.
-struct Lists {
-    start: Vec<u32>,
-    items: Vec<u32>,
-}
-
-impl Lists {
-    /// From `(key, item)` pairs, keys below `keys`; items keep their order.
-    fn new(keys: usize, pairs: impl Iterator<Item = (u32, u32)> + Clone) -> Self {
-        let mut start = vec![0u32; keys + 1];
-        for (k, _) in pairs.clone() {
-            start[k as usize + 1] += 1;
-        }
-        for i in 0..keys {
-            start[i + 1] += start[i];
-        }
-        let mut fill = start.clone();
-        let mut items = vec![0u32; start[keys] as usize];
-        for (k, x) in pairs {
-            items[fill[k as usize] as usize] = x;
-            fill[k as usize] += 1;
-        }
-        Self { start, items }
-    }
-
-    fn of(&self, key: u32) -> &[u32] {
-        &self.items[self.start[key as usize] as usize..self.start[key as usize + 1] as usize]
-    }
-}
-
 /// The staged build's snapping onto the input vertices the micro-mesh
 /// misses most, for a micro-mesh made another way (the differentiable
 /// construction's result): `input_parts` labels the input's faces and
@@ -623,11 +593,11 @@ fn snap_outliers(
     outliers.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
 
     let nv = micro.topology.vertex_count();
-    let fans = Lists::new(
+    let fans = Lists::from_pairs(
         nv,
         mesh.triangles.iter().enumerate().flat_map(|(ti, t)| t.map(|v| (v, ti as u32))),
     );
-    let owners = Lists::new(
+    let owners = Lists::from_pairs(
         mesh.triangles.len(),
         near.iter().enumerate().filter_map(|(v, x)| x.map(|x| (x.1, v as u32))),
     );
@@ -650,7 +620,7 @@ fn snap_outliers(
         // The micro-triangles around the nearest one, and their vertices.
         let mut region: Vec<u32> = mesh.triangles[tri as usize]
             .iter()
-            .flat_map(|&id| fans.of(id).iter().copied())
+            .flat_map(|&id| fans.of(id as usize).iter().copied())
             .collect();
         region.sort_unstable();
         region.dedup();
@@ -674,16 +644,18 @@ fn snap_outliers(
                 }
                 let old = pos[id as usize];
                 pos[id as usize] = o + s * t;
-                let around = || region.iter().chain(fans.of(id));
+                let around = || region.iter().chain(fans.of(id as usize));
                 let to_q = dist_to(&pos, q, &mut around());
                 // No other input vertex near the moved micro-vertex may end
                 // up beyond the outlier limit (or farther than it was).
                 let spoils = to_q < current
-                    && fans.of(id).iter().flat_map(|&ti| owners.of(ti)).any(|&w| {
-                        let p = input.positions[w as usize];
-                        let before = near[w as usize].map_or(0.0, |x| x.0);
-                        w as usize != v && dist_to(&pos, p, &mut around()) > before.max(limit)
-                    });
+                    && fans.of(id as usize).iter().flat_map(|&ti| owners.of(ti as usize)).any(
+                        |&w| {
+                            let p = input.positions[w as usize];
+                            let before = near[w as usize].map_or(0.0, |x| x.0);
+                            w as usize != v && dist_to(&pos, p, &mut around()) > before.max(limit)
+                        },
+                    );
                 let x = pos[id as usize];
                 pos[id as usize] = old;
                 if to_q >= current || spoils {

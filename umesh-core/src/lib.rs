@@ -42,6 +42,7 @@
 pub mod camera;
 mod cleanup;
 mod dsu;
+mod lists;
 mod mesh;
 pub mod micro;
 mod normalize;
@@ -56,6 +57,7 @@ pub use camera::Camera;
 pub use cleanup::{CleanupParams, CleanupReport, cleanup, make_manifold, weld};
 pub use dsu::DisjointSets;
 pub use glam::{self, DVec3, Vec3};
+pub use lists::Lists;
 pub use mesh::{Aabb, TriMesh};
 pub use micro::{LevelError, MicroTopology, MicroVertex};
 pub use normalize::Normalization;

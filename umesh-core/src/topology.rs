@@ -5,7 +5,7 @@
 //! tiny sort inside each bucket, which is linear in the number of faces and
 //! gives every edge a deterministic id: edges are ordered by `(lo, hi)`.
 
-use crate::TriMesh;
+use crate::{Lists, TriMesh};
 use glam::{DVec3, Vec3};
 
 /// Marker for "no element" in index arrays (no neighbour, no edge).
@@ -152,44 +152,20 @@ impl VertexRings {
     #[must_use]
     pub fn new(mesh: &TriMesh, edges: &EdgeTopology) -> Self {
         let nv = mesh.positions.len();
-        let mut neighbour_offsets = vec![0u32; nv + 1];
-        for &[a, b] in &edges.edges {
-            neighbour_offsets[a as usize + 1] += 1;
-            neighbour_offsets[b as usize + 1] += 1;
-        }
-        prefix_sum(&mut neighbour_offsets);
-        let mut fill = neighbour_offsets.clone();
-        let mut neighbours = vec![0u32; neighbour_offsets[nv] as usize];
-        for &[a, b] in &edges.edges {
-            neighbours[fill[a as usize] as usize] = b;
-            fill[a as usize] += 1;
-            neighbours[fill[b as usize] as usize] = a;
-            fill[b as usize] += 1;
-        }
+        let ends = edges.edges.iter().flat_map(|&[a, b]| [(a, b), (b, a)]);
+        let mut rings = Lists::from_pairs(nv, ends);
         for v in 0..nv {
-            neighbours[neighbour_offsets[v] as usize..neighbour_offsets[v + 1] as usize]
-                .sort_unstable();
+            rings.of_mut(v).sort_unstable();
         }
-        let mut face_offsets = vec![0u32; nv + 1];
+        let (neighbour_offsets, neighbours) = rings.into_parts();
+        // Each face once per distinct vertex; faces with an index out of
+        // range are skipped.
         let valid = |t: &[u32; 3]| t.iter().all(|&i| (i as usize) < nv);
-        for t in mesh.triangles.iter().filter(|t| valid(t)) {
-            for (k, &v) in t.iter().enumerate() {
-                if !t[..k].contains(&v) {
-                    face_offsets[v as usize + 1] += 1;
-                }
-            }
-        }
-        prefix_sum(&mut face_offsets);
-        let mut fill = face_offsets.clone();
-        let mut faces = vec![0u32; face_offsets[nv] as usize];
-        for (f, t) in mesh.triangles.iter().enumerate().filter(|(_, t)| valid(t)) {
-            for (k, &v) in t.iter().enumerate() {
-                if !t[..k].contains(&v) {
-                    faces[fill[v as usize] as usize] = f as u32;
-                    fill[v as usize] += 1;
-                }
-            }
-        }
+        let incidences =
+            mesh.triangles.iter().enumerate().filter(|(_, t)| valid(t)).flat_map(|(f, t)| {
+                (0..3).filter(|&k| !t[..k].contains(&t[k])).map(move |k| (t[k], f as u32))
+            });
+        let (face_offsets, faces) = Lists::from_pairs(nv, incidences).into_parts();
         Self { neighbour_offsets, neighbours, face_offsets, faces }
     }
 
@@ -203,12 +179,6 @@ impl VertexRings {
     #[must_use]
     pub fn faces_of(&self, v: usize) -> &[u32] {
         &self.faces[self.face_offsets[v] as usize..self.face_offsets[v + 1] as usize]
-    }
-}
-
-fn prefix_sum(v: &mut [u32]) {
-    for i in 1..v.len() {
-        v[i] += v[i - 1];
     }
 }
 

@@ -25,7 +25,7 @@
 
 use glam::Vec3;
 use rayon::prelude::*;
-use umesh_core::{MicroTopology, TriMesh};
+use umesh_core::{Lists, MicroTopology, TriMesh};
 
 /// The micro-vertex sets `P^v` of every base vertex, built once per level
 /// assignment.
@@ -135,30 +135,6 @@ pub fn isotropy_loss(
     loss / count
 }
 
-/// For each of `n` vertices, the corners of `triangles` it is:
-/// `corners[offsets[v] .. offsets[v + 1]]` holds `triangle · 3 + corner`,
-/// ascending.
-fn corner_lists(triangles: &[[u32; 3]], n: usize) -> (Vec<u32>, Vec<u32>) {
-    let mut offsets = vec![0u32; n + 1];
-    for t in triangles {
-        for &v in t {
-            offsets[v as usize + 1] += 1;
-        }
-    }
-    for v in 0..n {
-        offsets[v + 1] += offsets[v];
-    }
-    let mut fill = offsets.clone();
-    let mut corners = vec![0u32; offsets[n] as usize];
-    for (f, t) in triangles.iter().enumerate() {
-        for (k, &v) in t.iter().enumerate() {
-            corners[fill[v as usize] as usize] = (f * 3 + k) as u32;
-            fill[v as usize] += 1;
-        }
-    }
-    (offsets, corners)
-}
-
 /// Shading normals to match: for every micro-vertex, the unit normal the
 /// original is shaded with at the corresponding point of its surface (its
 /// area-weighted vertex normals interpolated there and normalized, as the
@@ -244,7 +220,7 @@ impl NormalMatch {
             (sum / (3 * triangles.len().max(1)) as f64).max(1e-30) as f32
         };
         let n = targets.len();
-        let (offsets, corners) = corner_lists(triangles, n);
+        let (offsets, corners) = Lists::corners(triangles, n).into_parts();
         let count = targets.iter().filter(|t| **t != Vec3::ZERO).count();
         Self {
             triangles: triangles.to_vec(),
@@ -414,7 +390,7 @@ impl SurfaceFit {
             .collect();
         let samples: Vec<_> = found.into_iter().flatten().collect();
         let faces: Vec<[u32; 3]> = samples.iter().map(|s| s.0).collect();
-        let (offsets, refs) = corner_lists(&faces, micro.vertex_count());
+        let (offsets, refs) = Lists::corners(&faces, micro.vertex_count()).into_parts();
         Self { samples, offsets, refs, weight, unit }
     }
 
