@@ -735,6 +735,8 @@ fn build_metrics(json: &serde_json::Value) -> Vec<crate::html::Metric> {
             "evaluation.psnr_silhouettes_only",
         ),
         Metric::new("PSNR, only the interior's error (dB)", "evaluation.psnr_interior_only"),
+        Metric::new("pixels only the original covers", "evaluation.coverage_missed"),
+        Metric::new("pixels only the micro-mesh covers", "evaluation.coverage_extra"),
         Metric::new("geometry error, mean (/ diagonal)", "evaluation.error_avg"),
         Metric::new("geometry error, max (/ diagonal)", "evaluation.error_max"),
         Metric::new("shell volume (normalized)", "shell_volume"),

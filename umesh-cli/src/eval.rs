@@ -154,6 +154,8 @@ fn write_html(
         Metric::new("silhouette band's share of the squared error", "silhouette_error_share"),
         Metric::new("PSNR, only the silhouette band's error (dB)", "psnr_silhouettes_only"),
         Metric::new("PSNR, only the interior's error (dB)", "psnr_interior_only"),
+        Metric::new("pixels only the original covers", "coverage_missed"),
+        Metric::new("pixels only the micro-mesh covers", "coverage_extra"),
         Metric::new("geometry error, mean (/ diagonal)", "error_avg"),
         Metric::new("geometry error, max (/ diagonal)", "error_max"),
         Metric::new("shell volume (normalized)", "shell_volume"),
@@ -256,6 +258,10 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         100.0 * e.silhouettes.share,
         fmt(e.silhouettes.psnr_band_only),
         fmt(e.silhouettes.psnr_interior_only)
+    );
+    println!(
+        "  coverage            {} pixels only the original covers, {} only the micro-mesh (all views)",
+        e.silhouettes.coverage_missed, e.silhouettes.coverage_extra
     );
     println!(
         "  shell volume        {:.4e} (normalized; {} inverted prismoids)",

@@ -255,6 +255,8 @@ fn eval_reports_the_stable_keys_and_images() {
         "silhouette_error_share",
         "psnr_silhouettes_only",
         "psnr_interior_only",
+        "coverage_missed",
+        "coverage_extra",
         "shell_volume",
         "inverted_prismoids",
         "error_avg",

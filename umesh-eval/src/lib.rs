@@ -172,7 +172,8 @@ impl Serialize for Percentiles<'_> {
 /// Everything [`evaluate`] measures. Serializes to the flat keys of
 /// `umesh eval --json` (docs/reports.md): `psnr`, `psnr_masked`,
 /// `per_view_psnr`, `per_view_psnr_masked`, `silhouette_error_share`,
-/// `psnr_silhouettes_only`, `psnr_interior_only`, `shell_volume`,
+/// `psnr_silhouettes_only`, `psnr_interior_only`, `coverage_missed`,
+/// `coverage_extra`, `shell_volume`,
 /// `inverted_prismoids`, `error_avg`, `error_max`, `error_percentiles`,
 /// `isotropy_base`, `isotropy_micro`, `base_faces`, `micro_faces`,
 /// `level_histogram`.
@@ -232,6 +233,19 @@ pub struct ErrorSplit {
     pub psnr_band_only: f64,
     /// PSNR with only the interior's difference (the band equal).
     pub psnr_interior_only: f64,
+    /// Pixels, summed over the views, that the original covers and the
+    /// micro-mesh does not: where its outline lies inside the original's.
+    pub coverage_missed: usize,
+    /// Pixels that the micro-mesh covers and the original does not.
+    pub coverage_extra: usize,
+}
+
+/// Pixels `(missed, extra)`: covered by `a` (the original) only, and by
+/// `b` (the micro-mesh) only.
+fn coverage_difference(covered_a: &[bool], covered_b: &[bool]) -> (usize, usize) {
+    covered_a.iter().zip(covered_b).fold((0, 0), |(missed, extra), (&a, &b)| {
+        (missed + usize::from(a && !b), extra + usize::from(b && !a))
+    })
 }
 
 /// Squared differences `(band, interior)` of one view, and the values
@@ -281,7 +295,7 @@ impl Serialize for Evaluation {
         let column = |k: fn(&(f64, f64)) -> f64| -> Vec<Psnr> {
             self.per_view.iter().map(|v| Psnr(k(v))).collect()
         };
-        let mut m = s.serialize_map(Some(17))?;
+        let mut m = s.serialize_map(Some(19))?;
         m.serialize_entry("psnr", &Psnr(self.psnr))?;
         m.serialize_entry("psnr_masked", &Psnr(self.psnr_masked))?;
         m.serialize_entry("per_view_psnr", &column(|v| v.0))?;
@@ -289,6 +303,8 @@ impl Serialize for Evaluation {
         m.serialize_entry("silhouette_error_share", &self.silhouettes.share)?;
         m.serialize_entry("psnr_silhouettes_only", &Psnr(self.silhouettes.psnr_band_only))?;
         m.serialize_entry("psnr_interior_only", &Psnr(self.silhouettes.psnr_interior_only))?;
+        m.serialize_entry("coverage_missed", &self.silhouettes.coverage_missed)?;
+        m.serialize_entry("coverage_extra", &self.silhouettes.coverage_extra)?;
         m.serialize_entry("shell_volume", &self.shell_volume)?;
         m.serialize_entry("inverted_prismoids", &self.inverted_prismoids)?;
         m.serialize_entry("error_avg", &self.error.avg)?;
@@ -442,11 +458,14 @@ fn psnr_views(
     let mut out = Vec::with_capacity(cams.len());
     let (mut images, mut level_maps) = (Vec::new(), Vec::new());
     let (mut band, mut interior, mut n) = (0.0, 0.0, 0);
+    let (mut missed, mut extra) = (0, 0);
     for ((ia, ca, _), (ib, cb, lb)) in a.into_iter().zip(b) {
         let mask: Vec<bool> = ca.iter().zip(&cb).map(|(x, y)| *x || *y).collect();
         out.push((psnr(&ia, &ib, None), psnr(&ia, &ib, Some(&mask))));
         let (sb, si, k) = band_and_interior(&ia, &ib, &ca, &cb);
         (band, interior, n) = (band + sb, interior + si, n + k);
+        let (m, x) = coverage_difference(&ca, &cb);
+        (missed, extra) = (missed + m, extra + x);
         if p.keep_images {
             images.push((ia, ib));
             level_maps.push(lb);
@@ -456,6 +475,8 @@ fn psnr_views(
         share: if band + interior > 0.0 { band / (band + interior) } else { 0.0 },
         psnr_band_only: pooled_psnr(band, n),
         psnr_interior_only: pooled_psnr(interior, n),
+        coverage_missed: missed,
+        coverage_extra: extra,
     };
     (out, split, images, level_maps)
 }
@@ -642,6 +663,8 @@ mod tests {
             "silhouette_error_share",
             "psnr_silhouettes_only",
             "psnr_interior_only",
+            "coverage_missed",
+            "coverage_extra",
             "shell_volume",
             "inverted_prismoids",
             "error_avg",
@@ -661,8 +684,31 @@ mod tests {
         assert_eq!(v["psnr"], "inf");
         assert_eq!(v["psnr_silhouettes_only"], "inf");
         assert_eq!(v["silhouette_error_share"], 0.0);
+        assert_eq!(
+            (v["coverage_missed"].as_u64(), v["coverage_extra"].as_u64()),
+            (Some(0), Some(0))
+        );
         assert_eq!(v["per_view_psnr"].as_array().unwrap().len(), 2);
         assert!(v["error_percentiles"]["p99"].is_number());
+    }
+
+    #[test]
+    fn a_shrunk_micro_mesh_misses_pixels_and_a_grown_one_adds_them() {
+        let (base, flat) = flat_sphere();
+        let params = EvalParams { views: 3, resolution: 48, ..Default::default() };
+        let moved = |d: f32| {
+            let d = vec![d; base.vertex_count()];
+            MicroMesh::fit(base.clone(), vertex_normals(&base), flat.topology.clone(), &d)
+        };
+        let shrunk = evaluate(&base, &moved(-0.05), &params, &|_, _, _| {}).unwrap();
+        let grown = evaluate(&base, &moved(0.05), &params, &|_, _, _| {}).unwrap();
+        let (s, g) = (shrunk.silhouettes, grown.silhouettes);
+        assert!(s.coverage_missed > 20 && s.coverage_extra == 0, "{s:?}");
+        assert!(g.coverage_extra > 20 && g.coverage_missed == 0, "{g:?}");
+        assert_eq!(
+            coverage_difference(&[true, true, false, false], &[true, false, true, false]),
+            (1, 1)
+        );
     }
 
     #[test]
