@@ -639,44 +639,80 @@ impl pulp::WithSimd for ResolveRow<'_> {
     fn with_simd<S: pulp::Simd>(self, _: S) {
         let Self { resolve, y, triangle, bary, depth, corners } = self;
         let keys = &resolve.keys[y * resolve.width..][..resolve.width];
+        // Batches of BATCH pixels, in three passes whose loads do not
+        // depend on each other within a pass (the keys, then the winning
+        // triangles, then their corners), so that the cache misses of a
+        // batch overlap instead of forming one chain per pixel.
         let rows = triangle
-            .chunks_mut(LANES)
-            .zip(bary.chunks_mut(LANES))
-            .zip(depth.chunks_mut(LANES))
-            .zip(corners.chunks_mut(LANES));
-        for (g, (keys, (((tri, bary), depth), corners))) in keys.chunks(LANES).zip(rows).enumerate()
+            .chunks_mut(BATCH)
+            .zip(bary.chunks_mut(BATCH))
+            .zip(depth.chunks_mut(BATCH))
+            .zip(corners.chunks_mut(BATCH));
+        for (b, (keys, (((tri, bary), depth), corners))) in keys.chunks(BATCH).zip(rows).enumerate()
         {
-            let mut ids = [EMPTY; LANES];
-            let mut ts = [[EMPTY; 3]; LANES];
-            let mut vs = [DUMMY; LANES];
-            let mut any = false;
+            let mut ids = [EMPTY; BATCH];
+            let mut live = 0u64;
             for (i, k) in keys.iter().enumerate() {
                 let key = k.load(Ordering::Relaxed);
                 if key != EMPTY_KEY {
                     // Empty again for the next call.
                     k.store(EMPTY_KEY, Ordering::Relaxed);
                     ids[i] = key as u32;
-                    ts[i] = resolve.triangles[ids[i] as usize];
-                    vs[i] = ts[i].map(|v| resolve.vertices[v as usize]);
-                    any = true;
+                    live |= 1 << i;
                 }
             }
-            if !any {
+            if live == 0 {
                 tri.fill(EMPTY);
                 bary.fill([0.0; 2]);
                 depth.fill(1.0);
                 corners.fill([EMPTY; 3]);
                 continue;
             }
-            let (b, d) = resolve_lanes(&vs, g * LANES, y);
-            for i in 0..tri.len() {
-                corners[i] = ts[i];
-                (tri[i], bary[i], depth[i]) =
-                    if ids[i] == EMPTY { (EMPTY, [0.0; 2], 1.0) } else { (ids[i], b[i], d[i]) };
+            let mut ts = [[EMPTY; 3]; BATCH];
+            let mut bits = live;
+            while bits != 0 {
+                let i = bits.trailing_zeros() as usize;
+                bits &= bits - 1;
+                ts[i] = resolve.triangles[ids[i] as usize];
+            }
+            let mut vs = [DUMMY; BATCH];
+            let mut bits = live;
+            while bits != 0 {
+                let i = bits.trailing_zeros() as usize;
+                bits &= bits - 1;
+                vs[i] = ts[i].map(|v| resolve.vertices[v as usize]);
+            }
+            let groups = ts.chunks(LANES).zip(vs.chunks_exact(LANES)).zip(ids.chunks(LANES));
+            for (g, ((ts, vs), ids)) in groups.enumerate().take(tri.len().div_ceil(LANES)) {
+                let at = g * LANES;
+                let n = (tri.len() - at).min(LANES);
+                let (tri, bary) = (&mut tri[at..at + n], &mut bary[at..at + n]);
+                let (depth, corners) = (&mut depth[at..at + n], &mut corners[at..at + n]);
+                if (live >> at) & ((1 << LANES) - 1) == 0 {
+                    tri.fill(EMPTY);
+                    bary.fill([0.0; 2]);
+                    depth.fill(1.0);
+                    corners.fill([EMPTY; 3]);
+                    continue;
+                }
+                let vs: &[[Projected; 3]; LANES] = vs.try_into().unwrap_or(&[DUMMY; LANES]);
+                let (bl, dl) = resolve_lanes(vs, b * BATCH + at, y);
+                for i in 0..n {
+                    corners[i] = ts[i];
+                    (tri[i], bary[i], depth[i]) = if ids[i] == EMPTY {
+                        (EMPTY, [0.0; 2], 1.0)
+                    } else {
+                        (ids[i], bl[i], dl[i])
+                    };
+                }
             }
         }
     }
 }
+
+/// Pixels of a row resolved together (a multiple of [`LANES`], at most 64:
+/// one bit each in a mask).
+const BATCH: usize = 64;
 
 /// A triangle of unit area standing in for empty pixels on the lanes.
 const DUMMY: [Projected; 3] = [
@@ -977,13 +1013,15 @@ mod tests {
             back in any::<bool>(),
         ) {
             let cull = if back { Cull::Back } else { Cull::None };
+            // 70 wide: a full batch of the resolve, then a short one whose
+            // last lanes are past the row's end.
             let mut reference = Frame::default();
-            reference.reset(64, 48);
+            reference.reset(70, 48);
             rasterize_reference(&vertices, &triangles, cull, &mut reference);
             for threads in [1, 3] {
                 let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
                 let mut fast = Frame::default();
-                fast.reset(64, 48);
+                fast.reset(70, 48);
                 // A used rasterizer and a dirty frame of another size first.
                 let mut r = Rasterizer::default();
                 pool.install(|| {
