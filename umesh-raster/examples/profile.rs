@@ -2,15 +2,15 @@
 //! `cargo run --release -p umesh-raster --example profile -- [FREQ] [RES] [REPS]`.
 //!
 //! Prints the median and the minimum over `REPS` calls (default 20) of the
-//! projection, the rasterization, the whole forward pass and forward + L1 +
-//! backward on an icosphere of frequency `FREQ` (default 224: 1,003,520
+//! projection, the rasterization, the whole forward pass (and the median
+//! of each of its stages) and forward + L1 + backward on an icosphere of frequency `FREQ` (default 224: 1,003,520
 //! triangles) at `RES`² (default 512), positions moved before every call.
 
 use std::time::Instant;
 use umesh_core::{Camera, camera::DEFAULT_FOV, glam::Vec3, sample::icosphere};
 use umesh_raster::{
-    BackwardScratch, Cull, Frame, Image, Projected, Rasterizer, RenderParams, RenderSaved,
-    Renderer, Sh9, l1_loss, project_into,
+    BackwardScratch, Cull, ForwardTimes, Frame, Image, Projected, Rasterizer, RenderParams,
+    RenderSaved, Renderer, Sh9, l1_loss, project_into,
 };
 
 fn time(name: &str, reps: usize, mut f: impl FnMut(usize)) {
@@ -51,9 +51,28 @@ fn main() {
         r.rasterize_into(&pv, &mesh.triangles, Cull::None, &mut frame);
     });
     let (mut saved, mut img) = (RenderSaved::default(), Image::default());
+    let mut stages: Vec<ForwardTimes> = Vec::with_capacity(reps);
     time("forward", reps, |k| {
         renderer.forward(&positions[k % 7], &cam, &sh, &params, &mut saved, &mut img);
+        if k > 0 {
+            stages.push(saved.times());
+        }
     });
+    // The forward pass's stages, medians over the same calls.
+    let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
+    let stage = |name: &str, f: &dyn Fn(&ForwardTimes) -> std::time::Duration| {
+        let mut v: Vec<f64> = stages.iter().map(|t| ms(f(t))).collect();
+        v.sort_by(f64::total_cmp);
+        println!("{name:>20}  median {:6.2} ms", v[v.len() / 2]);
+    };
+    stage("- project", &|t| t.project);
+    stage("- snap", &|t| t.raster.snap);
+    stage("- triangles", &|t| t.raster.triangles);
+    stage("- resolve", &|t| t.raster.resolve);
+    stage("- normals", &|t| t.normals);
+    stage("- shade", &|t| t.shade);
+    stage("- antialias", &|t| t.antialias);
+    stage("- blend", &|t| t.blend);
     // A checksum of the last image and of a gradient, to check that a
     // faster renderer draws the same bits.
     renderer.forward(&positions[1], &cam, &sh, &params, &mut saved, &mut img);

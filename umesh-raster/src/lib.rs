@@ -35,8 +35,11 @@ pub mod raster;
 mod render;
 pub mod sh;
 
-pub use raster::{Cull, EMPTY, Frame, Projected, Rasterizer, project_into, rasterize_reference};
+pub use raster::{
+    Cull, EMPTY, Frame, Projected, RasterTimes, Rasterizer, project_into, rasterize_reference,
+};
 pub use render::{
-    BackwardError, BackwardScratch, Image, RenderParams, RenderSaved, Renderer, l1_loss, l2_loss,
+    BackwardError, BackwardScratch, ForwardTimes, Image, RenderParams, RenderSaved, Renderer,
+    l1_loss, l2_loss,
 };
 pub use sh::Sh9;

@@ -22,6 +22,7 @@ use crate::lanes::LANES;
 use glam::{Mat4, Vec3};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
 
 /// Marker of an empty pixel in [`Frame::triangle`].
 pub const EMPTY: u32 = u32::MAX;
@@ -123,6 +124,8 @@ impl Frame {
 pub struct Rasterizer {
     snapped: Vec<Snapped>,
     keys: Vec<AtomicU64>,
+    /// The last call's stage times.
+    times: RasterTimes,
     /// A call began and did not finish (it panicked): the keys may hold
     /// fragments.
     dirty: bool,
@@ -133,6 +136,18 @@ impl Clone for Rasterizer {
     fn clone(&self) -> Self {
         Self::default()
     }
+}
+
+/// Wall time of the stages of one [`Rasterizer::rasterize_into`] call.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RasterTimes {
+    /// Snapping the vertices to fixed point (and emptying the keys after
+    /// a call that panicked).
+    pub snap: Duration,
+    /// Setup, coverage and depth test of every triangle.
+    pub triangles: Duration,
+    /// Each pixel's winning key into its triangle, barycentrics and depth.
+    pub resolve: Duration,
 }
 
 /// A vertex snapped to fixed point, or [`Snapped::INVALID`] (behind the eye,
@@ -572,6 +587,7 @@ impl Rasterizer {
         cull: Cull,
         frame: &mut Frame,
     ) {
+        let start = Instant::now();
         let (width, height) = (frame.width, frame.height);
         let w = width as usize;
         let n = w * height as usize;
@@ -592,12 +608,14 @@ impl Rasterizer {
         let keys = &self.keys[..n];
         let snapped = &self.snapped;
         let arch = pulp::Arch::new();
+        let snapped_at = Instant::now();
         triangles.par_chunks(CHUNK).enumerate().for_each(|(c, chunk)| {
             let pass = TrianglePass { snapped, vertices, keys, width, height, cull };
             // AVX2 where the CPU has it: the same operations on wider
             // registers, so the same bits.
             arch.dispatch(ChunkRun { pass, first: (c * CHUNK) as u32, chunk });
         });
+        let covered_at = Instant::now();
         let resolve = Resolve { keys, triangles, vertices, width: w };
         frame
             .triangle
@@ -610,6 +628,17 @@ impl Rasterizer {
                 arch.dispatch(ResolveRow { resolve: &resolve, y, triangle, bary, depth, corners });
             });
         self.dirty = false;
+        self.times = RasterTimes {
+            snap: snapped_at - start,
+            triangles: covered_at - snapped_at,
+            resolve: covered_at.elapsed(),
+        };
+    }
+
+    /// The stage times of the last [`Rasterizer::rasterize_into`] call.
+    #[must_use]
+    pub fn times(&self) -> RasterTimes {
+        self.times
     }
 }
 

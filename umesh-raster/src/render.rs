@@ -24,11 +24,12 @@
 //! [`RenderSaved`], so the backward pass takes none of them again.
 
 use crate::lanes::{F8, LANES, V8};
-use crate::raster::{Cull, EMPTY, Frame, Projected, Rasterizer, project};
+use crate::raster::{Cull, EMPTY, Frame, Projected, RasterTimes, Rasterizer, project};
 use crate::sh::Sh9;
 use glam::{Mat4, Vec3};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
 use umesh_core::{Camera, EdgeTopology, NONE, TriMesh};
 
 /// Options of a render.
@@ -465,6 +466,34 @@ pub struct RenderSaved {
     sh: Option<Sh9>,
     params: RenderParams,
     triangle_count: usize,
+    times: ForwardTimes,
+}
+
+impl RenderSaved {
+    /// The stage times of the last [`Renderer::forward`] into this state.
+    #[must_use]
+    pub fn times(&self) -> ForwardTimes {
+        self.times
+    }
+}
+
+/// Wall time of the stages of one [`Renderer::forward`] call (what the
+/// `profile` example prints, for finding where the time goes).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ForwardTimes {
+    /// Projecting the vertices (and keeping the positions).
+    pub project: Duration,
+    /// The rasterizer's stages.
+    pub raster: RasterTimes,
+    /// The vertex normals of the vertices seen.
+    pub normals: Duration,
+    /// Shading every pixel.
+    pub shade: Duration,
+    /// The silhouettes' antialiasing records.
+    pub antialias: Duration,
+    /// Blending the records into the output image (and the supersampled
+    /// image's reduction).
+    pub blend: Duration,
 }
 
 /// The gradient of one shaded pixel: `∂/∂N` (before the barycentric
@@ -576,6 +605,7 @@ impl Renderer {
         out: &mut Image,
     ) {
         assert_eq!(positions.len(), self.vertex_count, "one position per vertex");
+        let start = Instant::now();
         saved.sh = Some(*sh);
         saved.params.clone_from(params);
         saved.triangle_count = self.triangles.len();
@@ -599,6 +629,7 @@ impl Renderer {
                 *kept = *p;
                 *o = project(*p, m, half);
             });
+        let projected_at = Instant::now();
         // The rasterizer writes every pixel: sizes only, no clearing.
         saved.frame.resize(w, h);
         saved.rasterizer.rasterize_into(
@@ -607,12 +638,16 @@ impl Renderer {
             Cull::None,
             &mut saved.frame,
         );
+        let rasterized_at = Instant::now();
         self.normals(positions, saved);
+        let normals_at = Instant::now();
         self.shade(sh, params, saved);
+        let shaded_at = Instant::now();
         saved.records.clear();
         if params.antialias {
             self.antialias(saved);
         }
+        let antialiased_at = Instant::now();
         // The shaded image with the antialiasing blends, straight into `out`
         // at the output resolution.
         out.width = params.width;
@@ -631,6 +666,14 @@ impl Renderer {
                 }
             });
         }
+        saved.times = ForwardTimes {
+            project: projected_at - start,
+            raster: saved.rasterizer.times(),
+            normals: normals_at - rasterized_at,
+            shade: shaded_at - normals_at,
+            antialias: antialiased_at - shaded_at,
+            blend: antialiased_at.elapsed(),
+        };
     }
 
     /// Vertex normals (area-weighted sums of the incident faces' cross
