@@ -74,12 +74,6 @@ impl Lists {
     pub fn keys(&self) -> usize {
         self.offsets.len().saturating_sub(1)
     }
-
-    /// The offsets (`keys() + 1` of them, the first 0) and the items.
-    #[must_use]
-    pub fn into_parts(self) -> (Vec<u32>, Vec<u32>) {
-        (self.offsets, self.items)
-    }
 }
 
 #[cfg(test)]
@@ -105,9 +99,8 @@ mod tests {
                     pairs.iter().filter(|p| p.0 as usize == k).map(|p| p.1).collect();
                 prop_assert_eq!(lists.of(k), &expected[..]);
             }
-            let (offsets, items) = lists.into_parts();
-            prop_assert_eq!(offsets.len(), keys + 1);
-            prop_assert_eq!(items.len(), pairs.len());
+            let held: usize = (0..keys).map(|k| lists.of(k).len()).sum();
+            prop_assert_eq!(held, pairs.len());
         }
     }
 

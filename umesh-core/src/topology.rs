@@ -134,17 +134,14 @@ impl EdgeTopology {
     }
 }
 
-/// Vertex one-rings: neighbouring vertices and incident faces, as CSR.
+/// Vertex one-rings: neighbouring vertices and incident faces, one list
+/// per vertex.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct VertexRings {
-    /// Offsets into `neighbours`, length `V + 1`.
-    pub neighbour_offsets: Vec<u32>,
     /// Neighbouring vertices of each vertex, sorted ascending.
-    pub neighbours: Vec<u32>,
-    /// Offsets into `faces`, length `V + 1`.
-    pub face_offsets: Vec<u32>,
+    pub neighbours: Lists,
     /// Incident faces of each vertex, ascending.
-    pub faces: Vec<u32>,
+    pub faces: Lists,
 }
 
 impl VertexRings {
@@ -153,11 +150,10 @@ impl VertexRings {
     pub fn new(mesh: &TriMesh, edges: &EdgeTopology) -> Self {
         let nv = mesh.positions.len();
         let ends = edges.edges.iter().flat_map(|&[a, b]| [(a, b), (b, a)]);
-        let mut rings = Lists::from_pairs(nv, ends);
+        let mut neighbours = Lists::from_pairs(nv, ends);
         for v in 0..nv {
-            rings.of_mut(v).sort_unstable();
+            neighbours.of_mut(v).sort_unstable();
         }
-        let (neighbour_offsets, neighbours) = rings.into_parts();
         // Each face once per distinct vertex; faces with an index out of
         // range are skipped.
         let valid = |t: &[u32; 3]| t.iter().all(|&i| (i as usize) < nv);
@@ -165,20 +161,19 @@ impl VertexRings {
             mesh.triangles.iter().enumerate().filter(|(_, t)| valid(t)).flat_map(|(f, t)| {
                 (0..3).filter(|&k| !t[..k].contains(&t[k])).map(move |k| (t[k], f as u32))
             });
-        let (face_offsets, faces) = Lists::from_pairs(nv, incidences).into_parts();
-        Self { neighbour_offsets, neighbours, face_offsets, faces }
+        Self { neighbours, faces: Lists::from_pairs(nv, incidences) }
     }
 
     /// Neighbouring vertices of `v`.
     #[must_use]
     pub fn neighbours_of(&self, v: usize) -> &[u32] {
-        &self.neighbours[self.neighbour_offsets[v] as usize..self.neighbour_offsets[v + 1] as usize]
+        self.neighbours.of(v)
     }
 
     /// Faces incident to `v`.
     #[must_use]
     pub fn faces_of(&self, v: usize) -> &[u32] {
-        &self.faces[self.face_offsets[v] as usize..self.face_offsets[v + 1] as usize]
+        self.faces.of(v)
     }
 }
 

@@ -151,10 +151,9 @@ pub fn isotropy_loss(
 #[derive(Clone, Debug)]
 pub struct NormalMatch {
     triangles: Vec<[u32; 3]>,
-    /// `faces[offsets[v] .. offsets[v + 1]]`: the faces around vertex `v`,
-    /// each with the corner `v` is (`face · 3 + corner`).
-    offsets: Vec<u32>,
-    corners: Vec<u32>,
+    /// Per vertex: the faces around it, each with the corner the vertex is
+    /// (`face · 3 + corner`).
+    corners: Lists,
     /// Unit targets; zero for a vertex without one.
     targets: Vec<Vec3>,
     count: usize,
@@ -220,18 +219,9 @@ impl NormalMatch {
             (sum / (3 * triangles.len().max(1)) as f64).max(1e-30) as f32
         };
         let n = targets.len();
-        let (offsets, corners) = Lists::corners(triangles, n).into_parts();
+        let corners = Lists::corners(triangles, n);
         let count = targets.iter().filter(|t| **t != Vec3::ZERO).count();
-        Self {
-            triangles: triangles.to_vec(),
-            offsets,
-            corners,
-            targets,
-            count,
-            start,
-            anchor,
-            unit,
-        }
+        Self { triangles: triangles.to_vec(), corners, targets, count, start, anchor, unit }
     }
 
     /// The anchor's length unit: the start's mean edge length (1 without
@@ -242,7 +232,7 @@ impl NormalMatch {
     }
 
     fn around(&self, v: usize) -> &[u32] {
-        &self.corners[self.offsets[v] as usize..self.offsets[v + 1] as usize]
+        self.corners.of(v)
     }
 
     /// `L_n` (and the anchor) at `positions`, with `weight` times their
@@ -346,10 +336,9 @@ pub struct SurfaceFit {
     /// Per point: the micro-face's corners, the barycentrics, the face's
     /// unit normal and the point.
     samples: Vec<Sample>,
-    /// `refs[offsets[v] .. offsets[v + 1]]`: `sample · 3 + corner` for the
-    /// samples on the faces around micro-vertex `v`.
-    offsets: Vec<u32>,
-    refs: Vec<u32>,
+    /// Per micro-vertex: `sample · 3 + corner` for the samples on the
+    /// faces around it.
+    refs: Lists,
     weight: f32,
     unit: f32,
 }
@@ -390,8 +379,8 @@ impl SurfaceFit {
             .collect();
         let samples: Vec<_> = found.into_iter().flatten().collect();
         let faces: Vec<[u32; 3]> = samples.iter().map(|s| s.0).collect();
-        let (offsets, refs) = Lists::corners(&faces, micro.vertex_count()).into_parts();
-        Self { samples, offsets, refs, weight, unit }
+        let refs = Lists::corners(&faces, micro.vertex_count());
+        Self { samples, refs, weight, unit }
     }
 
     /// Points with a match.
@@ -412,7 +401,7 @@ impl SurfaceFit {
     /// # Panics
     /// When `positions` or `grad` do not have one entry per micro-vertex.
     pub fn loss_and_grad(&self, positions: &[Vec3], scale: f64, grad: &mut [Vec3]) -> f64 {
-        let nv = self.offsets.len() - 1;
+        let nv = self.refs.keys();
         assert!(positions.len() == nv && grad.len() == nv, "one entry per vertex");
         let r: Vec<f32> = self
             .samples
@@ -428,7 +417,7 @@ impl SurfaceFit {
         let k = self.weight / (self.unit * self.unit * self.samples.len().max(1) as f32);
         let kg = 2.0 * k * scale as f32;
         grad.par_iter_mut().enumerate().with_min_len(4096).for_each(|(v, g)| {
-            for &c in &self.refs[self.offsets[v] as usize..self.offsets[v + 1] as usize] {
+            for &c in self.refs.of(v) {
                 let (i, corner) = ((c / 3) as usize, (c % 3) as usize);
                 let (_, b, n, _) = &self.samples[i];
                 *g += *n * (kg * r[i] * b[corner]);

@@ -30,7 +30,7 @@ use glam::{Mat4, Vec3};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
-use umesh_core::{Camera, EdgeTopology, NONE, TriMesh};
+use umesh_core::{Camera, EdgeTopology, Lists, NONE, TriMesh};
 
 /// Options of a render.
 #[derive(Clone, Debug, PartialEq)]
@@ -195,8 +195,8 @@ fn sign(x: f32) -> f32 {
 pub struct Renderer {
     triangles: Vec<[u32; 3]>,
     vertex_count: usize,
-    face_offsets: Vec<u32>,
-    faces: Vec<u32>,
+    /// The faces incident to each vertex.
+    incident: Lists,
     wings: Vec<[u32; 3]>,
 }
 
@@ -576,13 +576,7 @@ impl Renderer {
                 wings[(h1 / 3) as usize][(h1 % 3) as usize] = opp(h0);
             }
         }
-        Self {
-            triangles: mesh.triangles.clone(),
-            vertex_count: n,
-            face_offsets: rings.face_offsets,
-            faces: rings.faces,
-            wings,
-        }
+        Self { triangles: mesh.triangles.clone(), vertex_count: n, incident: rings.faces, wings }
     }
 
     /// The triangles rendered.
@@ -1068,7 +1062,7 @@ impl Renderer {
 
     /// The faces incident to vertex `v`.
     fn incident(&self, v: usize) -> &[u32] {
-        &self.faces[self.face_offsets[v] as usize..self.face_offsets[v + 1] as usize]
+        self.incident.of(v)
     }
 
     /// The first implementation of [`Renderer::backward`], kept as the
