@@ -3,8 +3,9 @@
 //!
 //! Prints the median and the minimum over `REPS` calls (default 20) of the
 //! projection, the rasterization, the whole forward pass (and the median
-//! of each of its stages) and forward + L1 + backward on an icosphere of frequency `FREQ` (default 224: 1,003,520
-//! triangles) at `RES`² (default 512), positions moved before every call.
+//! of each of its stages) and forward + L1 + backward on an icosphere of
+//! frequency `FREQ` (default 224: 1,003,520 triangles) at `RES`² (default
+//! 512), positions moved before every call.
 
 use std::time::Instant;
 use umesh_core::{Camera, camera::DEFAULT_FOV, glam::Vec3, sample::icosphere};

@@ -711,7 +711,7 @@ impl Renderer {
                     (*s, *n) = (Vec3::ZERO, Vec3::ZERO);
                     return;
                 }
-                *s = self.incident(v).iter().map(|&f| face_cross[f as usize]).sum();
+                *s = self.incident.of(v).iter().map(|&f| face_cross[f as usize]).sum();
                 *n = s.normalize_or_zero();
             });
     }
@@ -977,7 +977,7 @@ impl Renderer {
         let (seen, near_flags) = (&saved.seen.0, &near.0);
         (0..nv).into_par_iter().with_min_len(4096).for_each(|v| {
             if seen[v].load(Ordering::Relaxed) {
-                for &f in self.incident(v) {
+                for &f in self.incident.of(v) {
                     for c in self.triangles[f as usize] {
                         near_flags[c as usize].store(true, Ordering::Relaxed);
                     }
@@ -1037,7 +1037,7 @@ impl Renderer {
                 acc = (rows.x_axis * dcx + rows.y_axis * dcy + rows.w_axis * dcw).truncate();
             }
             // Normals: contributions of every incident face's cross product.
-            for &f in self.incident(v) {
+            for &f in self.incident.of(v) {
                 let gf = g_face(f);
                 if gf == Vec3::ZERO {
                     continue;
@@ -1058,11 +1058,6 @@ impl Renderer {
             }
             *out = acc;
         });
-    }
-
-    /// The faces incident to vertex `v`.
-    fn incident(&self, v: usize) -> &[u32] {
-        self.incident.of(v)
     }
 
     /// The first implementation of [`Renderer::backward`], kept as the
