@@ -31,10 +31,9 @@ use umesh_core::{Lists, MicroTopology, TriMesh};
 /// assignment.
 #[derive(Clone, Debug)]
 pub struct ShellVariance {
-    /// `members[offsets[v] .. offsets[v + 1]]`: the distinct micro-vertices
-    /// of the faces around base vertex `v`, ascending.
-    offsets: Vec<usize>,
-    members: Vec<u32>,
+    /// Base vertex `v`'s list: the distinct micro-vertices of the faces
+    /// around it, ascending.
+    members: Lists,
 }
 
 impl ShellVariance {
@@ -42,32 +41,23 @@ impl ShellVariance {
     #[must_use]
     pub fn new(topology: &MicroTopology) -> Self {
         let nb = topology.base_vertex_count();
-        let mut faces_of: Vec<Vec<u32>> = vec![Vec::new(); nb];
-        for (f, t) in topology.base_triangles().iter().enumerate() {
-            for &v in t {
-                faces_of[v as usize].push(f as u32);
-            }
-        }
-        let sets: Vec<Vec<u32>> = faces_of
-            .par_iter()
-            .map(|faces| {
-                let mut s: Vec<u32> = faces
+        let corners = Lists::corners(topology.base_triangles(), nb);
+        let sets: Vec<Vec<u32>> = (0..nb)
+            .into_par_iter()
+            .map(|v| {
+                let mut s: Vec<u32> = corners
+                    .of(v)
                     .iter()
-                    .flat_map(|&f| topology.face_vertices(f as usize).iter().copied())
+                    .flat_map(|&c| topology.face_vertices((c / 3) as usize).iter().copied())
                     .collect();
                 s.sort_unstable();
                 s.dedup();
                 s
             })
             .collect();
-        let mut offsets = Vec::with_capacity(nb + 1);
-        offsets.push(0);
-        let mut members = Vec::with_capacity(sets.iter().map(Vec::len).sum());
-        for s in sets {
-            members.extend_from_slice(&s);
-            offsets.push(members.len());
-        }
-        Self { offsets, members }
+        let pairs =
+            sets.iter().enumerate().flat_map(|(v, s)| s.iter().map(move |&m| (v as u32, m)));
+        Self { members: Lists::from_pairs(nb, pairs) }
     }
 
     /// `L_sv` of the displacements `d`, with `weight · ∂L_sv/∂d` added to
@@ -77,11 +67,11 @@ impl ShellVariance {
     /// When `grad` is shorter than `d` or a set refers past `d`.
     pub fn loss_and_grad(&self, d: &[f32], weight: f64, grad: &mut [f32]) -> f64 {
         assert!(grad.len() >= d.len(), "one gradient entry per displacement");
-        let count = self.offsets.len().saturating_sub(1).max(1) as f64;
+        let count = self.members.keys().max(1) as f64;
         let weight = weight / count;
         let mut loss = 0.0;
-        for v in 0..self.offsets.len() - 1 {
-            let set = &self.members[self.offsets[v]..self.offsets[v + 1]];
+        for v in 0..self.members.keys() {
+            let set = self.members.of(v);
             if set.len() < 2 {
                 continue;
             }
@@ -465,7 +455,7 @@ mod tests {
         // corners of its edge, not twice to either.
         let topo1 = MicroTopology::uniform(&base, 1).unwrap();
         let sv1 = ShellVariance::new(&topo1);
-        let set0 = &sv1.members[sv1.offsets[0]..sv1.offsets[1]];
+        let set0 = sv1.members.of(0);
         let mut dedup = set0.to_vec();
         dedup.dedup();
         assert_eq!(dedup.len(), set0.len());
