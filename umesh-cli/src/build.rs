@@ -144,6 +144,26 @@ fn parse_non_negative(s: &str) -> Result<f64, String> {
     parse_finite(s, |r| r >= 0.0, "≥ 0")
 }
 
+/// A quantile in (0, 1].
+fn parse_quantile(s: &str) -> Result<f64, String> {
+    parse_finite(s, |q| q > 0.0 && q <= 1.0, "in (0, 1]")
+}
+
+/// Comma-separated numbers in [0, 1), or `none`.
+fn parse_scales(s: &str) -> Result<Scales, String> {
+    if s.trim() == "none" {
+        return Ok(Scales(Vec::new()));
+    }
+    s.split(',')
+        .map(|x| parse_finite(x.trim(), |v| (0.0..1.0).contains(&v), "in [0, 1)"))
+        .collect::<Result<_, _>>()
+        .map(Scales)
+}
+
+/// The values of `--smooth-scales`.
+#[derive(Clone, Debug)]
+struct Scales(Vec<f64>);
+
 /// Arguments of `umesh build`.
 #[derive(Args, Debug)]
 pub struct BuildArgs {
@@ -262,9 +282,20 @@ pub struct BuildOptions {
     #[arg(long, default_value_t = 1.0, value_parser = parse_non_negative)]
     lambda_disp: f64,
     /// diff: learning rate of the displacements at the start (the paper:
-    /// 2e-3 for offsets and displacements).
-    #[arg(long, default_value_t = 1e-4, value_parser = parse_non_negative)]
+    /// 2e-3 for offsets and displacements; this is for the clipped
+    /// gradient: with --clip-quantile 1, 1e-4).
+    #[arg(long, default_value_t = 3e-6, value_parser = parse_non_negative)]
     lr: f64,
+    /// diff: clip the displacements' gradient at this quantile of its
+    /// magnitudes at every render iteration (1: off; a few rare spikes
+    /// otherwise set UniformAdam's step for all).
+    #[arg(long, default_value_t = 0.999, value_parser = parse_quantile)]
+    clip_quantile: f64,
+    /// diff: further held-out candidates, the render loop's change with its
+    /// smooth part scaled by each of these (comma-separated, in [0, 1);
+    /// `none`: no such candidates).
+    #[arg(long, default_value = "0.5,0", value_parser = parse_scales)]
+    smooth_scales: Scales,
     /// diff: the base offsets' learning rate as a multiple of --lr (0 keeps
     /// the staged base mesh in place).
     #[arg(long, default_value_t = 0.0, value_parser = parse_non_negative)]
@@ -322,9 +353,9 @@ pub struct BuildOptions {
     #[arg(long)]
     no_iso_loss: bool,
     /// diff: held-out views (seeded, none of the training views) on which
-    /// the optimized micro-mesh is compared with its staged start and the
-    /// shading fit's result at the end; the best one is written (0: write
-    /// the optimized one unchecked).
+    /// the optimized micro-mesh is compared with its staged start, the
+    /// shading fit's result and the --smooth-scales candidates at the end;
+    /// the best one is written (0: write the optimized one unchecked).
     #[arg(long, default_value_t = 48, value_parser = clap::value_parser!(u16).range(0..=4096))]
     validation_views: u16,
     /// diff: save the optimizer's state every N iterations into
@@ -439,6 +470,8 @@ pub fn run(args: &BuildArgs) -> Result<()> {
         lambda_disp: args.options.lambda_disp,
         seed: args.options.seed,
         lr: args.options.lr,
+        clip_quantile: args.options.clip_quantile,
+        smooth_scales: args.options.smooth_scales.0.clone(),
         init: match args.options.init {
             InitArg::Staged => umesh_opt::Init::Staged,
             InitArg::Zero => umesh_opt::Init::Zero,

@@ -127,6 +127,20 @@ pub struct DiffParams {
     pub train_res: u32,
     /// Seed of the view order.
     pub seed: u64,
+    /// Each render iteration clips `∂/∂D̄` at this quantile of its
+    /// magnitudes (1: off). UniformAdam divides every step by the largest
+    /// `√m̂₂`, which a few rare spikes (the antialiasing's, mostly) set at
+    /// over 100× the 99.9th percentile: unclipped, nine displacements in
+    /// ten move by less than 1/1,000 of the rate.
+    pub clip_quantile: f64,
+    /// Further candidates of the held-out selection: the render loop's
+    /// change from the shading fit's result with its smooth part (the
+    /// change's image under `(I + λ₂L^ℓ)⁻¹`) scaled by each of these
+    /// (in `[0, 1)`; 1 is the loop's own result). The smooth part is a
+    /// swelling of the surface that moves the outlines more than it helps
+    /// the shading. Needs the shading fit and the reparameterization; none
+    /// with adaptive levels.
+    pub smooth_scales: Vec<f64>,
     /// Start from the staged bake or from zero.
     pub init: Init,
     /// Raise the level at the milestones (off: start at the final level).
@@ -162,9 +176,10 @@ impl Default for DiffParams {
             milestones: vec![50, 150, 400, 800],
             // Measured on nefertiti (BENCHMARKS.md): from the staged bake,
             // moving the base costs more than it gains (the isotropy loss
-            // slides the micro-surface with it); after the shading fit,
-            // 1e-4 beats 3e-4 (5e-5 to 2e-4 within 0.06 dB).
-            lr: 1e-4,
+            // slides the micro-surface with it). With the gradient clipped
+            // the steps are about 100× larger than unclipped at the same
+            // rate: 3e-6 against 1e-5 (session 14); unclipped, 1e-4.
+            lr: 3e-6,
             offsets_lr_scale: 0.0,
             decay_offsets: 0.8,
             decay_displacements: 0.95,
@@ -190,6 +205,11 @@ impl Default for DiffParams {
             // The evaluation's resolution: 256² gave 0.4–0.5 dB less.
             train_res: 512,
             seed: 0,
+            // Session 14 (BENCHMARKS.md): clipped, the loop raises the
+            // interior's PSNR by up to 3 dB (igea), and with the smooth
+            // part of its change scaled down the outlines keep their place.
+            clip_quantile: 0.999,
+            smooth_scales: vec![0.5, 0.0],
             init: Init::Staged,
             progressive: false,
             reparam: true,
@@ -284,6 +304,12 @@ impl DiffParams {
                 return bad(name, v, "a finite number ≥ 0");
             }
         }
+        if !(self.clip_quantile > 0.0 && self.clip_quantile <= 1.0) {
+            return bad("clip_quantile", self.clip_quantile, "(0, 1]");
+        }
+        if let Some(&v) = self.smooth_scales.iter().find(|v| !(0.0..1.0).contains(*v)) {
+            return bad("smooth_scales", v, "each in [0, 1)");
+        }
         if self.validation_views > 4096 {
             return bad("validation_views", self.validation_views as f64, "0..=4096");
         }
@@ -364,6 +390,9 @@ pub struct DiffOutcome {
     /// The micro-mesh right after the shading fit, finished as `micro` is
     /// (`None` when off): a candidate of the held-out selection.
     pub shaded: Option<MicroMesh>,
+    /// The candidates of [`DiffParams::smooth_scales`], each with its
+    /// scale, finished as `micro` is (empty without them).
+    pub damped: Vec<(f64, MicroMesh)>,
 }
 
 /// Adaptive levels of detail in the loop (the paper's strategy (i)): at
@@ -468,11 +497,15 @@ pub struct Checkpoint {
     /// The micro-mesh right after the shading fit, once it has run.
     #[serde(default)]
     pub shaded: Option<StoredMicro>,
+    /// The displacements right after the shading fit, once it has run
+    /// (what [`DiffParams::smooth_scales`] measure the loop's change from).
+    #[serde(default)]
+    pub shaded_d: Option<Vec<f64>>,
 }
 
 impl Checkpoint {
     /// The format written by this version.
-    pub const VERSION: u32 = 3;
+    pub const VERSION: u32 = 4;
 }
 
 /// Where a run's checkpoints go: `Err` stops the run with its message.
@@ -840,6 +873,8 @@ struct Work {
     g_obar: Vec<f64>,
     g_dbar: Vec<f64>,
     solve_scratch: SolveScratch,
+    /// The gradient's magnitudes, for the clipping quantile.
+    magnitudes: Vec<f64>,
 }
 
 /// The loss terms of one evaluation, unweighted (the gradients carry the
@@ -1220,6 +1255,7 @@ pub fn optimize_with(
     let mut level_time: Vec<(u8, Duration, u32)> = Vec::new();
     let mut shading_fit: Option<ShadingFit> = hooks.resume.and_then(|c| c.shading.clone());
     let mut shaded: Option<StoredMicro> = hooks.resume.and_then(|c| c.shaded.clone());
+    let mut shaded_d: Option<Vec<f64>> = hooks.resume.and_then(|c| c.shaded_d.clone());
     let finish = Finish {
         base,
         original,
@@ -1264,6 +1300,7 @@ pub fn optimize_with(
             0,
         )?
     {
+        shaded_d = candidate.is_some().then(|| w.d.clone());
         (shading_fit, shaded) = (Some(fit), candidate);
         d_bar = to_differential(lvl.reparam.as_ref(), &w.d, 1);
     }
@@ -1308,6 +1345,7 @@ pub fn optimize_with(
                 shading: shading_fit.clone(),
                 anchor_on_input,
                 shaded: shaded.clone(),
+                shaded_d: shaded_d.clone(),
             };
             save(&c).map_err(|message| DiffError::Checkpoint { iteration: it, message })?;
         }
@@ -1382,6 +1420,7 @@ pub fn optimize_with(
                 && let Some((fit, candidate)) =
                     shading_phase(&lvl, &directions, None, &mut w, &mut timings, it)?
             {
+                shaded_d = candidate.is_some().then(|| w.d.clone());
                 (shading_fit, shaded) = (Some(fit), candidate);
                 d_bar = to_differential(lvl.reparam.as_ref(), &w.d, 1);
             }
@@ -1439,6 +1478,9 @@ pub fn optimize_with(
         if !frozen && lr_o > 0.0 {
             opt_o.step(&mut o_bar, &w.g_obar);
         }
+        if params.clip_quantile < 1.0 {
+            clip_at_quantile(&mut w.g_dbar, params.clip_quantile, &mut w.magnitudes);
+        }
         opt_d.step(&mut d_bar, &w.g_dbar);
         timings.optimizer += t.elapsed().as_secs_f64();
 
@@ -1481,14 +1523,51 @@ pub fn optimize_with(
     solve_into(lvl.reparam.as_ref(), &d_bar, 1, &mut w.d, &mut w.solve_scratch, params.iterations)?;
     let from = anchor_on_input.then_some(&anchor);
     let micro = finish.micro_mesh(&lvl.tess, &w.positions, &directions, &w.d, from, &mut w.saved);
+    let mut damped = Vec::new();
+    if let (Some(d0), Some(r)) = (&shaded_d, lvl.reparam.as_ref())
+        && shaded.is_some()
+        && d0.len() == w.d.len()
+        && !params.smooth_scales.is_empty()
+    {
+        let change: Vec<f64> = w.d.iter().zip(d0).map(|(d, d0)| d - d0).collect();
+        let mut smooth = Vec::new();
+        solve_into(Some(r), &change, 1, &mut smooth, &mut w.solve_scratch, params.iterations)?;
+        for &scale in &params.smooth_scales {
+            let d = damp(&w.d, &smooth, scale);
+            let m = finish.micro_mesh(&lvl.tess, &w.positions, &directions, &d, from, &mut w.saved);
+            damped.push((scale, m));
+        }
+    }
     Ok(DiffOutcome {
         micro,
         shaded: shaded.map(StoredMicro::into_micro_mesh).transpose()?,
+        damped,
         curve,
         timings,
         lod: lod_steps,
         shading: shading_fit,
     })
+}
+
+/// `d` with the smooth part `smooth` of its change scaled by `scale`:
+/// `d − (1 − scale) · smooth`.
+fn damp(d: &[f64], smooth: &[f64], scale: f64) -> Vec<f64> {
+    d.iter().zip(smooth).map(|(d, s)| d - (1.0 - scale) * s).collect()
+}
+
+/// Clips every entry of `g` to `±` the `q`-quantile of the magnitudes
+/// (`scratch` holds them; the selection is deterministic).
+fn clip_at_quantile(g: &mut [f64], q: f64, scratch: &mut Vec<f64>) {
+    if g.is_empty() {
+        return;
+    }
+    scratch.clear();
+    scratch.extend(g.iter().map(|x| x.abs()));
+    let k = ((g.len() - 1) as f64 * q) as usize;
+    let (_, &mut c, _) = scratch.select_nth_unstable_by(k, f64::total_cmp);
+    for x in g {
+        *x = x.clamp(-c, c);
+    }
 }
 
 /// How a run's displacements become the micro-mesh it returns.
@@ -1852,6 +1931,10 @@ mod tests {
             DiffParams { milestones: vec![50, 50], ..d() },
             DiffParams { lambda_disp: -1.0, ..d() },
             DiffParams { decay_offsets: 0.0, ..d() },
+            DiffParams { clip_quantile: 0.0, ..d() },
+            DiffParams { clip_quantile: 1.5, ..d() },
+            DiffParams { smooth_scales: vec![0.5, 1.0], ..d() },
+            DiffParams { smooth_scales: vec![-0.1], ..d() },
         ] {
             assert!(matches!(bad.validate(), Err(DiffError::Parameter { .. })), "{bad:?}");
         }
@@ -1890,6 +1973,29 @@ mod tests {
         let free = DiffParams { within_staged_shell: false, ..params };
         let out = optimize(&original, &start, 2, &free, &|_, _, _| {}).unwrap();
         assert!(!inside(&out.micro), "the steps stayed within the shell: the test tests nothing");
+    }
+
+    #[test]
+    fn the_gradient_is_clipped_at_its_quantile() {
+        // 0.5, 1.5, …, 999.5 and one spike: the 99.9th percentile of the
+        // 1001 magnitudes is the 1000th smallest.
+        let mut g: Vec<f64> = (0..1000).map(|i| (f64::from(i) + 0.5) * (-1f64).powi(i)).collect();
+        g.push(-1e9);
+        let before = g.clone();
+        clip_at_quantile(&mut g, 0.999, &mut Vec::new());
+        assert_eq!(g[1000], -999.5);
+        assert_eq!(g[..1000], before[..1000], "everything at or below the quantile stays");
+        clip_at_quantile(&mut g, 0.5, &mut Vec::new());
+        assert!(g.iter().all(|x| x.abs() <= 500.5) && g[3] == -3.5 && g[999] == -500.5);
+        clip_at_quantile(&mut [], 0.5, &mut Vec::new());
+    }
+
+    #[test]
+    fn damping_scales_the_smooth_part_of_the_change() {
+        let (d, smooth) = ([1.0, 2.0, 3.0], [0.5, -1.0, 0.0]);
+        assert_eq!(damp(&d, &smooth, 1.0), d);
+        assert_eq!(damp(&d, &smooth, 0.0), [0.5, 3.0, 3.0]);
+        assert_eq!(damp(&d, &smooth, 0.5), [0.75, 2.5, 3.0]);
     }
 
     #[test]
@@ -1989,6 +2095,9 @@ mod tests {
             let (full, saved) = run_saving(&original, &start, p);
             assert_eq!(saved.len(), 5, "checkpoints at 4, 8, 12, 16, 20");
             assert!(full.shading.is_some() && full.shaded.is_some());
+            let scales: Vec<f64> = full.damped.iter().map(|(s, _)| *s).collect();
+            assert_eq!(scales, [0.5, 0.0]);
+            assert_ne!(full.damped[1].1, full.micro, "the smooth part of the change is removed");
             for json in &saved {
                 let c: Checkpoint = serde_json::from_str(json).unwrap();
                 let hooks = Hooks { resume: Some(&c), ..Hooks::default() };
@@ -1996,6 +2105,7 @@ mod tests {
                 assert_eq!(out.micro, full.micro, "resumed at iteration {}", c.iteration);
                 assert_eq!(out.curve, full.curve);
                 assert_eq!((out.shading, out.shaded), (full.shading.clone(), full.shaded.clone()));
+                assert_eq!(out.damped, full.damped);
             }
         }
         let (_, saved) = run_saving(&original, &start, &params);

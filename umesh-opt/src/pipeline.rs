@@ -553,20 +553,25 @@ pub fn construct_with(
             let (micro, validation) = if params.diff.validation_views > 0 {
                 let t = Instant::now();
                 progress("validate", 0, 1);
+                let candidates = crate::select::Candidates {
+                    staged: staged_alt,
+                    optimized: &out.micro,
+                    shaded: out.shaded.as_ref(),
+                    damped: &out.damped,
+                };
                 let v = crate::select::select(
                     &mesh,
-                    staged_alt,
-                    &out.micro,
-                    out.shaded.as_ref(),
+                    candidates,
                     params.diff.validation_views,
                     params.diff.train_res,
                 );
                 progress("validate", 1, 1);
                 timings.push(Timing { stage: "validate", seconds: t.elapsed().as_secs_f64() });
-                let micro = match (v.kept, out.shaded) {
-                    (Kept::Shaded, Some(m)) => m,
-                    (Kept::Optimized | Kept::Shaded, _) => out.micro,
-                    (Kept::Staged, _) => staged_alt.clone(),
+                let damped = out.damped.into_iter().find(|(s, _)| Some(*s) == v.kept_smooth_scale);
+                let micro = match (v.kept, out.shaded, damped) {
+                    (Kept::Shaded, Some(m), _) | (Kept::Damped, _, Some((_, m))) => m,
+                    (Kept::Optimized | Kept::Shaded | Kept::Damped, _, _) => out.micro,
+                    (Kept::Staged, _, _) => staged_alt.clone(),
                 };
                 (micro, Some(v))
             } else {

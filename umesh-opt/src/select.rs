@@ -1,7 +1,9 @@
 //! Held-out selection for the differentiable method: the optimized
-//! micro-mesh, its staged start and (with the shading fit) the micro-mesh
-//! right after that fit are rendered from views that training never saw,
-//! and the one with the highest PSNR against the original is kept. The
+//! micro-mesh, its staged start, (with the shading fit) the micro-mesh
+//! right after that fit and the optimized one with the smooth part of the
+//! render loop's change scaled down ([`crate::DiffParams::smooth_scales`])
+//! are rendered from views that training never saw, and the one with the
+//! highest PSNR against the original is kept. The
 //! optimization fits its training views (the loss falls at every level)
 //! but on some meshes the held-out pictures get worse (BENCHMARKS.md,
 //! dataset table); with this step `--method diff` is never worse than
@@ -29,8 +31,22 @@ pub struct Validation {
     /// Mean PSNR of the micro-mesh after the shading fit, before the
     /// renders (dB; absent without the fit).
     pub psnr_shaded: Option<f64>,
+    /// Mean PSNR of each damped candidate (empty without them).
+    pub damped: Vec<DampedPsnr>,
     /// Which one the build returns.
     pub kept: Kept,
+    /// The smooth-part scale of the damped candidate kept (absent unless
+    /// `kept` is `damped`).
+    pub kept_smooth_scale: Option<f64>,
+}
+
+/// A damped candidate's held-out PSNR.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct DampedPsnr {
+    /// The scale of the smooth part of the render loop's change.
+    pub smooth_scale: f64,
+    /// Mean PSNR (dB).
+    pub psnr: f64,
 }
 
 /// The micro-mesh a build returns.
@@ -44,6 +60,9 @@ pub enum Kept {
     /// The shading fit's result (the render iterations made held-out views
     /// worse).
     Shaded,
+    /// The optimized one with the smooth part of the render loop's change
+    /// scaled down.
+    Damped,
 }
 
 /// PSNR (colours clamped to [0, 1], all pixels) of `image` against
@@ -84,51 +103,100 @@ fn psnrs(original: &TriMesh, candidates: &[&MicroMesh], views: usize, resolution
         .unwrap_or_else(|| camera::training_views(views, camera::DEFAULT_FOV));
     let sh = Sh9::default_environment();
     let meshes: Vec<TriMesh> = candidates.iter().map(|m| m.tessellate()).collect();
-    let renderers: Vec<Renderer> = meshes.iter().map(Renderer::new).collect();
+    // Candidates of one topology (the optimized ones, the shaded one) share
+    // a renderer: it holds the topology only.
+    let mut renderers: Vec<Renderer> = Vec::new();
+    let mut renderer_of = Vec::with_capacity(meshes.len());
+    for (i, m) in meshes.iter().enumerate() {
+        match meshes[..i].iter().position(|o| o.triangles == m.triangles) {
+            Some(j) => renderer_of.push(renderer_of[j]),
+            None => {
+                renderer_of.push(renderers.len());
+                renderers.push(Renderer::new(m));
+            }
+        }
+    }
     let reference = Renderer::new(original);
     let (mut saved, mut want, mut got) =
         (RenderSaved::default(), Image::default(), Image::default());
     let mut sums = vec![0.0; candidates.len()];
     for cam in &cams {
         reference.forward(&original.positions, cam, &sh, &p, &mut saved, &mut want);
-        for ((r, m), sum) in renderers.iter().zip(&meshes).zip(&mut sums) {
-            r.forward(&m.positions, cam, &sh, &p, &mut saved, &mut got);
+        for ((&r, m), sum) in renderer_of.iter().zip(&meshes).zip(&mut sums) {
+            renderers[r].forward(&m.positions, cam, &sh, &p, &mut saved, &mut got);
             *sum += psnr(&got, &want);
         }
     }
     sums.iter().map(|s| s / cams.len().max(1) as f64).collect()
 }
 
-/// Renders `original`, `staged`, `optimized` and `shaded` (normalized
-/// units) from `views` seeded held-out views at `resolution`² and says
-/// which to keep (on a tie the optimized one, then the shaded one).
+/// The candidates of [`select`].
+#[derive(Clone, Copy)]
+pub struct Candidates<'a> {
+    /// The staged start.
+    pub staged: &'a MicroMesh,
+    /// The optimized micro-mesh.
+    pub optimized: &'a MicroMesh,
+    /// The shading fit's result.
+    pub shaded: Option<&'a MicroMesh>,
+    /// The damped ones, with their smooth-part scales.
+    pub damped: &'a [(f64, MicroMesh)],
+}
+
+/// Renders `original` and the candidates (normalized units) from `views`
+/// seeded held-out views at `resolution`² and says which to keep: the
+/// highest mean PSNR, on a tie the optimized one, then the damped ones in
+/// their order, then the shaded one, then the staged one.
 #[must_use]
-pub fn select(
-    original: &TriMesh,
-    staged: &MicroMesh,
-    optimized: &MicroMesh,
-    shaded: Option<&MicroMesh>,
-    views: usize,
-    resolution: u32,
-) -> Validation {
-    let mut candidates = vec![optimized, staged];
-    candidates.extend(shaded);
-    let p = psnrs(original, &candidates, views, resolution);
-    let (psnr_optimized, psnr_staged, psnr_shaded) = (p[0], p[1], p.get(2).copied());
-    let kept = if psnr_optimized >= psnr_staged && psnr_shaded.is_none_or(|s| psnr_optimized >= s) {
-        Kept::Optimized
-    } else if psnr_shaded.is_some_and(|s| s >= psnr_staged) {
-        Kept::Shaded
-    } else {
-        Kept::Staged
+pub fn select(original: &TriMesh, c: Candidates<'_>, views: usize, resolution: u32) -> Validation {
+    let mut meshes = vec![c.optimized];
+    meshes.extend(c.damped.iter().map(|(_, m)| m));
+    meshes.extend(c.shaded);
+    meshes.push(c.staged);
+    let p = psnrs(original, &meshes, views, resolution);
+    let nd = c.damped.len();
+    let (psnr_optimized, psnr_staged) = (p[0], p[p.len() - 1]);
+    let psnr_shaded = c.shaded.map(|_| p[1 + nd]);
+    let damped: Vec<DampedPsnr> = c
+        .damped
+        .iter()
+        .zip(&p[1..=nd])
+        .map(|(&(smooth_scale, _), &psnr)| DampedPsnr { smooth_scale, psnr })
+        .collect();
+    // The first maximum, in the order of the tie rule.
+    let best = (1..p.len()).fold(0, |b, i| if p[i] > p[b] { i } else { b });
+    let (kept, kept_smooth_scale) = match best {
+        0 => (Kept::Optimized, None),
+        i if i <= nd => (Kept::Damped, Some(damped[i - 1].smooth_scale)),
+        i if i == p.len() - 1 => (Kept::Staged, None),
+        _ => (Kept::Shaded, None),
     };
-    Validation { views, resolution, psnr_staged, psnr_optimized, psnr_shaded, kept }
+    Validation {
+        views,
+        resolution,
+        psnr_staged,
+        psnr_optimized,
+        psnr_shaded,
+        damped,
+        kept,
+        kept_smooth_scale,
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use umesh_core::sample;
+
+    fn pick(
+        unit: &TriMesh,
+        staged: &MicroMesh,
+        optimized: &MicroMesh,
+        shaded: Option<&MicroMesh>,
+        damped: &[(f64, MicroMesh)],
+    ) -> Validation {
+        select(unit, Candidates { staged, optimized, shaded, damped }, 4, 64)
+    }
 
     #[test]
     fn the_better_micro_mesh_is_kept() {
@@ -140,20 +208,32 @@ mod tests {
         // A worse candidate: every displacement pushed to the top of the shell.
         let mut worse = staged.clone();
         worse.values.iter_mut().for_each(|v| *v = 1.0);
-        let v = select(&unit, &staged, &worse, None, 4, 64);
+        let v = pick(&unit, &staged, &worse, None, &[]);
         assert_eq!(v.kept, Kept::Staged, "{v:?}");
         assert!(v.psnr_staged > v.psnr_optimized + 1.0, "{v:?}");
         assert_eq!(v.psnr_shaded, None);
         // Equal candidates: the optimized one is kept.
-        let v = select(&unit, &staged, &staged.clone(), None, 4, 64);
+        let v = pick(&unit, &staged, &staged.clone(), None, &[]);
         assert_eq!((v.kept, v.psnr_staged), (Kept::Optimized, v.psnr_optimized));
         assert_eq!(v.views, 4);
         // Three: the best one, the shaded one over the staged on a tie.
-        let v = select(&unit, &worse, &worse, Some(&staged), 4, 64);
+        let v = pick(&unit, &worse, &worse, Some(&staged), &[]);
         assert_eq!(v.kept, Kept::Shaded, "{v:?}");
-        let v = select(&unit, &staged, &worse, Some(&staged), 4, 64);
+        let v = pick(&unit, &staged, &worse, Some(&staged), &[]);
         assert_eq!(v.kept, Kept::Shaded, "{v:?}");
-        let v = select(&unit, &staged, &staged, Some(&worse), 4, 64);
+        let v = pick(&unit, &staged, &staged, Some(&worse), &[]);
+        assert_eq!(v.kept, Kept::Optimized, "{v:?}");
+        assert!(v.damped.is_empty() && v.kept_smooth_scale.is_none());
+        // Damped candidates: the best one with its scale, the first of a tie.
+        let damped = [(0.5, worse.clone()), (0.0, staged.clone()), (0.25, staged.clone())];
+        let v = pick(&unit, &staged, &worse, Some(&worse), &damped);
+        assert_eq!((v.kept, v.kept_smooth_scale), (Kept::Damped, Some(0.0)), "{v:?}");
+        assert_eq!(v.damped.len(), 3);
+        assert_eq!(v.damped[1].psnr, v.psnr_staged);
+        assert!(v.damped[0].psnr < v.damped[1].psnr);
+        assert_eq!(v.psnr_shaded, Some(v.psnr_optimized));
+        // The optimized one wins a tie with a damped one.
+        let v = pick(&unit, &worse, &staged, None, &damped[1..]);
         assert_eq!(v.kept, Kept::Optimized, "{v:?}");
     }
 }
