@@ -63,6 +63,11 @@ fn bad_flags_are_usage_errors_before_any_work() {
         &["--level", "9"],
         &["--ratio", "0.5"],
         &["--ratio", "nan"],
+        &["--clip-quantile", "0"],
+        &["--clip-quantile", "1.5"],
+        &["--smooth-scales", "0.5,1"],
+        &["--smooth-scales", "0.5,,0"],
+        &["--smooth-scales", ""],
     ] {
         let run = build(&input, &d.join("out"), flags);
         no_crash(&run);
