@@ -835,6 +835,10 @@ pub fn rebake_with_detail(
 /// base, as [`rebake_onto`]): what the staged build does after its second
 /// cast, for the differentiable method's result.
 pub fn widen_inverted_onto(micro: &mut MicroMesh, onto: &MicroSurface<'_>) -> Widened {
+    // Most results have no inverted prismoid: no surface to build then.
+    if (0..micro.base.face_count()).all(|f| micro.prismoid_volume(f) >= 0.0) {
+        return Widened::default();
+    }
     let groups =
         onto.parts.map_or_else(|| vec![u32::MAX; micro.base.face_count()], <[u32]>::to_vec);
     widen_inverted(micro, &onto.surface(), &groups)

@@ -370,6 +370,10 @@ pub struct DiffTimings {
     pub optimizer: f64,
     /// The shading fit.
     pub shading: f64,
+    /// Fitting the bounds, quantizing and casting every candidate of the
+    /// held-out selection (the optimized one, the damped ones, the shading
+    /// fit's result).
+    pub finish: f64,
     /// Seconds per iteration at each level (mean).
     pub per_iteration: Vec<(u8, f64)>,
 }
@@ -494,9 +498,11 @@ pub struct Checkpoint {
     /// micro-vertices on the input (no milestone or level change since).
     #[serde(default)]
     pub anchor_on_input: bool,
-    /// The micro-mesh right after the shading fit, once it has run.
+    /// The base positions right after the shading fit, once it has run
+    /// (with adaptive levels: never): with `shaded_d`, the shading fit's
+    /// candidate, finished at the end.
     #[serde(default)]
-    pub shaded: Option<StoredMicro>,
+    pub shaded_positions: Option<Vec<[f32; 3]>>,
     /// The displacements right after the shading fit, once it has run
     /// (what [`DiffParams::smooth_scales`] measure the loop's change from).
     #[serde(default)]
@@ -505,7 +511,7 @@ pub struct Checkpoint {
 
 impl Checkpoint {
     /// The format written by this version.
-    pub const VERSION: u32 = 4;
+    pub const VERSION: u32 = 5;
 }
 
 /// Where a run's checkpoints go: `Err` stops the run with its message.
@@ -991,6 +997,9 @@ impl Objective<'_> {
     }
 }
 
+/// A micro-surface as base positions and displacements.
+type Displaced = (Vec<Vec3>, Vec<f64>);
+
 fn reparam_of(mesh: &TriMesh, lambda: f64, iteration: u32) -> Result<Reparam, DiffError> {
     let params = ReparamParams { form: Form::Lambda(lambda), ..Default::default() };
     Reparam::new(mesh, &params).map_err(|source| DiffError::Reparam { iteration, source })
@@ -1254,8 +1263,13 @@ pub fn optimize_with(
     }
     let mut level_time: Vec<(u8, Duration, u32)> = Vec::new();
     let mut shading_fit: Option<ShadingFit> = hooks.resume.and_then(|c| c.shading.clone());
-    let mut shaded: Option<StoredMicro> = hooks.resume.and_then(|c| c.shaded.clone());
-    let mut shaded_d: Option<Vec<f64>> = hooks.resume.and_then(|c| c.shaded_d.clone());
+    // The shading fit's result (base positions and displacements): a
+    // candidate of the held-out selection, finished with the others at the
+    // end.
+    let mut shaded: Option<Displaced> = hooks.resume.and_then(|c| {
+        let positions = c.shaded_positions.as_ref()?;
+        Some((positions.iter().map(|&p| Vec3::from(p)).collect(), c.shaded_d.clone()?))
+    });
     let finish = Finish {
         base,
         original,
@@ -1264,16 +1278,17 @@ pub fn optimize_with(
         snap_outliers: start.snap_outliers,
         shell: start.staged.filter(|_| params.within_staged_shell),
     };
-    // The shading fit, then the micro-mesh it gives as a candidate of the
-    // held-out selection; with adaptive levels none (the last decision may
-    // change the levels, and the candidates would differ in size).
+    // The shading fit, and its result as a candidate of the held-out
+    // selection; with adaptive levels none (the last decision may change
+    // the levels, and the candidates would differ in size). The final
+    // level's lines, anchor and start no longer change after it, so the
+    // candidate is finished at the end like the others.
     let shading_phase = |lvl: &Level,
                          directions: &[Vec3],
-                         from: Option<&(Vec<Vec3>, Vec<f64>)>,
                          w: &mut Work,
                          timings: &mut DiffTimings,
                          iteration: u32|
-     -> Result<Option<(ShadingFit, Option<StoredMicro>)>, DiffError> {
+     -> Result<Option<(ShadingFit, Option<Displaced>)>, DiffError> {
         let Some(source) = &shading else { return Ok(None) };
         let t = Instant::now();
         let mut d = std::mem::take(&mut w.d);
@@ -1281,26 +1296,14 @@ pub fn optimize_with(
         let fit = fit_shading(lvl, &base_now, directions, &mut d, source, params, w, iteration);
         w.d = d;
         let fit = fit?;
-        let candidate = start.lod.is_none().then(|| {
-            let m = finish.micro_mesh(&lvl.tess, &base_now, directions, &w.d, from, &mut w.saved);
-            StoredMicro::of(&m)
-        });
         timings.shading += t.elapsed().as_secs_f64();
-        Ok(Some((fit, candidate)))
+        Ok(Some((fit, start.lod.is_none().then(|| (base_now, w.d.clone())))))
     };
     // At the start when that is the final level.
     if hooks.resume.is_none()
         && first_level == last_level
-        && let Some((fit, candidate)) = shading_phase(
-            &lvl,
-            &directions,
-            anchor_on_input.then_some(&anchor),
-            &mut w,
-            &mut timings,
-            0,
-        )?
+        && let Some((fit, candidate)) = shading_phase(&lvl, &directions, &mut w, &mut timings, 0)?
     {
-        shaded_d = candidate.is_some().then(|| w.d.clone());
         (shading_fit, shaded) = (Some(fit), candidate);
         d_bar = to_differential(lvl.reparam.as_ref(), &w.d, 1);
     }
@@ -1344,8 +1347,8 @@ pub fn optimize_with(
                 lod: lod_steps.clone(),
                 shading: shading_fit.clone(),
                 anchor_on_input,
-                shaded: shaded.clone(),
-                shaded_d: shaded_d.clone(),
+                shaded_positions: shaded.as_ref().map(|(p, _)| v3(p)),
+                shaded_d: shaded.as_ref().map(|(_, d)| d.clone()),
             };
             save(&c).map_err(|message| DiffError::Checkpoint { iteration: it, message })?;
         }
@@ -1418,9 +1421,8 @@ pub fn optimize_with(
             // The level was just raised: it no longer starts on the input.
             if lvl.level == last_level
                 && let Some((fit, candidate)) =
-                    shading_phase(&lvl, &directions, None, &mut w, &mut timings, it)?
+                    shading_phase(&lvl, &directions, &mut w, &mut timings, it)?
             {
-                shaded_d = candidate.is_some().then(|| w.d.clone());
                 (shading_fit, shaded) = (Some(fit), candidate);
                 d_bar = to_differential(lvl.reparam.as_ref(), &w.d, 1);
             }
@@ -1507,8 +1509,7 @@ pub fn optimize_with(
     timings.per_iteration =
         level_time.iter().map(|(l, dur, k)| (*l, dur.as_secs_f64() / f64::from(*k))).collect();
 
-    // The last parameters, fitted and quantized.
-    let w = &mut w;
+    // The last parameters.
     solve_into(
         reparam_base.as_ref(),
         &o_bar,
@@ -1521,32 +1522,41 @@ pub fn optimize_with(
         *p = *v + DVec3::new(c[0], c[1], c[2]).as_vec3();
     }
     solve_into(lvl.reparam.as_ref(), &d_bar, 1, &mut w.d, &mut w.solve_scratch, params.iterations)?;
-    let from = anchor_on_input.then_some(&anchor);
-    let micro = finish.micro_mesh(&lvl.tess, &w.positions, &directions, &w.d, from, &mut w.saved);
-    let mut damped = Vec::new();
-    if let (Some(d0), Some(r)) = (&shaded_d, lvl.reparam.as_ref())
-        && shaded.is_some()
+    let mut damped_d: Vec<(f64, Vec<f64>)> = Vec::new();
+    if let (Some((_, d0)), Some(r)) = (&shaded, lvl.reparam.as_ref())
         && d0.len() == w.d.len()
         && !params.smooth_scales.is_empty()
     {
         let change: Vec<f64> = w.d.iter().zip(d0).map(|(d, d0)| d - d0).collect();
         let mut smooth = Vec::new();
         solve_into(Some(r), &change, 1, &mut smooth, &mut w.solve_scratch, params.iterations)?;
-        for &scale in &params.smooth_scales {
-            let d = damp(&w.d, &smooth, scale);
-            let m = finish.micro_mesh(&lvl.tess, &w.positions, &directions, &d, from, &mut w.saved);
-            damped.push((scale, m));
-        }
+        damped_d = params.smooth_scales.iter().map(|&s| (s, damp(&w.d, &smooth, s))).collect();
     }
-    Ok(DiffOutcome {
-        micro,
-        shaded: shaded.map(StoredMicro::into_micro_mesh).transpose()?,
-        damped,
-        curve,
-        timings,
-        lod: lod_steps,
-        shading: shading_fit,
-    })
+    // The loop's state is freed before the results are finished: the
+    // reference renders, the factorizations, the renderer and the render
+    // buffers (igea: about 0.5 GB), while each finish builds surfaces of a
+    // million micro-triangles (BENCHMARKS.md, session 15).
+    drop(references);
+    drop(shading);
+    drop(reparam_base);
+    drop((opt_o, opt_d));
+    let Level { tess, .. } = lvl;
+    let Work { positions, d, mut saved, .. } = w;
+
+    // Every candidate fitted and quantized.
+    let t = Instant::now();
+    let from = anchor_on_input.then_some(&anchor);
+    let micro = finish.micro_mesh(&tess, &positions, &directions, &d, from, &mut saved);
+    let damped = damped_d
+        .into_iter()
+        .map(|(scale, d)| {
+            (scale, finish.micro_mesh(&tess, &positions, &directions, &d, from, &mut saved))
+        })
+        .collect();
+    let shaded =
+        shaded.map(|(p, d)| finish.micro_mesh(&tess, &p, &directions, &d, from, &mut saved));
+    timings.finish = t.elapsed().as_secs_f64();
+    Ok(DiffOutcome { micro, shaded, damped, curve, timings, lod: lod_steps, shading: shading_fit })
 }
 
 /// `d` with the smooth part `smooth` of its change scaled by `scale`:
@@ -1637,56 +1647,6 @@ impl Finish<'_> {
             umesh_bake::snap_outliers_of(&mut micro, self.original, self.input_parts, self.parts);
         }
         micro
-    }
-}
-
-/// A micro-mesh as plain arrays, for a checkpoint.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct StoredMicro {
-    positions: Vec<[f32; 3]>,
-    triangles: Vec<[u32; 3]>,
-    directions: Vec<[f32; 3]>,
-    bias: Vec<f32>,
-    scale: Vec<f32>,
-    levels: Vec<u8>,
-    values: Vec<f32>,
-}
-
-impl StoredMicro {
-    fn of(m: &MicroMesh) -> Self {
-        let v3 = |v: &[Vec3]| v.iter().map(|p| p.to_array()).collect();
-        Self {
-            positions: v3(&m.base.positions),
-            triangles: m.base.triangles.clone(),
-            directions: v3(&m.directions),
-            bias: m.bias.clone(),
-            scale: m.scale.clone(),
-            levels: m.topology.levels().to_vec(),
-            values: m.values.clone(),
-        }
-    }
-
-    fn into_micro_mesh(self) -> Result<MicroMesh, DiffError> {
-        let base =
-            TriMesh::new(self.positions.into_iter().map(Vec3::from).collect(), self.triangles);
-        let topology = MicroTopology::new(&base, self.levels)
-            .map_err(|e| DiffError::Resume(format!("its shaded micro-mesh: {e}")))?;
-        let nb = base.vertex_count();
-        if self.directions.len() != nb
-            || self.bias.len() != nb
-            || self.scale.len() != nb
-            || self.values.len() != topology.vertex_count()
-        {
-            return Err(DiffError::Resume("its shaded micro-mesh does not fit".into()));
-        }
-        Ok(MicroMesh {
-            base,
-            directions: self.directions.into_iter().map(Vec3::from).collect(),
-            bias: self.bias,
-            scale: self.scale,
-            topology,
-            values: self.values,
-        })
     }
 }
 
