@@ -29,14 +29,14 @@ pub struct Validation {
     /// Mean PSNR of the optimized micro-mesh (dB).
     pub psnr_optimized: f64,
     /// Mean PSNR of the micro-mesh after the shading fit, before the
-    /// renders (dB; absent without the fit).
+    /// renders (dB; `None`, null in report.json, without the fit).
     pub psnr_shaded: Option<f64>,
     /// Mean PSNR of each damped candidate (empty without them).
     pub damped: Vec<DampedPsnr>,
     /// Which one the build returns.
     pub kept: Kept,
-    /// The smooth-part scale of the damped candidate kept (absent unless
-    /// `kept` is `damped`).
+    /// The smooth-part scale of the damped candidate kept (`None`, null in
+    /// report.json, unless `kept` is `damped`).
     pub kept_smooth_scale: Option<f64>,
 }
 
