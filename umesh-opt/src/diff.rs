@@ -1256,6 +1256,11 @@ pub fn optimize_with(
         if views.order.len() != params.views || views.next > params.views {
             return refuse("its view order does not fit".into());
         }
+        match (&c.shaded_positions, &c.shaded_d) {
+            (None, None) => {}
+            (Some(p), Some(d)) if p.len() == nb && d.len() == lvl.tess.vertex_count() => {}
+            _ => return refuse("its shading fit's candidate does not fit".into()),
+        }
         w.offsets = c.offsets.iter().map(|&o| DVec3::from(o)).collect();
         w.positions = c.positions.iter().map(|&p| Vec3::from(p)).collect();
         w.d.clone_from(&c.d);
@@ -2074,6 +2079,19 @@ mod tests {
         let hooks = Hooks { resume: Some(&c), ..Hooks::default() };
         let e = optimize_with(&original, &start, 2, &other, &|_, _, _| {}, &hooks).unwrap_err();
         assert!(matches!(e, DiffError::Resume(_)), "{e}");
+        // A shading fit's candidate that does not fit is refused, not finished.
+        let c: Checkpoint = serde_json::from_str(saved.last().unwrap()).unwrap();
+        assert!(c.shaded_positions.is_some() && c.shaded_d.is_some());
+        let mut short = c.clone();
+        short.shaded_positions.as_mut().unwrap().pop();
+        let mut half = c.clone();
+        half.shaded_positions = None;
+        for bad in [&short, &half] {
+            let hooks = Hooks { resume: Some(bad), ..Hooks::default() };
+            let e =
+                optimize_with(&original, &start, 2, &params, &|_, _, _| {}, &hooks).unwrap_err();
+            assert!(e.to_string().contains("shading fit's candidate does not fit"), "{e}");
+        }
     }
 
     /// The same with adaptive levels and a budget: decisions at the second
