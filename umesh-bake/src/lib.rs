@@ -397,6 +397,11 @@ const WIDEN_TRIES: usize = 6;
 /// Passes of [`widen_inverted`] over the faces still inverted.
 const WIDEN_PASSES: usize = 3;
 
+/// The base faces whose prismoid has negative volume.
+fn inverted_faces(m: &MicroMesh) -> Vec<usize> {
+    (0..m.base.face_count()).filter(|&f| m.prismoid_volume(f) < 0.0).collect()
+}
+
 /// Repairs inverted prismoids by widening bounds. A prismoid inverts
 /// where its corners' directions lean so far from the face (strongly
 /// curved, thin parts) that the shell's top folds over its bottom; moving
@@ -411,9 +416,7 @@ const WIDEN_PASSES: usize = 3;
 /// may slide along the surface; the rest of the micro-mesh does not
 /// move). [`WIDEN_PASSES`] passes over the faces still inverted.
 fn widen_inverted(micro: &mut MicroMesh, surface: &Surface, groups: &[u32]) -> Widened {
-    let inverted_of =
-        |m: &MicroMesh| (0..m.base.face_count()).filter(|&f| m.prismoid_volume(f) < 0.0).collect();
-    let mut inverted: Vec<usize> = inverted_of(micro);
+    let mut inverted = inverted_faces(micro);
     let before = inverted.len();
     if before == 0 {
         return Widened::default();
@@ -487,7 +490,7 @@ fn widen_inverted(micro: &mut MicroMesh, surface: &Surface, groups: &[u32]) -> W
         }
         inverted = left;
     }
-    Widened { before, after: inverted_of(micro).len() }
+    Widened { before, after: inverted_faces(micro).len() }
 }
 
 /// Quantizes micro-vertices `ids` (their positions `exact`) onto their
@@ -836,7 +839,7 @@ pub fn rebake_with_detail(
 /// cast, for the differentiable method's result.
 pub fn widen_inverted_onto(micro: &mut MicroMesh, onto: &MicroSurface<'_>) -> Widened {
     // Most results have no inverted prismoid: no surface to build then.
-    if (0..micro.base.face_count()).all(|f| micro.prismoid_volume(f) >= 0.0) {
+    if inverted_faces(micro).is_empty() {
         return Widened::default();
     }
     let groups =
