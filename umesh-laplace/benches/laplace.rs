@@ -2,7 +2,8 @@
 //! (cotangent, λ = 10): assembly, faer's symbolic analysis, the whole
 //! `Reparam::new` (pattern, symbolic analysis, our schedule, first
 //! factorization), numeric refactorization with moved positions, 3-column
-//! and 1-column solves; and, as baselines in the same run, the one-thread
+//! and 1-column solves, in double and in single precision
+//! (`Precision::Single`); and, as baselines in the same run, the one-thread
 //! schedule and faer's own numeric factorization and solve.
 //! `UMESH_BENCH_SMALL=1` runs only the 100k mesh.
 
@@ -11,7 +12,7 @@ use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::sparse::linalg::cholesky::{LltRef, SymmetricOrdering, factorize_symbolic_cholesky};
 use faer::{Conj, Par, Side};
 use umesh_core::sample::icosphere;
-use umesh_laplace::{Form, Pattern, Reparam, ReparamParams, Weights, edge_weights};
+use umesh_laplace::{Form, Pattern, Precision, Reparam, ReparamParams, Weights, edge_weights};
 
 fn bench(c: &mut Criterion) {
     let mut group = c.benchmark_group("laplace");
@@ -82,6 +83,21 @@ fn bench(c: &mut Criterion) {
                 r.from_differential(&mut x1, 1).unwrap();
             })
         });
+        let single = ReparamParams { precision: Precision::Single, ..params.clone() };
+        let r32 = Reparam::new(&mesh, &single).unwrap();
+        group.bench_function(BenchmarkId::new("solve3_f32", n), |b| {
+            b.iter(|| {
+                x.copy_from_slice(&rhs);
+                r32.from_differential(&mut x, 3).unwrap();
+            })
+        });
+        group.bench_function(BenchmarkId::new("solve1_f32", n), |b| {
+            b.iter(|| {
+                x1.copy_from_slice(&rhs[..n]);
+                r32.from_differential(&mut x1, 1).unwrap();
+            })
+        });
+        drop(r32);
         // Baselines in the same run: single-threaded schedule, and faer's
         // own numeric factorization and solve on the same symbolic analysis.
         let mut rs =

@@ -1,10 +1,11 @@
-//! Wall and CPU time of one-off and repeated reparameterization steps on an
+//! Wall and CPU time of one-off and repeated reparameterization steps, in
+//! double and single precision, on an
 //! icosphere of frequency F (`10F² + 2` vertices), for BENCHMARKS.md:
 //! `cargo run --release -p umesh-laplace --example timing -- F [REPS]`.
 //! Run it under `/usr/bin/time -v` for the peak memory.
 
 use std::time::Instant;
-use umesh_laplace::{Reparam, ReparamParams};
+use umesh_laplace::{Precision, Reparam, ReparamParams};
 
 /// Process CPU time (user + system) in seconds, from /proc/self/stat.
 fn cpu_seconds() -> f64 {
@@ -36,12 +37,17 @@ fn main() {
     let rhs: Vec<f64> = (0..3 * n).map(|i| (i as f64 * 0.01).sin()).collect();
     // One reparameterization alive at a time, so that the peak memory is
     // that of one.
-    for (what, parallel) in [("", true), (" 1t", false)] {
+    for (what, parallel, precision) in [
+        ("", true, Precision::Double),
+        (" f32", true, Precision::Single),
+        (" 1t", false, Precision::Double),
+        (" 1t f32", false, Precision::Single),
+    ] {
         let mut r = None;
-        let params = ReparamParams { parallel, ..ReparamParams::default() };
+        let params = ReparamParams { parallel, precision, ..ReparamParams::default() };
         timed(&format!("new{what}"), 1, || r = Some(Reparam::new(&mesh, &params).unwrap()));
         let mut r = r.unwrap();
-        if parallel {
+        if what.is_empty() {
             println!("n = {n}, nnz(A) = {}, factor entries = {}", r.nnz().0, r.nnz().1);
         }
         timed(&format!("refactor{what}"), reps, || r.refactor(&mesh.positions).unwrap());

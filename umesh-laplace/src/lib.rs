@@ -36,6 +36,12 @@
 //! faer's go supernode by supernode and its parallel variants are slower on
 //! these meshes (BENCHMARKS.md).
 //!
+//! A solve is bound by reading the factor (45M entries at 538k vertices),
+//! so [`Precision::Single`] keeps the factor in `f32` after factorizing in
+//! `f64` and solves in `f32`: about 0.7× the time and half the factor's
+//! memory, for solves accurate to about `1e-6` relative (the optimizer's
+//! micro-mesh solves; BENCHMARKS.md, session 16).
+//!
 //! # Example
 //!
 //! ```
@@ -58,7 +64,7 @@ mod reparam;
 mod supernodal;
 
 pub use laplacian::{Pattern, Weights, edge_weights, laplacian};
-pub use reparam::{Form, Reparam, ReparamParams};
+pub use reparam::{Form, Precision, Reparam, ReparamParams};
 pub use supernodal::SolveScratch;
 
 /// What can go wrong building or factorizing a reparameterization.

@@ -52,12 +52,34 @@ pub struct ReparamParams {
     /// subtrees of the elimination tree (the module docs of `supernodal`);
     /// `false` runs everything on the calling thread.
     pub parallel: bool,
+    /// The precision the factor is kept and solved in.
+    pub precision: Precision,
 }
 
 impl Default for ReparamParams {
     fn default() -> Self {
-        Self { weights: Weights::Cotangent, form: Form::Lambda(10.0), parallel: true }
+        Self {
+            weights: Weights::Cotangent,
+            form: Form::Lambda(10.0),
+            parallel: true,
+            precision: Precision::Double,
+        }
     }
+}
+
+/// The precision of a factor and of its solves.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Precision {
+    /// `f64` throughout.
+    #[default]
+    Double,
+    /// Factorized in `f64`, then kept in `f32` and solved in `f32`: half the
+    /// factor's memory, and a solve, which is bound by reading the factor,
+    /// reads half as much. The right-hand side is rounded to `f32` and the
+    /// result widened back, so a solve is accurate to about `1e-6`
+    /// relative instead of `1e-15` (tested). For solves that steer an
+    /// optimization, whose step is far larger than that.
+    Single,
 }
 
 /// `A = c₀I + c₁L` of one mesh topology, factorized.
@@ -69,8 +91,11 @@ pub struct Reparam {
     values: Vec<f64>,
     symbolic: SymbolicCholesky<usize>,
     supernodal: Supernodal,
+    /// The factor under [`Precision::Double`] (empty under `Single`).
     factor: Vec<f64>,
-    /// Whether `factor` holds the factorization of `values` (false after a
+    /// The factor under [`Precision::Single`] (empty under `Double`).
+    factor32: Vec<f32>,
+    /// Whether the factor holds the factorization of `values` (false after a
     /// failed refactorization: solves are refused).
     factored: bool,
 }
@@ -80,7 +105,7 @@ impl std::fmt::Debug for Reparam {
         f.debug_struct("Reparam")
             .field("n", &self.pattern.n)
             .field("nnz", &self.pattern.nnz())
-            .field("factor_nnz", &self.factor.len())
+            .field("factor_nnz", &self.supernodal.len_val())
             .field("params", &self.params)
             .finish()
     }
@@ -121,7 +146,11 @@ impl Reparam {
         let mut this = Self {
             weights: vec![0.0; pattern.edges.len()],
             values: vec![0.0; pattern.nnz()],
-            factor: vec![0.0; supernodal.len_val()],
+            factor: match params.precision {
+                Precision::Double => vec![0.0; supernodal.len_val()],
+                Precision::Single => Vec::new(),
+            },
+            factor32: Vec::new(),
             pattern,
             params: params.clone(),
             coefficients,
@@ -148,7 +177,7 @@ impl Reparam {
     /// Stored entries of `A` and of its Cholesky factor.
     #[must_use]
     pub fn nnz(&self) -> (usize, usize) {
-        (self.pattern.nnz(), self.factor.len())
+        (self.pattern.nnz(), self.supernodal.len_val())
     }
 
     /// Refills `A` from new positions of the same mesh and refactorizes
@@ -175,9 +204,22 @@ impl Reparam {
 
     fn factorize(&mut self) -> Result<(), Error> {
         self.factored = false;
-        self.supernodal
-            .factorize(&self.values, &mut self.factor)
-            .map_err(|column| Error::NotPositiveDefinite { column })?;
+        let pivot = |column| Error::NotPositiveDefinite { column };
+        match self.params.precision {
+            Precision::Double => {
+                self.supernodal.factorize(&self.values, &mut self.factor).map_err(pivot)?;
+            }
+            Precision::Single => {
+                // The old single factor goes first, so that at most the
+                // double factor and one single copy are alive.
+                self.factor32 = Vec::new();
+                let mut l = vec![0.0; self.supernodal.len_val()];
+                self.supernodal.factorize(&self.values, &mut l).map_err(pivot)?;
+                #[allow(clippy::cast_possible_truncation)]
+                let single = l.iter().map(|&v| v as f32).collect();
+                self.factor32 = single;
+            }
+        }
         self.factored = true;
         Ok(())
     }
@@ -189,10 +231,18 @@ impl Reparam {
     }
 
     /// faer's symbolic analysis (ordering, supernodes) the factor is laid
-    /// out by, and the factor's values.
+    /// out by, and the factor's values (empty under [`Precision::Single`]:
+    /// see [`Reparam::factor_single`]).
     #[must_use]
     pub fn factor(&self) -> (&SymbolicCholesky<usize>, &[f64]) {
         (&self.symbolic, &self.factor)
+    }
+
+    /// The factor's values under [`Precision::Single`] (empty under
+    /// `Double`), laid out as [`Reparam::factor`]'s.
+    #[must_use]
+    pub fn factor_single(&self) -> &[f32] {
+        &self.factor32
     }
 
     /// The matrix `A` (full symmetric storage).
@@ -264,7 +314,10 @@ impl Reparam {
         if k == 0 || n == 0 {
             return Ok(());
         }
-        self.supernodal.solve(&self.factor, u, k, scratch);
+        match self.params.precision {
+            Precision::Double => self.supernodal.solve(&self.factor, u, k, scratch),
+            Precision::Single => self.supernodal.solve(&self.factor32, u, k, scratch),
+        }
         Ok(())
     }
 
@@ -329,6 +382,39 @@ mod tests {
                 let res = ax.iter().zip(&b).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt();
                 let norm = b.iter().map(|v| v * v).sum::<f64>().sqrt();
                 assert!(res <= 1e-10 * norm, "{name} {weights:?}: {res}");
+            }
+        }
+    }
+
+    /// Single precision: every zoo mesh and a sphere large enough for
+    /// faer's dense kernels (diagonal blocks of 64 columns and more) solve
+    /// to `f32` accuracy, through the one-, three- and grouped five-column
+    /// paths; the factor is kept once, in `f32`.
+    #[test]
+    fn single_precision_solves_to_single_accuracy() {
+        let sphere = ("icosphere 48", umesh_core::sample::icosphere(48));
+        for (name, mesh) in zoo::all().into_iter().chain([sphere]) {
+            for lambda in [1.0, 10.0] {
+                let double = ReparamParams { form: Form::Lambda(lambda), ..Default::default() };
+                let single = ReparamParams { precision: Precision::Single, ..double.clone() };
+                let d = Reparam::new(&mesh, &double).unwrap_or_else(|e| panic!("{name}: {e}"));
+                let s = Reparam::new(&mesh, &single).unwrap_or_else(|e| panic!("{name}: {e}"));
+                assert_eq!(d.nnz(), s.nnz());
+                assert!(s.factor().1.is_empty() && d.factor_single().is_empty());
+                assert_eq!(s.factor_single().len(), d.factor().1.len());
+                let n = d.len();
+                for k in [1, 3, 5] {
+                    let b: Vec<f64> = (0..k * n).map(|i| (0.37 * i as f64).sin() + 0.5).collect();
+                    let (mut x, mut y) = (b.clone(), b.clone());
+                    d.from_differential(&mut x, k).unwrap();
+                    s.from_differential(&mut y, k).unwrap();
+                    let scale = x.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                    let err = x.iter().zip(&y).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max);
+                    assert!(err <= 2e-6 * scale, "{name} λ {lambda} k {k}: {err} of {scale}");
+                    if n > 1000 {
+                        assert!(err > 1e-12 * scale, "{name}: the single solve ran in f64");
+                    }
+                }
             }
         }
     }

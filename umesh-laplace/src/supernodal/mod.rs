@@ -29,6 +29,9 @@
 //! Every inner loop runs under `pulp`'s runtime CPU dispatch (AVX2/FMA where
 //! the CPU has it) so that it vectorizes on a baseline `x86-64` build.
 //!
+//! The factorization is in `f64`; the solves are generic over [`Real`], so
+//! that a factor rounded to `f32` is solved in `f32` by the same code.
+//!
 //! The one module of the crate with `unsafe`: tasks share the factor and
 //! the solution through [`Shared`], a raw slice (with the lifetime of the
 //! borrow it came from, and overflow-checked bounds) whose disjoint blocks
@@ -142,20 +145,20 @@ pub(crate) struct Supernodal {
 /// A slice shared between tasks that write disjoint parts of it, for no
 /// longer than the exclusive borrow `'a` it was made from.
 #[derive(Clone, Copy)]
-struct Shared<'a> {
-    ptr: *mut f64,
+struct Shared<'a, T = f64> {
+    ptr: *mut T,
     len: usize,
-    _borrow: std::marker::PhantomData<&'a mut [f64]>,
+    _borrow: std::marker::PhantomData<&'a mut [T]>,
 }
 
 // SAFETY: `Shared` is only handed to tasks that access disjoint ranges, or
 // ranges that are finished before the task starts (see the module docs);
-// the data outlives it (`'a`).
-unsafe impl Send for Shared<'_> {}
-unsafe impl Sync for Shared<'_> {}
+// the data outlives it (`'a`), and `T` is plain data (`Send + Sync`).
+unsafe impl<T: Send + Sync> Send for Shared<'_, T> {}
+unsafe impl<T: Send + Sync> Sync for Shared<'_, T> {}
 
-impl<'a> Shared<'a> {
-    fn new(s: &'a mut [f64]) -> Self {
+impl<'a, T> Shared<'a, T> {
+    fn new(s: &'a mut [T]) -> Self {
         Self { ptr: s.as_mut_ptr(), len: s.len(), _borrow: std::marker::PhantomData }
     }
 
@@ -169,7 +172,7 @@ impl<'a> Shared<'a> {
     /// # Safety
     /// No other task accesses `start .. start + len` while the slice lives.
     #[allow(clippy::mut_from_ref)]
-    unsafe fn slice_mut(&self, start: usize, len: usize) -> &'a mut [f64] {
+    unsafe fn slice_mut(&self, start: usize, len: usize) -> &'a mut [T] {
         let start = self.checked(start, len);
         // SAFETY: in bounds (checked) of a borrow that lives for `'a`;
         // exclusivity is the caller's contract.
@@ -178,11 +181,81 @@ impl<'a> Shared<'a> {
 
     /// # Safety
     /// No task writes `start .. start + len` while the slice lives.
-    unsafe fn slice(&self, start: usize, len: usize) -> &'a [f64] {
+    unsafe fn slice(&self, start: usize, len: usize) -> &'a [T] {
         let start = self.checked(start, len);
         // SAFETY: in bounds (checked) of a borrow that lives for `'a`; no
         // concurrent writer by contract.
         unsafe { std::slice::from_raw_parts(self.ptr.add(start), len) }
+    }
+}
+
+/// The element type of a factor and of its solves: `f64`, or `f32` for a
+/// factor kept in single precision, which halves what a solve reads
+/// (`crate::Precision`).
+pub(crate) trait Real:
+    faer::traits::ComplexField
+    + Copy
+    + Send
+    + Sync
+    + std::ops::Add<Output = Self>
+    + std::ops::Sub<Output = Self>
+    + std::ops::Mul<Output = Self>
+    + std::ops::Div<Output = Self>
+    + std::ops::Neg<Output = Self>
+    + std::ops::AddAssign
+    + std::ops::SubAssign
+    + std::iter::Sum
+{
+    const ZERO: Self;
+    const ONE: Self;
+    /// `self · a + b`, fused.
+    fn fma(self, a: Self, b: Self) -> Self;
+    /// Rounds to the nearest value of this type.
+    fn from_f64(x: f64) -> Self;
+    fn to_f64(self) -> f64;
+    /// The permuted right-hand side and the private top rows of `scratch`
+    /// in this type.
+    fn buffers(scratch: &mut SolveScratch) -> (&mut Vec<Self>, &mut Vec<Self>);
+}
+
+impl Real for f64 {
+    const ZERO: Self = 0.0;
+    const ONE: Self = 1.0;
+    #[inline(always)]
+    fn fma(self, a: Self, b: Self) -> Self {
+        self.mul_add(a, b)
+    }
+    #[inline(always)]
+    fn from_f64(x: f64) -> Self {
+        x
+    }
+    #[inline(always)]
+    fn to_f64(self) -> f64 {
+        self
+    }
+    fn buffers(scratch: &mut SolveScratch) -> (&mut Vec<Self>, &mut Vec<Self>) {
+        (&mut scratch.xp, &mut scratch.private)
+    }
+}
+
+impl Real for f32 {
+    const ZERO: Self = 0.0;
+    const ONE: Self = 1.0;
+    #[inline(always)]
+    fn fma(self, a: Self, b: Self) -> Self {
+        self.mul_add(a, b)
+    }
+    #[inline(always)]
+    #[allow(clippy::cast_possible_truncation)]
+    fn from_f64(x: f64) -> Self {
+        x as f32
+    }
+    #[inline(always)]
+    fn to_f64(self) -> f64 {
+        f64::from(self)
+    }
+    fn buffers(scratch: &mut SolveScratch) -> (&mut Vec<Self>, &mut Vec<Self>) {
+        (&mut scratch.xp32, &mut scratch.private32)
     }
 }
 
@@ -422,7 +495,7 @@ impl Supernodal {
 
     /// Columns, pattern and values of supernode `s` in the factor `l`.
     #[inline(always)]
-    fn block<'l>(&self, s: usize, l: &'l [f64]) -> (usize, usize, &[u32], &'l [f64]) {
+    fn block<'l, T>(&self, s: usize, l: &'l [T]) -> (usize, usize, &[u32], &'l [T]) {
         let (c0, ns, pat, start) = self.supernode(s);
         (c0, ns, pat, &l[start..start + (ns + pat.len()) * ns])
     }

@@ -3,7 +3,7 @@
 //! buffers, summed afterwards), then the top; backward over the top, then
 //! the tasks concurrently.
 
-use super::{PERMUTE_CHUNK, Shared, Supernodal};
+use super::{PERMUTE_CHUNK, Real, Shared, Supernodal};
 use faer::linalg::matmul::matmul;
 use faer::linalg::triangular_solve::{
     solve_lower_triangular_in_place, solve_upper_triangular_in_place,
@@ -17,22 +17,26 @@ use std::sync::Mutex;
 #[derive(Clone, Debug, Default)]
 pub struct SolveScratch {
     /// The permuted right-hand side.
-    xp: Vec<f64>,
+    pub(super) xp: Vec<f64>,
     /// Per-task private rows of the top.
-    private: Vec<f64>,
+    pub(super) private: Vec<f64>,
+    /// The same two for a factor in single precision.
+    pub(super) xp32: Vec<f32>,
+    pub(super) private32: Vec<f32>,
     /// Column groups of solves with more than four columns.
     group: Vec<f64>,
 }
 
 impl Supernodal {
-    /// `x ← (PᵀLLᵀP)⁻¹ x` for row-major `n × k` data, with the factor `l`,
+    /// `x ← (PᵀLLᵀP)⁻¹ x` for row-major `n × k` data, with the factor `l`
+    /// (the arithmetic in `l`'s type `T`, `x` rounded to it and back),
     /// in `scratch`'s buffers, or in buffers kept inside the solver between
     /// solves when `scratch` is `None` (a fresh 2 MB vector costs its page
     /// faults every time; a solve that finds them in use by another thread
     /// allocates its own).
-    pub(crate) fn solve(
+    pub(crate) fn solve<T: Real>(
         &self,
-        l: &[f64],
+        l: &[T],
         x: &mut [f64],
         k: usize,
         scratch: Option<&mut SolveScratch>,
@@ -49,14 +53,14 @@ impl Supernodal {
         self.solve_in(l, x, k, scratch);
     }
 
-    fn solve_in(&self, l: &[f64], x: &mut [f64], k: usize, scratch: &mut SolveScratch) {
+    fn solve_in<T: Real>(&self, l: &[T], x: &mut [f64], k: usize, scratch: &mut SolveScratch) {
         let n = self.n;
         match k {
             0 => {}
-            1 => self.solve_k::<1>(l, x, scratch),
-            2 => self.solve_k::<2>(l, x, scratch),
-            3 => self.solve_k::<3>(l, x, scratch),
-            4 => self.solve_k::<4>(l, x, scratch),
+            1 => self.solve_k::<T, 1>(l, x, scratch),
+            2 => self.solve_k::<T, 2>(l, x, scratch),
+            3 => self.solve_k::<T, 3>(l, x, scratch),
+            4 => self.solve_k::<T, 4>(l, x, scratch),
             _ => {
                 let mut group = std::mem::take(&mut scratch.group);
                 group.resize(4 * n, 0.0);
@@ -76,18 +80,18 @@ impl Supernodal {
         }
     }
 
-    fn solve_k<const K: usize>(&self, l: &[f64], x: &mut [f64], scratch: &mut SolveScratch) {
-        let SolveScratch { xp, private, .. } = scratch;
+    fn solve_k<T: Real, const K: usize>(&self, l: &[T], x: &mut [f64], scratch: &mut SolveScratch) {
+        let (xp, private) = T::buffers(scratch);
         let n = self.n;
-        xp.resize(n * K, 0.0);
-        self.permute::<K>(xp, x, &self.perm);
+        xp.resize(n * K, T::ZERO);
+        self.permute::<K, _, _>(xp, x, &self.perm, T::from_f64);
         let slots = self.top_cols.len() * K;
         let stride = slots.max(1);
         private.clear();
-        private.resize(stride * self.tasks.len(), 0.0);
+        private.resize(stride * self.tasks.len(), T::ZERO);
         let xs = Shared::new(xp);
-        let solve_run = |sns: &[u32], private: &mut [f64], forward: bool| {
-            pulp::Arch::new().dispatch(SolveRun::<K> {
+        let solve_run = |sns: &[u32], private: &mut [T], forward: bool| {
+            pulp::Arch::new().dispatch(SolveRun::<T, K> {
                 this: self,
                 l,
                 x: xs,
@@ -98,7 +102,7 @@ impl Supernodal {
             });
         };
         // Forward: tasks (own rows direct, top rows private), then the top.
-        let buffers: Vec<Mutex<&mut [f64]>> = private.chunks_mut(stride).map(Mutex::new).collect();
+        let buffers: Vec<Mutex<&mut [T]>> = private.chunks_mut(stride).map(Mutex::new).collect();
         let _ = self.run_tasks(&self.solve_order, |t| {
             let mut p = buffers[t].lock().unwrap_or_else(std::sync::PoisonError::into_inner);
             solve_run(&self.tasks[t], &mut p, true);
@@ -116,7 +120,7 @@ impl Supernodal {
         }
         let xs = Shared::new(xp);
         let solve_run = |sns: &[u32], forward: bool, par: Par| {
-            pulp::Arch::new().dispatch(SolveRun::<K> {
+            pulp::Arch::new().dispatch(SolveRun::<T, K> {
                 this: self,
                 l,
                 x: xs,
@@ -134,16 +138,24 @@ impl Supernodal {
             solve_run(&self.tasks[t], false, Par::Seq);
             Ok(())
         });
-        self.permute::<K>(x, xp, &self.perm_inv);
+        self.permute::<K, _, _>(x, xp, &self.perm_inv, T::to_f64);
     }
 
-    /// `dst[i] = src[map[i]]` for rows of `K` values, on rayon's threads
-    /// when the schedule is parallel.
-    fn permute<const K: usize>(&self, dst: &mut [f64], src: &[f64], map: &[u32]) {
-        let rows = |(c, chunk): (usize, &mut [f64])| {
+    /// `dst[i] = convert(src[map[i]])` for rows of `K` values, on rayon's
+    /// threads when the schedule is parallel.
+    fn permute<const K: usize, A: Copy + Sync, B: Send>(
+        &self,
+        dst: &mut [B],
+        src: &[A],
+        map: &[u32],
+        convert: impl Fn(A) -> B + Sync,
+    ) {
+        let rows = |(c, chunk): (usize, &mut [B])| {
             for (i, d) in chunk.chunks_exact_mut(K).enumerate() {
                 let r = map[c * PERMUTE_CHUNK + i] as usize;
-                d.copy_from_slice(&src[r * K..r * K + K]);
+                for (d, &v) in d.iter_mut().zip(&src[r * K..r * K + K]) {
+                    *d = convert(v);
+                }
             }
         };
         if self.parallel {
@@ -156,30 +168,30 @@ impl Supernodal {
 
 /// Forward or backward substitution over a list of supernodes (ascending;
 /// the backward pass walks it in reverse), under CPU dispatch.
-struct SolveRun<'a, const K: usize> {
+struct SolveRun<'a, T, const K: usize> {
     this: &'a Supernodal,
-    l: &'a [f64],
-    x: Shared<'a>,
-    private: &'a mut [f64],
+    l: &'a [T],
+    x: Shared<'a, T>,
+    private: &'a mut [T],
     sns: &'a [u32],
     forward: bool,
     par: Par,
 }
 
-impl<const K: usize> pulp::WithSimd for SolveRun<'_, K> {
+impl<T: Real, const K: usize> pulp::WithSimd for SolveRun<'_, T, K> {
     type Output = ();
 
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _: S) {
         let sym = self.this;
-        let mut tmp = vec![0.0; sym.max_pattern.max(sym.max_cols) * K];
+        let mut tmp = vec![T::ZERO; sym.max_pattern.max(sym.max_cols) * K];
         if self.forward {
             for &s in self.sns {
-                forward::<K>(sym, s as usize, self.l, self.x, self.private, &mut tmp, self.par);
+                forward::<T, K>(sym, s as usize, self.l, self.x, self.private, &mut tmp, self.par);
             }
         } else {
             for &s in self.sns.iter().rev() {
-                backward::<K>(sym, s as usize, self.l, self.x, &mut tmp, self.par);
+                backward::<T, K>(sym, s as usize, self.l, self.x, &mut tmp, self.par);
             }
         }
     }
@@ -198,7 +210,11 @@ const LANES: usize = 8;
 /// matrix (faer's triangular solves are fastest on column-major right-hand
 /// sides), transposing through `tmp`.
 #[inline(always)]
-fn column_major<const K: usize>(xs: &mut [f64], tmp: &mut [f64], f: impl FnOnce(MatMut<'_, f64>)) {
+fn column_major<T: Real, const K: usize>(
+    xs: &mut [T],
+    tmp: &mut [T],
+    f: impl FnOnce(MatMut<'_, T>),
+) {
     let ns = xs.len() / K;
     let t = &mut tmp[..ns * K];
     for (j, v) in xs.chunks_exact(K).enumerate() {
@@ -216,13 +232,13 @@ fn column_major<const K: usize>(xs: &mut [f64], tmp: &mut [f64], f: impl FnOnce(
 
 /// `x_s ← L_ss⁻¹ x_s`, then `x_r -= L_rs x_s` for the rows `r` below.
 #[inline(always)]
-fn forward<const K: usize>(
+fn forward<T: Real, const K: usize>(
     sym: &Supernodal,
     s: usize,
-    l: &[f64],
-    x: Shared<'_>,
-    private: &mut [f64],
-    tmp: &mut [f64],
+    l: &[T],
+    x: Shared<'_, T>,
+    private: &mut [T],
+    tmp: &mut [T],
     par: Par,
 ) {
     let (c0, ns, pat, ls) = sym.block(s, l);
@@ -232,7 +248,7 @@ fn forward<const K: usize>(
     let xs = unsafe { x.slice_mut(c0 * K, ns * K) };
     let n = sym.n;
     // `x_d -= v` for the destination `d` of one pattern row.
-    let mut sub = |d: u32, v: [f64; K]| {
+    let mut sub = |d: u32, v: [T; K]| {
         let d = d as usize;
         let row = if d < n {
             // SAFETY: row d is an ancestor of s in the same task (or s is
@@ -247,18 +263,18 @@ fn forward<const K: usize>(
     };
     let block = MatRef::from_column_major_slice(ls, m, ns);
     if ns >= DENSE_SOLVE {
-        column_major::<K>(xs, tmp, |t| {
+        column_major::<T, K>(xs, tmp, |t| {
             solve_lower_triangular_in_place(block.subrows(0, ns), t, par);
         });
     } else {
         for j in 0..ns {
             let col = &ls[j * m..j * m + ns];
-            let inv = 1.0 / col[j];
-            let v: [f64; K] = std::array::from_fn(|k| xs[j * K + k] * inv);
+            let inv = T::ONE / col[j];
+            let v: [T; K] = std::array::from_fn(|k| xs[j * K + k] * inv);
             xs[j * K..j * K + K].copy_from_slice(&v);
             for i in j + 1..ns {
                 for k in 0..K {
-                    xs[i * K + k] = (-col[i]).mul_add(v[k], xs[i * K + k]);
+                    xs[i * K + k] = (-col[i]).fma(v[k], xs[i * K + k]);
                 }
             }
         }
@@ -267,7 +283,7 @@ fn forward<const K: usize>(
         return;
     }
     if ns == 1 {
-        let v: [f64; K] = std::array::from_fn(|k| xs[k]);
+        let v: [T; K] = std::array::from_fn(|k| xs[k]);
         for (&c, &d) in ls[1..m].iter().zip(dest) {
             sub(d, std::array::from_fn(|k| c * v[k]));
         }
@@ -278,7 +294,7 @@ fn forward<const K: usize>(
             Accum::Replace,
             block.subrows(ns, nr),
             MatRef::from_row_major_slice(xs, ns, K),
-            1.0,
+            T::ONE,
             par,
         );
         for (t, &d) in t.chunks_exact(K).zip(dest) {
@@ -287,13 +303,13 @@ fn forward<const K: usize>(
     } else {
         // One plane of `nr` per column: the axpys vectorize along rows.
         let planes = &mut tmp[..nr * K];
-        planes.fill(0.0);
+        planes.fill(T::ZERO);
         for j in 0..ns {
             let col = &ls[j * m + ns..(j + 1) * m];
             for (k, plane) in planes.chunks_exact_mut(nr).enumerate() {
                 let v = xs[j * K + k];
                 for (p, &c) in plane.iter_mut().zip(col) {
-                    *p = c.mul_add(v, *p);
+                    *p = c.fma(v, *p);
                 }
             }
         }
@@ -305,12 +321,12 @@ fn forward<const K: usize>(
 
 /// `x_s -= L_rsᵀ x_r` for the rows `r` below, then `x_s ← L_ssᵀ⁻¹ x_s`.
 #[inline(always)]
-fn backward<const K: usize>(
+fn backward<T: Real, const K: usize>(
     sym: &Supernodal,
     s: usize,
-    l: &[f64],
-    x: Shared<'_>,
-    tmp: &mut [f64],
+    l: &[T],
+    x: Shared<'_, T>,
+    tmp: &mut [T],
     par: Par,
 ) {
     let (c0, ns, pat, ls) = sym.block(s, l);
@@ -340,7 +356,7 @@ fn backward<const K: usize>(
             Accum::Add,
             block.subrows(ns, nr).transpose(),
             MatRef::from_row_major_slice(gathered, nr, K),
-            -1.0,
+            -T::ONE,
             par,
         );
     } else if nr > 0 {
@@ -348,34 +364,34 @@ fn backward<const K: usize>(
         for j in 0..ns {
             let col = &ls[j * m + ns..(j + 1) * m];
             for (k, plane) in gathered.chunks_exact(nr).enumerate() {
-                let mut acc = [0.0; LANES];
+                let mut acc = [T::ZERO; LANES];
                 for (c, p) in col[..split].chunks_exact(LANES).zip(plane.chunks_exact(LANES)) {
                     for i in 0..LANES {
-                        acc[i] = c[i].mul_add(p[i], acc[i]);
+                        acc[i] = c[i].fma(p[i], acc[i]);
                     }
                 }
-                let mut sum = acc.iter().sum::<f64>();
+                let mut sum = acc.iter().copied().sum::<T>();
                 for (c, p) in col[split..].iter().zip(&plane[split..]) {
-                    sum = c.mul_add(*p, sum);
+                    sum = c.fma(*p, sum);
                 }
                 xs[j * K + k] -= sum;
             }
         }
     }
     if ns >= DENSE_SOLVE {
-        column_major::<K>(xs, tmp, |t| {
+        column_major::<T, K>(xs, tmp, |t| {
             solve_upper_triangular_in_place(block.subrows(0, ns).transpose(), t, par);
         });
     } else {
         for j in (0..ns).rev() {
             let col = &ls[j * m..j * m + ns];
-            let mut v: [f64; K] = std::array::from_fn(|k| xs[j * K + k]);
+            let mut v: [T; K] = std::array::from_fn(|k| xs[j * K + k]);
             for i in j + 1..ns {
                 for k in 0..K {
-                    v[k] = (-col[i]).mul_add(xs[i * K + k], v[k]);
+                    v[k] = (-col[i]).fma(xs[i * K + k], v[k]);
                 }
             }
-            let inv = 1.0 / col[j];
+            let inv = T::ONE / col[j];
             for k in 0..K {
                 xs[j * K + k] = v[k] * inv;
             }
