@@ -23,8 +23,8 @@ pub enum MethodArg {
     /// Differentiable construction, experimental: the staged result
     /// optimized end to end through the differentiable renderer (Dou et
     /// al. 2024), then checked on held-out views against the staged one
-    /// and the better written (on most dataset meshes that is still the
-    /// staged one: BENCHMARKS.md).
+    /// and the better written (the staged one on 2 of the 11 dataset
+    /// meshes when last run over all of them: BENCHMARKS.md).
     Diff,
 }
 
@@ -44,6 +44,16 @@ pub enum LossArg {
     L1,
     /// Mean squared difference, what PSNR measures.
     L2,
+}
+
+/// Precisions of the differentiable construction's solves.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum PrecisionArg {
+    /// The factor kept and solved in f32: the solves read half as much
+    /// (0.65× their time), accurate to about 1e-6 relative.
+    Single,
+    /// f64 throughout.
+    Double,
 }
 
 /// Level-of-detail criteria.
@@ -291,6 +301,10 @@ pub struct BuildOptions {
     /// otherwise set UniformAdam's step for all).
     #[arg(long, default_value_t = 0.999, value_parser = parse_quantile)]
     clip_quantile: f64,
+    /// diff: precision of the micro-mesh's reparameterization solves (two
+    /// per iteration; the base mesh's are always f64).
+    #[arg(long, value_enum, default_value_t = PrecisionArg::Single)]
+    solve_precision: PrecisionArg,
     /// diff: further held-out candidates, the render loop's change with its
     /// smooth part scaled by each of these (comma-separated, in [0, 1);
     /// `none`: no such candidates).
@@ -471,6 +485,10 @@ pub fn run(args: &BuildArgs) -> Result<()> {
         seed: args.options.seed,
         lr: args.options.lr,
         clip_quantile: args.options.clip_quantile,
+        solve_precision: match args.options.solve_precision {
+            PrecisionArg::Single => umesh_opt::SolvePrecision::Single,
+            PrecisionArg::Double => umesh_opt::SolvePrecision::Double,
+        },
         smooth_scales: args.options.smooth_scales.0.clone(),
         init: match args.options.init {
             InitArg::Staged => umesh_opt::Init::Staged,

@@ -35,7 +35,7 @@ use umesh_core::{
     Camera, EdgeTopology, MicroMesh, MicroTopology, Progress, SplitMix64, TriMesh, camera,
     vertex_normals,
 };
-use umesh_laplace::{Form, Reparam, ReparamParams, SolveScratch};
+use umesh_laplace::{Form, Precision, Reparam, ReparamParams, SolveScratch};
 use umesh_lod::micro_face_count;
 use umesh_raster::{
     BackwardScratch, Image, RenderParams, RenderSaved, Renderer, Sh9, l1_loss, l2_loss,
@@ -51,6 +51,30 @@ pub enum Init {
     Staged,
     /// Zero displacement on the decimated base (the paper's start).
     Zero,
+}
+
+/// The precision of the micro-mesh's reparameterization solves, two per
+/// render iteration.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum SolvePrecision {
+    /// The factor kept and solved in `f32` (the default): the solves are
+    /// bound by reading the factor, and read half as much (BENCHMARKS.md,
+    /// session 16); a solve is accurate to about `1e-6` relative, far
+    /// below an optimizer step.
+    #[default]
+    Single,
+    /// `f64` throughout.
+    Double,
+}
+
+impl SolvePrecision {
+    fn of_factor(self) -> Precision {
+        match self {
+            Self::Single => Precision::Single,
+            Self::Double => Precision::Double,
+        }
+    }
 }
 
 /// The image term of the loss.
@@ -156,6 +180,9 @@ pub struct DiffParams {
     /// the staged bake with the base mesh in place): the shell is never
     /// thicker than the staged build's.
     pub within_staged_shell: bool,
+    /// The precision of the micro-mesh's solves (the base mesh's, which
+    /// is small, are always `f64`).
+    pub solve_precision: SolvePrecision,
 }
 
 impl Default for DiffParams {
@@ -219,6 +246,8 @@ impl Default for DiffParams {
             // Measured (BENCHMARKS.md, session 11): the shells become
             // thinner than the staged build's for 0.01–0.03 dB.
             within_staged_shell: true,
+            // Session 16 (BENCHMARKS.md): 0.65× the solve time.
+            solve_precision: SolvePrecision::Single,
         }
     }
 }
@@ -1000,8 +1029,13 @@ impl Objective<'_> {
 /// A micro-surface as base positions and displacements.
 type Displaced = (Vec<Vec3>, Vec<f64>);
 
-fn reparam_of(mesh: &TriMesh, lambda: f64, iteration: u32) -> Result<Reparam, DiffError> {
-    let params = ReparamParams { form: Form::Lambda(lambda), ..Default::default() };
+fn reparam_of(
+    mesh: &TriMesh,
+    lambda: f64,
+    precision: Precision,
+    iteration: u32,
+) -> Result<Reparam, DiffError> {
+    let params = ReparamParams { form: Form::Lambda(lambda), precision, ..Default::default() };
     Reparam::new(mesh, &params).map_err(|source| DiffError::Reparam { iteration, source })
 }
 
@@ -1197,8 +1231,11 @@ pub fn optimize_with(
     };
     let (d, mut lvl) =
         new_level(&anchor.0, &directions, tess, anchor.1.clone(), params, first_iteration)?;
-    let mut reparam_base =
-        if params.reparam { Some(reparam_of(base, params.lambda_base, 0)?) } else { None };
+    let mut reparam_base = if params.reparam {
+        Some(reparam_of(base, params.lambda_base, Precision::Double, 0)?)
+    } else {
+        None
+    };
     if let Some(c) = hooks.resume
         && c.level > first_level
         && let Some(r) = reparam_base.as_mut()
@@ -1785,7 +1822,7 @@ fn new_level(
     let renderer = Renderer::new(&micro);
     let shell = ShellVariance::new(tess.topology());
     let reparam = if params.reparam {
-        Some(reparam_of(&micro, params.lambda_disp, iteration)?)
+        Some(reparam_of(&micro, params.lambda_disp, params.solve_precision.of_factor(), iteration)?)
     } else {
         None
     };
@@ -2199,7 +2236,7 @@ mod tests {
             .collect();
         let tess = Tessellation::uniform(base, 1).unwrap();
         let (d, lvl) = new_level(&base.positions, &directions, tess, d0, &params, 0).unwrap();
-        let reparam_base = reparam_of(base, params.lambda_base, 0).unwrap();
+        let reparam_base = reparam_of(base, params.lambda_base, Precision::Double, 0).unwrap();
         // Both image losses; L2's changes are smaller against the f32
         // rounding of the renders, so its smallest step is larger.
         for (loss, steps) in [(ImageLoss::L1, [1e-4, 1e-5]), (ImageLoss::L2, [1e-4, 3e-5])] {

@@ -39,7 +39,7 @@ pub mod select;
 
 pub use diff::{
     Checkpoint, DiffError, DiffParams, Hooks, ImageLoss, Init, SaveCheckpoint, ShadingFit,
-    optimize, optimize_with,
+    SolvePrecision, optimize, optimize_with,
 };
 pub use optim::{Adam, Optimizer, OptimizerState, UniformAdam};
 pub use pipeline::{
