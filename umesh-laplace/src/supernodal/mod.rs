@@ -212,52 +212,42 @@ pub(crate) trait Real:
     fn fma(self, a: Self, b: Self) -> Self;
     /// Rounds to the nearest value of this type.
     fn from_f64(x: f64) -> Self;
+    /// Widens to `f64` (exactly).
     fn to_f64(self) -> f64;
     /// The permuted right-hand side and the private top rows of `scratch`
     /// in this type.
     fn buffers(scratch: &mut SolveScratch) -> (&mut Vec<Self>, &mut Vec<Self>);
 }
 
-impl Real for f64 {
-    const ZERO: Self = 0.0;
-    const ONE: Self = 1.0;
-    #[inline(always)]
-    fn fma(self, a: Self, b: Self) -> Self {
-        self.mul_add(a, b)
-    }
-    #[inline(always)]
-    fn from_f64(x: f64) -> Self {
-        x
-    }
-    #[inline(always)]
-    fn to_f64(self) -> f64 {
-        self
-    }
-    fn buffers(scratch: &mut SolveScratch) -> (&mut Vec<Self>, &mut Vec<Self>) {
-        (&mut scratch.xp, &mut scratch.private)
-    }
+/// [`Real`] for a float type whose solve buffers are `$xp` and
+/// `$private` of [`SolveScratch`].
+macro_rules! real {
+    ($t:ty, $xp:ident, $private:ident) => {
+        impl Real for $t {
+            const ZERO: Self = 0.0;
+            const ONE: Self = 1.0;
+            #[inline(always)]
+            fn fma(self, a: Self, b: Self) -> Self {
+                self.mul_add(a, b)
+            }
+            #[inline(always)]
+            #[allow(clippy::cast_possible_truncation, clippy::unnecessary_cast)]
+            fn from_f64(x: f64) -> Self {
+                x as $t
+            }
+            #[inline(always)]
+            fn to_f64(self) -> f64 {
+                f64::from(self)
+            }
+            fn buffers(scratch: &mut SolveScratch) -> (&mut Vec<Self>, &mut Vec<Self>) {
+                (&mut scratch.$xp, &mut scratch.$private)
+            }
+        }
+    };
 }
 
-impl Real for f32 {
-    const ZERO: Self = 0.0;
-    const ONE: Self = 1.0;
-    #[inline(always)]
-    fn fma(self, a: Self, b: Self) -> Self {
-        self.mul_add(a, b)
-    }
-    #[inline(always)]
-    #[allow(clippy::cast_possible_truncation)]
-    fn from_f64(x: f64) -> Self {
-        x as f32
-    }
-    #[inline(always)]
-    fn to_f64(self) -> f64 {
-        f64::from(self)
-    }
-    fn buffers(scratch: &mut SolveScratch) -> (&mut Vec<Self>, &mut Vec<Self>) {
-        (&mut scratch.xp32, &mut scratch.private32)
-    }
-}
+real!(f64, xp, private);
+real!(f32, xp32, private32);
 
 fn to_u32(v: usize, what: &str) -> Result<u32, Error> {
     u32::try_from(v)
