@@ -50,7 +50,7 @@ pub enum LossArg {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum PrecisionArg {
     /// The factor kept and solved in f32: the solves read half as much
-    /// (0.65× their time), accurate to about 1e-6 relative.
+    /// (about 0.7× their time), accurate to about 1e-7 relative.
     Single,
     /// f64 throughout.
     Double,

@@ -39,7 +39,7 @@
 //! A solve is bound by reading the factor (45M entries at 538k vertices),
 //! so [`Precision::Single`] keeps the factor in `f32` after factorizing in
 //! `f64` and solves in `f32`: about 0.7× the time and half the factor's
-//! memory, for solves accurate to about `1e-6` relative (the optimizer's
+//! memory, for solves accurate to about `1e-7` relative (the optimizer's
 //! micro-mesh solves; BENCHMARKS.md, session 16).
 //!
 //! # Example

@@ -76,10 +76,16 @@ pub enum Precision {
     /// Factorized in `f64`, then kept in `f32` and solved in `f32`: half the
     /// factor's memory, and a solve, which is bound by reading the factor,
     /// reads half as much. The right-hand side is rounded to `f32` and the
-    /// result widened back, so a solve is accurate to about `1e-6`
-    /// relative instead of `1e-15` (tested). For solves that steer an
-    /// optimization, whose step is far larger than that.
+    /// result widened back, so a solve is accurate to about `1e-7`
+    /// relative instead of `1e-15` (tested to `2e-6`). For solves that
+    /// steer an optimization, whose step is far larger than that.
     Single,
+}
+
+/// The factor's values, in the precision of [`ReparamParams::precision`].
+enum Factor {
+    Double(Vec<f64>),
+    Single(Vec<f32>),
 }
 
 /// `A = c₀I + c₁L` of one mesh topology, factorized.
@@ -91,10 +97,7 @@ pub struct Reparam {
     values: Vec<f64>,
     symbolic: SymbolicCholesky<usize>,
     supernodal: Supernodal,
-    /// The factor under [`Precision::Double`] (empty under `Single`).
-    factor: Vec<f64>,
-    /// The factor under [`Precision::Single`] (empty under `Double`).
-    factor32: Vec<f32>,
+    factor: Factor,
     /// Whether the factor holds the factorization of `values` (false after a
     /// failed refactorization: solves are refused).
     factored: bool,
@@ -147,10 +150,9 @@ impl Reparam {
             weights: vec![0.0; pattern.edges.len()],
             values: vec![0.0; pattern.nnz()],
             factor: match params.precision {
-                Precision::Double => vec![0.0; supernodal.len_val()],
-                Precision::Single => Vec::new(),
+                Precision::Double => Factor::Double(vec![0.0; supernodal.len_val()]),
+                Precision::Single => Factor::Single(Vec::new()),
             },
-            factor32: Vec::new(),
             pattern,
             params: params.clone(),
             coefficients,
@@ -205,19 +207,16 @@ impl Reparam {
     fn factorize(&mut self) -> Result<(), Error> {
         self.factored = false;
         let pivot = |column| Error::NotPositiveDefinite { column };
-        match self.params.precision {
-            Precision::Double => {
-                self.supernodal.factorize(&self.values, &mut self.factor).map_err(pivot)?;
-            }
-            Precision::Single => {
+        match &mut self.factor {
+            Factor::Double(l) => self.supernodal.factorize(&self.values, l).map_err(pivot)?,
+            Factor::Single(single) => {
                 // The old single factor goes first, so that at most the
                 // double factor and one single copy are alive.
-                self.factor32 = Vec::new();
+                *single = Vec::new();
                 let mut l = vec![0.0; self.supernodal.len_val()];
                 self.supernodal.factorize(&self.values, &mut l).map_err(pivot)?;
                 #[allow(clippy::cast_possible_truncation)]
-                let single = l.iter().map(|&v| v as f32).collect();
-                self.factor32 = single;
+                single.extend(l.iter().map(|&v| v as f32));
             }
         }
         self.factored = true;
@@ -235,14 +234,21 @@ impl Reparam {
     /// see [`Reparam::factor_single`]).
     #[must_use]
     pub fn factor(&self) -> (&SymbolicCholesky<usize>, &[f64]) {
-        (&self.symbolic, &self.factor)
+        let values = match &self.factor {
+            Factor::Double(l) => l.as_slice(),
+            Factor::Single(_) => &[],
+        };
+        (&self.symbolic, values)
     }
 
     /// The factor's values under [`Precision::Single`] (empty under
     /// `Double`), laid out as [`Reparam::factor`]'s.
     #[must_use]
     pub fn factor_single(&self) -> &[f32] {
-        &self.factor32
+        match &self.factor {
+            Factor::Double(_) => &[],
+            Factor::Single(l) => l,
+        }
     }
 
     /// The matrix `A` (full symmetric storage).
@@ -314,9 +320,9 @@ impl Reparam {
         if k == 0 || n == 0 {
             return Ok(());
         }
-        match self.params.precision {
-            Precision::Double => self.supernodal.solve(&self.factor, u, k, scratch),
-            Precision::Single => self.supernodal.solve(&self.factor32, u, k, scratch),
+        match &self.factor {
+            Factor::Double(l) => self.supernodal.solve(l, u, k, scratch),
+            Factor::Single(l) => self.supernodal.solve(l, u, k, scratch),
         }
         Ok(())
     }

@@ -60,7 +60,7 @@ pub enum Init {
 pub enum SolvePrecision {
     /// The factor kept and solved in `f32` (the default): the solves are
     /// bound by reading the factor, and read half as much (BENCHMARKS.md,
-    /// session 16); a solve is accurate to about `1e-6` relative, far
+    /// session 16); a solve is accurate to about `1e-7` relative, far
     /// below an optimizer step.
     #[default]
     Single,
@@ -246,7 +246,7 @@ impl Default for DiffParams {
             // Measured (BENCHMARKS.md, session 11): the shells become
             // thinner than the staged build's for 0.01–0.03 dB.
             within_staged_shell: true,
-            // Session 16 (BENCHMARKS.md): 0.65× the solve time.
+            // Session 16 (BENCHMARKS.md): 0.67–0.69× the solve time.
             solve_precision: SolvePrecision::Single,
         }
     }
