@@ -1,12 +1,19 @@
 //! Renderer benchmarks at 512²: 1M triangles (icosphere, frequency 224)
 //! forward, and forward + L1 loss + backward; 4M triangles (frequency 448)
 //! forward. Positions change before every call (only the topology is
-//! precomputed). `UMESH_BENCH_SMALL=1` skips the 4M mesh.
+//! precomputed). At 1M triangles also a batch of 4 views of one pose with
+//! its gradients summed, as the diff loop's iteration renders them: each
+//! view on its own (`forward` + `backward`) and the views sharing one
+//! prepared geometry (`prepare`, `forward_prepared`, `backward_prepared`,
+//! `geometry_backward`). `UMESH_BENCH_SMALL=1` skips the 4M mesh.
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use glam::Vec3;
 use umesh_core::{Camera, camera::DEFAULT_FOV, sample::icosphere};
-use umesh_raster::{BackwardScratch, Image, RenderParams, RenderSaved, Renderer, Sh9, l1_loss};
+use umesh_raster::{
+    BackwardScratch, Geometry, GeometryGrad, Image, RenderParams, RenderSaved, Renderer, Sh9,
+    l1_loss,
+};
 
 fn bench(c: &mut Criterion) {
     let mut group = c.benchmark_group("render_512");
@@ -57,6 +64,40 @@ fn bench(c: &mut Criterion) {
                     let loss = l1_loss(&img, &reference, &mut gimg);
                     renderer.backward_reference(&pos, &sh, &params, &saved, &gimg, &mut grad);
                     loss
+                })
+            });
+            let cameras = [(0.3, 0.4, 1.0), (-1.0, 0.2, 0.1), (0.1, -1.0, -0.5), (0.7, 0.7, -0.6)]
+                .map(|(x, y, z)| Camera::framing(Vec3::new(x, y, z), 1.0, DEFAULT_FOV));
+            let mut sum = vec![Vec3::ZERO; mesh.vertex_count()];
+            group.bench_function(BenchmarkId::new("batch4_plain", tris), |b| {
+                b.iter(|| {
+                    moved(&mut pos);
+                    sum.fill(Vec3::ZERO);
+                    for cam in &cameras {
+                        renderer.forward(&pos, cam, &sh, &params, &mut saved, &mut img);
+                        l1_loss(&img, &reference, &mut gimg);
+                        renderer.backward(&saved, &gimg, &mut scratch, &mut grad).unwrap();
+                        for (s, g) in sum.iter_mut().zip(&grad) {
+                            *s += *g;
+                        }
+                    }
+                })
+            });
+            let (mut geometry, mut sums) = (Geometry::default(), GeometryGrad::default());
+            group.bench_function(BenchmarkId::new("batch4_prepared", tris), |b| {
+                b.iter(|| {
+                    moved(&mut pos);
+                    renderer.prepare(&pos, &mut geometry);
+                    sums.clear(&geometry);
+                    for cam in &cameras {
+                        renderer
+                            .forward_prepared(&geometry, cam, &sh, &params, &mut saved, &mut img);
+                        l1_loss(&img, &reference, &mut gimg);
+                        renderer
+                            .backward_prepared(&saved, &geometry, &gimg, &mut scratch, &mut sums)
+                            .unwrap();
+                    }
+                    renderer.geometry_backward(&geometry, &sums, &mut scratch, &mut sum).unwrap();
                 })
             });
         }

@@ -39,7 +39,7 @@ pub use raster::{
     Cull, EMPTY, Frame, Projected, RasterTimes, Rasterizer, project_into, rasterize_reference,
 };
 pub use render::{
-    BackwardError, BackwardScratch, ForwardTimes, Image, RenderParams, RenderSaved, Renderer,
-    l1_loss, l2_loss,
+    BackwardError, BackwardScratch, ForwardTimes, Geometry, GeometryGrad, Image, RenderParams,
+    RenderSaved, Renderer, l1_loss, l2_loss,
 };
 pub use sh::Sh9;

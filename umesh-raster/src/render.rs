@@ -178,6 +178,46 @@ fn antialias_backward(
     }
 }
 
+/// The projection's backward: `∂/∂(x, y, w)` of a projected vertex to its
+/// world position.
+struct ProjectionBackward {
+    m: Mat4,
+    rows: Mat4,
+    half: (f32, f32),
+}
+
+impl ProjectionBackward {
+    fn new(m: &Mat4, w: usize, h: usize) -> Self {
+        Self { m: *m, rows: m.transpose(), half: (w as f32 * 0.5, h as f32 * 0.5) }
+    }
+
+    /// (x, y, w) → clip → world.
+    #[inline]
+    fn grad(&self, p: Vec3, dp: Vec3) -> Vec3 {
+        let ((hw, hh), rows) = (self.half, &self.rows);
+        let c = self.m * p.extend(1.0);
+        let iw = 1.0 / c.w;
+        let dcx = hw * dp.x * iw;
+        let dcy = -hh * dp.y * iw;
+        let dcw = -hw * dp.x * c.x * iw * iw + hh * dp.y * c.y * iw * iw + dp.z;
+        (rows.x_axis * dcx + rows.y_axis * dcy + rows.w_axis * dcw).truncate()
+    }
+}
+
+/// `∂/∂s` of the vertex sums `s` from `∂/∂n` of the normals `n = s / |s|`.
+fn normalization_backward(d_n: &[Vec3], sums: &[Vec3], normals: &[Vec3], d_s: &mut Vec<Vec3>) {
+    d_s.resize(d_n.len(), Vec3::ZERO);
+    d_s.par_iter_mut()
+        .zip(d_n.par_iter())
+        .zip(sums.par_iter())
+        .zip(normals.par_iter())
+        .with_min_len(4096)
+        .for_each(|(((o, dn), s), n)| {
+            let len = s.length();
+            *o = if len > 0.0 { (*dn - *n * n.dot(*dn)) / len } else { Vec3::ZERO };
+        });
+}
+
 fn sign(x: f32) -> f32 {
     if x > 0.0 {
         1.0
@@ -211,6 +251,8 @@ struct ShadeGradRow<'a> {
     k: Vec3,
     sh: &'a Sh9,
     saved: &'a RenderSaved,
+    /// The vertex normals the forward pass shaded with.
+    normals: &'a [Vec3],
 }
 
 impl pulp::WithSimd for ShadeGradRow<'_> {
@@ -218,7 +260,7 @@ impl pulp::WithSimd for ShadeGradRow<'_> {
 
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _: S) {
-        let ShadeGradRow { renderer, y, w, row, g_shaded, k, sh, saved } = self;
+        let ShadeGradRow { renderer, y, w, row, g_shaded, k, sh, saved, normals } = self;
         let frame = &saved.frame;
         let mut batch = [0usize; LANES];
         let (mut n, mut done) = (0, 0);
@@ -231,16 +273,23 @@ impl pulp::WithSimd for ShadeGradRow<'_> {
                     n,
                     (w, y),
                     g_shaded,
-                    k,
-                    sh,
-                    saved,
+                    (k, sh),
+                    (saved, normals),
                     &mut row[done..],
                 );
                 (done, n) = (done + n, 0);
             }
         }
         if n > 0 {
-            renderer.shade_grad_lanes(&batch, n, (w, y), g_shaded, k, sh, saved, &mut row[done..]);
+            renderer.shade_grad_lanes(
+                &batch,
+                n,
+                (w, y),
+                g_shaded,
+                (k, sh),
+                (saved, normals),
+                &mut row[done..],
+            );
         }
     }
 }
@@ -466,8 +515,70 @@ pub struct RenderSaved {
     sh: Option<Sh9>,
     params: RenderParams,
     triangle_count: usize,
+    /// The [`Geometry`] it shaded with ([`Renderer::forward_prepared`]), by
+    /// its generation; `None` after [`Renderer::forward`], which computes
+    /// its own normals into `normals`.
+    prepared: Option<u64>,
     times: ForwardTimes,
 }
+
+/// The positions of one pose and the vertex normals of every vertex
+/// ([`Renderer::prepare`]): what the renders of several views of the same
+/// positions share, so that the normals are computed, and differentiated
+/// ([`Renderer::geometry_backward`]), once for all of them.
+#[derive(Clone, Debug, Default)]
+pub struct Geometry {
+    positions: Vec<Vec3>,
+    face_cross: Vec<Vec3>,
+    vertex_sum: Vec<Vec3>,
+    normals: Vec<Vec3>,
+    triangle_count: usize,
+    /// Unique per [`Renderer::prepare`] call, so that a saved pass can be
+    /// matched to the geometry it shaded with.
+    generation: u64,
+}
+
+impl Geometry {
+    /// The positions prepared.
+    #[must_use]
+    pub fn positions(&self) -> &[Vec3] {
+        &self.positions
+    }
+
+    /// The unit vertex normals (zero at a vertex whose incident faces have
+    /// no area).
+    #[must_use]
+    pub fn normals(&self) -> &[Vec3] {
+        &self.normals
+    }
+}
+
+/// The gradients of several views' losses summed by
+/// [`Renderer::backward_prepared`] before [`Renderer::geometry_backward`]
+/// takes them to the positions: per vertex, the part through each view's
+/// projection (already in position space) and the part through the vertex
+/// normals (still with respect to the normals).
+#[derive(Clone, Debug, Default)]
+pub struct GeometryGrad {
+    projection: Vec<Vec3>,
+    normals: Vec<Vec3>,
+    generation: Option<u64>,
+}
+
+impl GeometryGrad {
+    /// Empties the sums for the next batch of views of `geometry`.
+    pub fn clear(&mut self, geometry: &Geometry) {
+        let n = geometry.positions.len();
+        for v in [&mut self.projection, &mut self.normals] {
+            v.clear();
+            v.resize(n, Vec3::ZERO);
+        }
+        self.generation = Some(geometry.generation);
+    }
+}
+
+/// The source of [`Geometry::generation`].
+static GENERATION: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
 
 impl RenderSaved {
     /// The stage times of the last [`Renderer::forward`] into this state.
@@ -542,6 +653,15 @@ pub enum BackwardError {
         /// Triangles of this renderer.
         renderer: usize,
     },
+    /// The saved pass shaded with a [`Geometry`]
+    /// ([`Renderer::forward_prepared`]): its backward pass is
+    /// [`Renderer::backward_prepared`].
+    #[error("the saved state is a forward pass of a prepared geometry; use backward_prepared")]
+    Prepared,
+    /// The saved pass, the geometry and the gradient sums are not of the
+    /// same [`Renderer::prepare`] call (or the sums were not cleared for it).
+    #[error("the saved state, the geometry and the gradient sums are not of one prepared geometry")]
+    OtherGeometry,
     /// The image gradient has the wrong size.
     #[error("the image gradient has {given} pixels; the forward pass rendered {expected}")]
     ImageSize {
@@ -598,8 +718,81 @@ impl Renderer {
         saved: &mut RenderSaved,
         out: &mut Image,
     ) {
+        self.forward_impl(positions, None, camera, sh, params, saved, out);
+    }
+
+    /// The positions and vertex normals of `positions`, for
+    /// [`Renderer::forward_prepared`]: the normals of every vertex (where
+    /// [`Renderer::forward`] computes those of the vertices it sees), with
+    /// the same operations, so a vertex's normal has the same bits either
+    /// way.
+    ///
+    /// # Panics
+    /// When `positions` does not have one entry per vertex.
+    pub fn prepare(&self, positions: &[Vec3], geometry: &mut Geometry) {
+        assert_eq!(positions.len(), self.vertex_count, "one position per vertex");
+        let Geometry { positions: kept, face_cross, vertex_sum, normals, .. } = geometry;
+        kept.clear();
+        kept.extend_from_slice(positions);
+        face_cross.resize(self.triangles.len(), Vec3::ZERO);
+        face_cross.par_iter_mut().zip(self.triangles.par_iter()).with_min_len(4096).for_each(
+            |(c, t)| {
+                let [a, b, d] = t.map(|i| positions[i as usize]);
+                *c = (b - a).cross(d - a);
+            },
+        );
+        let face_cross = &*face_cross;
+        vertex_sum.resize(self.vertex_count, Vec3::ZERO);
+        normals.resize(self.vertex_count, Vec3::ZERO);
+        vertex_sum
+            .par_iter_mut()
+            .zip(normals.par_iter_mut())
+            .enumerate()
+            .with_min_len(4096)
+            .for_each(|(v, (s, n))| {
+                *s = self.incident.of(v).iter().map(|&f| face_cross[f as usize]).sum();
+                *n = s.normalize_or_zero();
+            });
+        geometry.triangle_count = self.triangles.len();
+        geometry.generation = GENERATION.fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// [`Renderer::forward`] of the prepared positions: the same image, bit
+    /// for bit, without computing normals. Views of one pose then share
+    /// `geometry`; their backward passes are
+    /// [`Renderer::backward_prepared`] and one
+    /// [`Renderer::geometry_backward`].
+    ///
+    /// # Panics
+    /// When `geometry` was not prepared by this renderer.
+    pub fn forward_prepared(
+        &self,
+        geometry: &Geometry,
+        camera: &Camera,
+        sh: &Sh9,
+        params: &RenderParams,
+        saved: &mut RenderSaved,
+        out: &mut Image,
+    ) {
+        assert_eq!(geometry.triangle_count, self.triangles.len(), "a geometry of this renderer");
+        let positions = &geometry.positions;
+        self.forward_impl(positions, Some(geometry), camera, sh, params, saved, out);
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn forward_impl(
+        &self,
+        positions: &[Vec3],
+        geometry: Option<&Geometry>,
+        camera: &Camera,
+        sh: &Sh9,
+        params: &RenderParams,
+        saved: &mut RenderSaved,
+        out: &mut Image,
+    ) {
         assert_eq!(positions.len(), self.vertex_count, "one position per vertex");
         let start = Instant::now();
+        saved.prepared = geometry.map(|g| g.generation);
         saved.sh = Some(*sh);
         saved.params.clone_from(params);
         saved.triangle_count = self.triangles.len();
@@ -633,9 +826,11 @@ impl Renderer {
             &mut saved.frame,
         );
         let rasterized_at = Instant::now();
-        self.normals(positions, saved);
+        if geometry.is_none() {
+            self.normals(positions, saved);
+        }
         let normals_at = Instant::now();
-        self.shade(sh, params, saved);
+        self.shade(sh, params, geometry.map(|g| &g.normals[..]), saved);
         let shaded_at = Instant::now();
         saved.records.clear();
         if params.antialias {
@@ -718,13 +913,19 @@ impl Renderer {
 
     /// The shaded colour of every pixel, eight pixels at a time, compiled
     /// for the CPU's instruction set.
-    fn shade(&self, sh: &Sh9, params: &RenderParams, saved: &mut RenderSaved) {
+    fn shade(
+        &self,
+        sh: &Sh9,
+        params: &RenderParams,
+        prepared: Option<&[Vec3]>,
+        saved: &mut RenderSaved,
+    ) {
         let n = saved.frame.triangle.len();
         saved.shaded.resize(n, Vec3::ZERO);
         let w = saved.width as usize;
         let pass = ShadePass {
             frame: &saved.frame,
-            normals: &saved.normals,
+            normals: prepared.unwrap_or(&saved.normals),
             sh,
             k: params.albedo / std::f32::consts::PI,
             background: params.background,
@@ -890,89 +1091,17 @@ impl Renderer {
         scratch: &mut BackwardScratch,
         grad: &mut [Vec3],
     ) -> Result<(), BackwardError> {
+        if saved.prepared.is_some() {
+            return Err(BackwardError::Prepared);
+        }
+        self.view_backward(saved, &saved.normals, d_image, scratch, grad.len())?;
         let nv = self.vertex_count;
-        let Some(sh) = saved.sh.as_ref().filter(|_| {
-            saved.triangle_count == self.triangles.len() && saved.positions.len() == nv
-        }) else {
-            return Err(BackwardError::NotThisRenderer {
-                saved: saved.triangle_count,
-                renderer: self.triangles.len(),
-            });
-        };
-        let params = &saved.params;
-        let expected = (params.width * params.height) as usize;
-        if d_image.len() != expected {
-            return Err(BackwardError::ImageSize { given: d_image.len(), expected });
-        }
-        if grad.len() != nv {
-            return Err(BackwardError::OutputSize { given: grad.len(), expected: nv });
-        }
         let (w, h) = (saved.width as usize, saved.height as usize);
-        let BackwardScratch { g, g_shaded, row_counts, pixels, d_n, d_proj, d_s, near } = scratch;
-        // Gradient at the internal resolution.
-        internal_gradient(saved, d_image, g);
-        // Antialiasing: colour gradients and edge-crossing gradients, in
-        // record order.
-        d_proj.clear();
-        d_proj.resize(nv, Vec3::ZERO);
-        antialias_backward(saved, g, g_shaded, d_proj);
-        // Shading: one gradient record per live pixel (covered, with a
-        // colour gradient), in pixel order, rows in parallel.
-        let k = params.albedo / std::f32::consts::PI;
-        let frame = &saved.frame;
-        row_counts.clear();
-        row_counts.par_extend(
-            (0..h)
-                .into_par_iter()
-                .map(|y| (y * w..(y + 1) * w).filter(|&i| live(frame, g_shaded, i)).count()),
-        );
-        pixels.resize(row_counts.iter().sum(), PixelGrad::DEAD);
-        let mut rows = Vec::with_capacity(h);
-        let mut rest = &mut pixels[..];
-        for &n in row_counts.iter() {
-            let (row, tail) = rest.split_at_mut(n);
-            rows.push(row);
-            rest = tail;
-        }
-        let arch = pulp::Arch::new();
-        rows.into_par_iter().enumerate().for_each(|(y, row)| {
-            let pass = ShadeGradRow { renderer: self, y, w, row, g_shaded, k, sh, saved };
-            arch.dispatch(pass);
-        });
-        // Scatter in pixel order; each thread owns a range of vertices.
-        d_n.clear();
-        d_n.resize(nv, Vec3::ZERO);
-        let chunk = nv.div_ceil(rayon::current_num_threads().max(1)).max(4096);
-        let pixels = &*pixels;
-        d_n.par_chunks_mut(chunk).zip(d_proj.par_chunks_mut(chunk)).enumerate().for_each(
-            |(c, (dn, dp))| {
-                let lo = (c * chunk) as u32;
-                let hi = lo + dn.len() as u32;
-                for pg in pixels {
-                    for j in 0..3 {
-                        // Dead records hold u32::MAX, outside every range.
-                        let v = pg.tri[j].wrapping_sub(lo);
-                        if v < hi - lo {
-                            dn[v as usize] += pg.g_n * pg.b[j];
-                            dp[v as usize] += pg.d_p[j];
-                        }
-                    }
-                }
-            },
-        );
+        let BackwardScratch { d_n, d_proj, d_s, near, .. } = scratch;
         // Normals: ∂N → ∂s (normalization) → per-face G → positions. Only
         // vertices that shade a pixel have a normal gradient, so only faces
         // around them, and only their 1-ring, get anything.
-        d_s.resize(nv, Vec3::ZERO);
-        d_s.par_iter_mut()
-            .zip(d_n.par_iter())
-            .zip(saved.vertex_sum.par_iter())
-            .zip(saved.normals.par_iter())
-            .with_min_len(4096)
-            .for_each(|(((o, dn), s), n)| {
-                let len = s.length();
-                *o = if len > 0.0 { (*dn - *n * n.dot(*dn)) / len } else { Vec3::ZERO };
-            });
+        normalization_backward(d_n, &saved.vertex_sum, &saved.normals, d_s);
         near.reset(nv);
         let (seen, near_flags) = (&saved.seen.0, &near.0);
         (0..nv).into_par_iter().with_min_len(4096).for_each(|v| {
@@ -1001,6 +1130,187 @@ impl Renderer {
         Ok(())
     }
 
+    /// The backward pass of one view of a prepared geometry
+    /// ([`Renderer::forward_prepared`]): adds the gradient through this
+    /// view's projection, and the gradient with respect to the shared
+    /// vertex normals, to `sums` (cleared for `geometry` before the first
+    /// view). [`Renderer::geometry_backward`] then takes the sums of all
+    /// the views to the positions at once: together, the sum of what
+    /// [`Renderer::backward`] gives for each view, to rounding.
+    ///
+    /// # Errors
+    /// As [`Renderer::backward`], and [`BackwardError::OtherGeometry`] when
+    /// `saved`, `geometry` and `sums` are not of one [`Renderer::prepare`]
+    /// call; nothing is written then.
+    pub fn backward_prepared(
+        &self,
+        saved: &RenderSaved,
+        geometry: &Geometry,
+        d_image: &[Vec3],
+        scratch: &mut BackwardScratch,
+        sums: &mut GeometryGrad,
+    ) -> Result<(), BackwardError> {
+        let generation = Some(geometry.generation);
+        if saved.prepared != generation || sums.generation != generation {
+            return Err(BackwardError::OtherGeometry);
+        }
+        self.view_backward(saved, &geometry.normals, d_image, scratch, sums.projection.len())?;
+        let (w, h) = (saved.width as usize, saved.height as usize);
+        let project = ProjectionBackward::new(&saved.matrix, w, h);
+        let (d_n, d_proj) = (&scratch.d_n, &scratch.d_proj);
+        sums.projection
+            .par_iter_mut()
+            .zip(sums.normals.par_iter_mut())
+            .enumerate()
+            .with_min_len(4096)
+            .for_each(|(v, (p, n))| {
+                if d_proj[v] != Vec3::ZERO {
+                    *p += project.grad(geometry.positions[v], d_proj[v]);
+                }
+                *n += d_n[v];
+            });
+        Ok(())
+    }
+
+    /// The gradient with respect to the positions of the views summed in
+    /// `sums` by [`Renderer::backward_prepared`], into `grad`: their
+    /// projection parts plus the normals' part, which goes through the
+    /// normalization and the face cross products once for all the views.
+    ///
+    /// # Errors
+    /// [`BackwardError::OtherGeometry`] when `sums` is not of `geometry`,
+    /// [`BackwardError::OutputSize`] when `grad` is not one entry per
+    /// vertex; nothing is written then.
+    pub fn geometry_backward(
+        &self,
+        geometry: &Geometry,
+        sums: &GeometryGrad,
+        scratch: &mut BackwardScratch,
+        grad: &mut [Vec3],
+    ) -> Result<(), BackwardError> {
+        let nv = self.vertex_count;
+        if sums.generation != Some(geometry.generation)
+            || geometry.triangle_count != self.triangles.len()
+        {
+            return Err(BackwardError::OtherGeometry);
+        }
+        if grad.len() != nv {
+            return Err(BackwardError::OutputSize { given: grad.len(), expected: nv });
+        }
+        let BackwardScratch { d_s, near, .. } = scratch;
+        normalization_backward(&sums.normals, &geometry.vertex_sum, &geometry.normals, d_s);
+        near.reset(nv);
+        let near_flags = &near.0;
+        let d_s = &*d_s;
+        (0..nv).into_par_iter().with_min_len(4096).for_each(|v| {
+            if d_s[v] != Vec3::ZERO {
+                for &f in self.incident.of(v) {
+                    for c in self.triangles[f as usize] {
+                        near_flags[c as usize].store(true, Ordering::Relaxed);
+                    }
+                }
+            }
+        });
+        let positions = &geometry.positions;
+        grad.par_iter_mut().enumerate().with_min_len(2048).for_each(|(v, out)| {
+            let acc = sums.projection[v];
+            *out = if near_flags[v].load(Ordering::Relaxed) {
+                let g_face = |f: u32| {
+                    let t = self.triangles[f as usize];
+                    d_s[t[0] as usize] + d_s[t[1] as usize] + d_s[t[2] as usize]
+                };
+                self.add_face_grads(v, positions, g_face, acc)
+            } else {
+                acc
+            };
+        });
+        Ok(())
+    }
+
+    /// What every backward pass does for one view: checks, the image
+    /// gradient through the antialiasing and the shading, scattered into
+    /// `scratch.d_n` (∂/∂ vertex normal) and `scratch.d_proj` (∂/∂(x, y, w)).
+    fn view_backward(
+        &self,
+        saved: &RenderSaved,
+        normals: &[Vec3],
+        d_image: &[Vec3],
+        scratch: &mut BackwardScratch,
+        grad_len: usize,
+    ) -> Result<(), BackwardError> {
+        let nv = self.vertex_count;
+        let Some(sh) = saved.sh.as_ref().filter(|_| {
+            saved.triangle_count == self.triangles.len() && saved.positions.len() == nv
+        }) else {
+            return Err(BackwardError::NotThisRenderer {
+                saved: saved.triangle_count,
+                renderer: self.triangles.len(),
+            });
+        };
+        let params = &saved.params;
+        let expected = (params.width * params.height) as usize;
+        if d_image.len() != expected {
+            return Err(BackwardError::ImageSize { given: d_image.len(), expected });
+        }
+        if grad_len != nv {
+            return Err(BackwardError::OutputSize { given: grad_len, expected: nv });
+        }
+        let (w, h) = (saved.width as usize, saved.height as usize);
+        let BackwardScratch { g, g_shaded, row_counts, pixels, d_n, d_proj, .. } = scratch;
+        // Gradient at the internal resolution.
+        internal_gradient(saved, d_image, g);
+        // Antialiasing: colour gradients and edge-crossing gradients, in
+        // record order.
+        d_proj.clear();
+        d_proj.resize(nv, Vec3::ZERO);
+        antialias_backward(saved, g, g_shaded, d_proj);
+        // Shading: one gradient record per live pixel (covered, with a
+        // colour gradient), in pixel order, rows in parallel.
+        let k = params.albedo / std::f32::consts::PI;
+        let frame = &saved.frame;
+        row_counts.clear();
+        row_counts.par_extend(
+            (0..h)
+                .into_par_iter()
+                .map(|y| (y * w..(y + 1) * w).filter(|&i| live(frame, g_shaded, i)).count()),
+        );
+        pixels.resize(row_counts.iter().sum(), PixelGrad::DEAD);
+        let mut rows = Vec::with_capacity(h);
+        let mut rest = &mut pixels[..];
+        for &n in row_counts.iter() {
+            let (row, tail) = rest.split_at_mut(n);
+            rows.push(row);
+            rest = tail;
+        }
+        let arch = pulp::Arch::new();
+        rows.into_par_iter().enumerate().for_each(|(y, row)| {
+            let pass = ShadeGradRow { renderer: self, y, w, row, g_shaded, k, sh, saved, normals };
+            arch.dispatch(pass);
+        });
+        // Scatter in pixel order; each thread owns a range of vertices.
+        d_n.clear();
+        d_n.resize(nv, Vec3::ZERO);
+        let chunk = nv.div_ceil(rayon::current_num_threads().max(1)).max(4096);
+        let pixels = &*pixels;
+        d_n.par_chunks_mut(chunk).zip(d_proj.par_chunks_mut(chunk)).enumerate().for_each(
+            |(c, (dn, dp))| {
+                let lo = (c * chunk) as u32;
+                let hi = lo + dn.len() as u32;
+                for pg in pixels {
+                    for j in 0..3 {
+                        // Dead records hold u32::MAX, outside every range.
+                        let v = pg.tri[j].wrapping_sub(lo);
+                        if v < hi - lo {
+                            dn[v as usize] += pg.g_n * pg.b[j];
+                            dp[v as usize] += pg.d_p[j];
+                        }
+                    }
+                }
+            },
+        );
+        Ok(())
+    }
+
     /// Projection and face-normal backward, per vertex: `d_proj` holds
     /// `∂/∂(x, y, w)`, `g_face(f)` is the gradient of face `f`'s cross
     /// product, and vertices where `active` is false (no projection gradient
@@ -1017,47 +1327,48 @@ impl Renderer {
         h: usize,
         grad: &mut [Vec3],
     ) {
-        let (hw, hh) = (w as f32 * 0.5, h as f32 * 0.5);
-        let m = saved.matrix;
-        let rows = m.transpose();
+        let project = ProjectionBackward::new(&saved.matrix, w, h);
         grad.par_iter_mut().enumerate().with_min_len(2048).for_each(|(v, out)| {
             if !active(v) {
                 *out = Vec3::ZERO;
                 return;
             }
-            // Projection: (x, y, w) → clip → world.
             let dp = d_proj[v];
-            let mut acc = Vec3::ZERO;
-            if dp != Vec3::ZERO {
-                let c = m * positions[v].extend(1.0);
-                let iw = 1.0 / c.w;
-                let dcx = hw * dp.x * iw;
-                let dcy = -hh * dp.y * iw;
-                let dcw = -hw * dp.x * c.x * iw * iw + hh * dp.y * c.y * iw * iw + dp.z;
-                acc = (rows.x_axis * dcx + rows.y_axis * dcy + rows.w_axis * dcw).truncate();
-            }
-            // Normals: contributions of every incident face's cross product.
-            for &f in self.incident.of(v) {
-                let gf = g_face(f);
-                if gf == Vec3::ZERO {
-                    continue;
-                }
-                let t = self.triangles[f as usize];
-                let [p0, p1, p2] = t.map(|i| positions[i as usize]);
-                let (e1, e2) = (p1 - p0, p2 - p0);
-                let (d1, d2) = (e2.cross(gf), gf.cross(e1));
-                if t[0] == v as u32 {
-                    acc -= d1 + d2;
-                }
-                if t[1] == v as u32 {
-                    acc += d1;
-                }
-                if t[2] == v as u32 {
-                    acc += d2;
-                }
-            }
-            *out = acc;
+            let acc = if dp != Vec3::ZERO { project.grad(positions[v], dp) } else { Vec3::ZERO };
+            *out = self.add_face_grads(v, positions, &g_face, acc);
         });
+    }
+
+    /// `acc` plus vertex `v`'s part of the gradients `g_face(f)` of its
+    /// incident faces' cross products.
+    #[inline]
+    fn add_face_grads(
+        &self,
+        v: usize,
+        positions: &[Vec3],
+        g_face: impl Fn(u32) -> Vec3,
+        mut acc: Vec3,
+    ) -> Vec3 {
+        for &f in self.incident.of(v) {
+            let gf = g_face(f);
+            if gf == Vec3::ZERO {
+                continue;
+            }
+            let t = self.triangles[f as usize];
+            let [p0, p1, p2] = t.map(|i| positions[i as usize]);
+            let (e1, e2) = (p1 - p0, p2 - p0);
+            let (d1, d2) = (e2.cross(gf), gf.cross(e1));
+            if t[0] == v as u32 {
+                acc -= d1 + d2;
+            }
+            if t[1] == v as u32 {
+                acc += d1;
+            }
+            if t[2] == v as u32 {
+                acc += d2;
+            }
+        }
+        acc
     }
 
     /// The first implementation of [`Renderer::backward`], kept as the
@@ -1166,13 +1477,12 @@ impl Renderer {
         n: usize,
         (w, y): (usize, usize),
         g_shaded: &[Vec3],
-        k: Vec3,
-        sh: &Sh9,
-        saved: &RenderSaved,
+        (k, sh): (Vec3, &Sh9),
+        (saved, normals): (&RenderSaved, &[Vec3]),
         out: &mut [PixelGrad],
     ) {
         let frame = &saved.frame;
-        let (normals, pr) = (&saved.normals, &saved.projected);
+        let pr = &saved.projected;
         let mut tris = [[0u32; 3]; LANES];
         let mut b = [F8::default(); 3];
         let mut nv = [V8::default(); 3];

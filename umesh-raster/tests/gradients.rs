@@ -403,3 +403,96 @@ fn backward_matches_the_reference_for_any_thread_count() {
     let other = Renderer::new(&icosphere(5));
     assert!(other.backward(&saved, &w, &mut scratch, &mut g).is_err());
 }
+
+/// Views of one prepared geometry: each image has the bits of the plain
+/// forward pass, the summed backward passes equal the sum of the plain
+/// ones (up to the order of floating-point sums) for any thread count, and
+/// state of another geometry, or a plain pass, is refused.
+#[test]
+fn prepared_views_equal_the_plain_passes() {
+    // A closed sphere and an open patch of it (its boundary edges are
+    // silhouettes that have no second face).
+    let sphere = icosphere(12);
+    let mut open = sphere.clone();
+    open.triangles.retain(|t| t.iter().all(|&v| sphere.positions[v as usize].z > -0.3));
+    let cams = [Vec3::new(0.3, 0.4, 1.0), Vec3::new(-1.0, 0.2, 0.1), Vec3::new(0.1, -1.0, -0.5)]
+        .map(|d| Camera::framing(d, 1.1, DEFAULT_FOV));
+    for mesh in [&sphere, &open] {
+        // Moved off the sphere, so that normals and faces differ.
+        let positions: Vec<Vec3> = mesh
+            .positions
+            .iter()
+            .enumerate()
+            .map(|(i, p)| *p * (1.0 + 0.05 * ((i * 7 % 11) as f32 / 11.0 - 0.5)))
+            .collect();
+        for supersample in [false, true] {
+            let mut s = Setup::new(mesh, cams[0], 64);
+            s.params.supersample = supersample;
+            let r = &s.renderer;
+            let nv = positions.len();
+            let weights: Vec<Vec<Vec3>> = (0..3).map(|k| weights(64 * 64, 11 + k)).collect();
+            // The plain passes, summed.
+            let mut expected = vec![Vec3::ZERO; nv];
+            let (mut saved, mut img) = (RenderSaved::default(), Image::default());
+            let mut scratch = BackwardScratch::default();
+            let mut images = Vec::new();
+            for (cam, w) in cams.iter().zip(&weights) {
+                r.forward(&positions, cam, &s.sh, &s.params, &mut saved, &mut img);
+                images.push(img.data.clone());
+                let mut g = vec![Vec3::ZERO; nv];
+                r.backward(&saved, w, &mut scratch, &mut g).unwrap();
+                for (e, g) in expected.iter_mut().zip(&g) {
+                    *e += *g;
+                }
+            }
+            let scale = expected.iter().map(|g| g.length()).fold(0.0f32, f32::max);
+            assert!(scale > 0.0);
+            let mut runs = Vec::new();
+            for threads in [1, 2, 3] {
+                let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+                let g = pool.install(|| {
+                    let mut geometry = umesh_raster::Geometry::default();
+                    let mut sums = umesh_raster::GeometryGrad::default();
+                    let mut scratch = BackwardScratch::default();
+                    let (mut saved, mut img) = (RenderSaved::default(), Image::default());
+                    r.prepare(&positions, &mut geometry);
+                    sums.clear(&geometry);
+                    for ((cam, w), plain) in cams.iter().zip(&weights).zip(&images) {
+                        r.forward_prepared(&geometry, cam, &s.sh, &s.params, &mut saved, &mut img);
+                        assert!(
+                            img.data.iter().zip(plain).all(|(a, b)| a.to_array() == b.to_array()),
+                            "the prepared image differs"
+                        );
+                        r.backward_prepared(&saved, &geometry, w, &mut scratch, &mut sums).unwrap();
+                        // A prepared pass has no plain backward.
+                        let mut g = vec![Vec3::ZERO; nv];
+                        assert_eq!(
+                            r.backward(&saved, w, &mut scratch, &mut g),
+                            Err(umesh_raster::BackwardError::Prepared)
+                        );
+                    }
+                    let mut g = vec![Vec3::ZERO; nv];
+                    r.geometry_backward(&geometry, &sums, &mut scratch, &mut g).unwrap();
+                    // Another preparation of the same positions is another
+                    // geometry: neither the saved pass nor the sums match it.
+                    let mut again = umesh_raster::Geometry::default();
+                    r.prepare(&positions, &mut again);
+                    assert_eq!(again.normals(), geometry.normals());
+                    let other = Err(umesh_raster::BackwardError::OtherGeometry);
+                    assert_eq!(r.geometry_backward(&again, &sums, &mut scratch, &mut g), other);
+                    let w = &weights[0];
+                    assert_eq!(
+                        r.backward_prepared(&saved, &again, w, &mut scratch, &mut sums),
+                        other
+                    );
+                    g
+                });
+                for (a, b) in g.iter().zip(&expected) {
+                    assert!(a.distance(*b) <= 1e-5 * scale, "{a} vs {b}");
+                }
+                runs.push(g);
+            }
+            assert!(runs.windows(2).all(|r| r[0] == r[1]), "thread count changed the result");
+        }
+    }
+}
