@@ -38,7 +38,8 @@ use umesh_core::{
 use umesh_laplace::{Form, Precision, Reparam, ReparamParams, SolveScratch};
 use umesh_lod::micro_face_count;
 use umesh_raster::{
-    BackwardScratch, Image, RenderParams, RenderSaved, Renderer, Sh9, l1_loss, l2_loss,
+    BackwardScratch, Geometry, GeometryGrad, Image, RenderParams, RenderSaved, Renderer, Sh9,
+    l1_loss, l2_loss,
 };
 use umesh_subdiv::{Saved, Tessellation, init_new_displacements, repair_levels_on, resample};
 
@@ -595,8 +596,8 @@ pub struct Start<'a> {
     pub snap_outliers: bool,
 }
 
-/// Renders `mesh` from every camera (one renderer, one saved state), each
-/// image kept in half precision.
+/// Renders `mesh` from every camera (one renderer, one saved state, the
+/// normals computed once), each image kept in half precision.
 fn render_views(
     mesh: &TriMesh,
     cameras: &[Camera],
@@ -604,12 +605,14 @@ fn render_views(
     params: &RenderParams,
 ) -> Vec<HalfImage> {
     let renderer = Renderer::new(mesh);
+    let mut geometry = Geometry::default();
+    renderer.prepare(&mesh.positions, &mut geometry);
     let mut saved = RenderSaved::default();
     let mut img = Image::default();
     cameras
         .iter()
         .map(|cam| {
-            renderer.forward(&mesh.positions, cam, sh, params, &mut saved, &mut img);
+            renderer.forward_prepared(&geometry, cam, sh, params, &mut saved, &mut img);
             HalfImage::of(&img)
         })
         .collect()
@@ -892,13 +895,16 @@ struct Work {
     positions: Vec<Vec3>,
     micro_pos: Vec<Vec3>,
     saved: Saved,
+    /// The micro-mesh's positions and normals, shared by the batch's views.
+    geometry: Geometry,
+    /// The batch's gradients before they reach the positions.
+    sums: GeometryGrad,
     rsaved: RenderSaved,
     scratch: BackwardScratch,
     img: Image,
     /// The batch view's reference, expanded to `f32`.
     reference: Image,
     d_img: Vec<Vec3>,
-    g_view: Vec<Vec3>,
     g_micro: Vec<Vec3>,
     g_offsets: Vec<Vec3>,
     g_d: Vec<f32>,
@@ -958,17 +964,23 @@ impl Objective<'_> {
         lvl.tess.forward(&w.positions, directions, &w.d32, &mut w.saved, &mut w.micro_pos);
         timings.tessellation += t.elapsed().as_secs_f64();
 
-        // Render the batch: the image loss and its gradient with respect to V^ℓ.
-        w.g_micro.clear();
-        w.g_micro.resize(n, Vec3::ZERO);
-        w.g_view.resize(n, Vec3::ZERO);
+        // Render the batch: the image loss and its gradient with respect to
+        // V^ℓ. The views share the vertex normals, and their gradients go
+        // through the normals once, after the last view.
+        let t = Instant::now();
+        lvl.renderer.prepare(&w.micro_pos, &mut w.geometry);
+        w.sums.clear(&w.geometry);
+        timings.render_forward += t.elapsed().as_secs_f64();
+        // The backward's only failure is a mismatched state, which this
+        // loop cannot produce; treat it as a non-finite gradient.
+        let mismatch = |_| DiffError::NonFinite { iteration: it, term: "gradient" };
         let mut image = 0.0;
         for &v in batch {
             let t = Instant::now();
             let cam = &self.cameras[v];
             self.references[v].expand_into(&mut w.reference);
-            lvl.renderer.forward(
-                &w.micro_pos,
+            lvl.renderer.forward_prepared(
+                &w.geometry,
                 cam,
                 self.sh,
                 self.render,
@@ -978,16 +990,17 @@ impl Objective<'_> {
             image += self.loss.eval(&w.img, &w.reference, &mut w.d_img);
             timings.render_forward += t.elapsed().as_secs_f64();
             let t = Instant::now();
-            // The backward's only failure is a mismatched state, which this
-            // loop cannot produce; treat it as a non-finite gradient.
             lvl.renderer
-                .backward(&w.rsaved, &w.d_img, &mut w.scratch, &mut w.g_view)
-                .map_err(|_| DiffError::NonFinite { iteration: it, term: "gradient" })?;
-            for (a, b) in w.g_micro.iter_mut().zip(&w.g_view) {
-                *a += *b;
-            }
+                .backward_prepared(&w.rsaved, &w.geometry, &w.d_img, &mut w.scratch, &mut w.sums)
+                .map_err(mismatch)?;
             timings.render_backward += t.elapsed().as_secs_f64();
         }
+        let t = Instant::now();
+        w.g_micro.resize(n, Vec3::ZERO);
+        lvl.renderer
+            .geometry_backward(&w.geometry, &w.sums, &mut w.scratch, &mut w.g_micro)
+            .map_err(mismatch)?;
+        timings.render_backward += t.elapsed().as_secs_f64();
         let inv_batch = 1.0 / batch.len().max(1) as f32;
         for g in &mut w.g_micro {
             *g *= inv_batch;
