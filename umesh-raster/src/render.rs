@@ -262,34 +262,21 @@ impl pulp::WithSimd for ShadeGradRow<'_> {
     fn with_simd<S: pulp::Simd>(self, _: S) {
         let ShadeGradRow { renderer, y, w, row, g_shaded, k, sh, saved, normals } = self;
         let frame = &saved.frame;
+        let lanes = |batch: &[usize; LANES], n: usize, out: &mut [PixelGrad]| {
+            renderer.shade_grad_lanes(batch, n, (w, y), g_shaded, (k, sh), (saved, normals), out);
+        };
         let mut batch = [0usize; LANES];
         let (mut n, mut done) = (0, 0);
         for i in (y * w..(y + 1) * w).filter(|&i| live(frame, g_shaded, i)) {
             batch[n] = i;
             n += 1;
             if n == LANES {
-                renderer.shade_grad_lanes(
-                    &batch,
-                    n,
-                    (w, y),
-                    g_shaded,
-                    (k, sh),
-                    (saved, normals),
-                    &mut row[done..],
-                );
+                lanes(&batch, n, &mut row[done..]);
                 (done, n) = (done + n, 0);
             }
         }
         if n > 0 {
-            renderer.shade_grad_lanes(
-                &batch,
-                n,
-                (w, y),
-                g_shaded,
-                (k, sh),
-                (saved, normals),
-                &mut row[done..],
-            );
+            lanes(&batch, n, &mut row[done..]);
         }
     }
 }
