@@ -521,8 +521,8 @@ pub struct Geometry {
     normals: Vec<Vec3>,
     triangle_count: usize,
     /// Unique per [`Renderer::prepare`] call, so that a saved pass can be
-    /// matched to the geometry it shaded with.
-    generation: u64,
+    /// matched to the geometry it shaded with; `None` before the first.
+    generation: Option<u64>,
 }
 
 impl Geometry {
@@ -560,7 +560,7 @@ impl GeometryGrad {
             v.clear();
             v.resize(n, Vec3::ZERO);
         }
-        self.generation = Some(geometry.generation);
+        self.generation = geometry.generation;
     }
 }
 
@@ -741,7 +741,7 @@ impl Renderer {
                 *n = s.normalize_or_zero();
             });
         geometry.triangle_count = self.triangles.len();
-        geometry.generation = GENERATION.fetch_add(1, Ordering::Relaxed);
+        geometry.generation = Some(GENERATION.fetch_add(1, Ordering::Relaxed));
     }
 
     /// [`Renderer::forward`] of the prepared positions: the same image, bit
@@ -751,7 +751,7 @@ impl Renderer {
     /// [`Renderer::geometry_backward`].
     ///
     /// # Panics
-    /// When `geometry` was not prepared by this renderer.
+    /// When `geometry` was not prepared by this renderer (or not at all).
     pub fn forward_prepared(
         &self,
         geometry: &Geometry,
@@ -761,7 +761,10 @@ impl Renderer {
         saved: &mut RenderSaved,
         out: &mut Image,
     ) {
-        assert_eq!(geometry.triangle_count, self.triangles.len(), "a geometry of this renderer");
+        assert!(
+            geometry.generation.is_some() && geometry.triangle_count == self.triangles.len(),
+            "a geometry prepared by this renderer"
+        );
         let positions = &geometry.positions;
         self.forward_impl(positions, Some(geometry), camera, sh, params, saved, out);
     }
@@ -779,7 +782,7 @@ impl Renderer {
     ) {
         assert_eq!(positions.len(), self.vertex_count, "one position per vertex");
         let start = Instant::now();
-        saved.prepared = geometry.map(|g| g.generation);
+        saved.prepared = geometry.and_then(|g| g.generation);
         saved.sh = Some(*sh);
         saved.params.clone_from(params);
         saved.triangle_count = self.triangles.len();
@@ -1137,8 +1140,12 @@ impl Renderer {
         scratch: &mut BackwardScratch,
         sums: &mut GeometryGrad,
     ) -> Result<(), BackwardError> {
-        let generation = Some(geometry.generation);
-        if saved.prepared != generation || sums.generation != generation {
+        let generation = geometry.generation;
+        if generation.is_none()
+            || saved.prepared != generation
+            || sums.generation != generation
+            || geometry.positions.len() != self.vertex_count
+        {
             return Err(BackwardError::OtherGeometry);
         }
         self.view_backward(saved, &geometry.normals, d_image, scratch, sums.projection.len())?;
@@ -1176,8 +1183,10 @@ impl Renderer {
         grad: &mut [Vec3],
     ) -> Result<(), BackwardError> {
         let nv = self.vertex_count;
-        if sums.generation != Some(geometry.generation)
+        if geometry.generation.is_none()
+            || sums.generation != geometry.generation
             || geometry.triangle_count != self.triangles.len()
+            || geometry.positions.len() != nv
         {
             return Err(BackwardError::OtherGeometry);
         }

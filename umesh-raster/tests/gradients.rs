@@ -485,6 +485,16 @@ fn prepared_views_equal_the_plain_passes() {
                         r.backward_prepared(&saved, &again, w, &mut scratch, &mut sums),
                         other
                     );
+                    // Nor does a geometry never prepared, or sums never cleared.
+                    let unprepared = umesh_raster::Geometry::default();
+                    let mut uncleared = umesh_raster::GeometryGrad::default();
+                    let refused = r.geometry_backward(&unprepared, &sums, &mut scratch, &mut g);
+                    assert_eq!(refused, other);
+                    let refused = r.geometry_backward(&geometry, &uncleared, &mut scratch, &mut g);
+                    assert_eq!(refused, other);
+                    let refused =
+                        r.backward_prepared(&saved, &geometry, w, &mut scratch, &mut uncleared);
+                    assert_eq!(refused, other);
                     g
                 });
                 for (a, b) in g.iter().zip(&expected) {
