@@ -792,20 +792,29 @@ impl Renderer {
         saved.height = h;
         saved.matrix = camera.view_projection(params.width as f32 / params.height as f32);
         // The positions are kept for the backward pass while they are read
-        // for the projection.
-        saved.positions.resize(positions.len(), Vec3::ZERO);
+        // for the projection (a prepared geometry keeps its own).
         saved.projected.resize(positions.len(), Projected::default());
         let (m, half) = (&saved.matrix, (w as f32 * 0.5, h as f32 * 0.5));
-        saved
-            .positions
-            .par_iter_mut()
-            .zip(saved.projected.par_iter_mut())
-            .zip(positions.par_iter())
-            .with_min_len(4096)
-            .for_each(|((kept, o), p)| {
-                *kept = *p;
-                *o = project(*p, m, half);
-            });
+        if geometry.is_some() {
+            saved.positions.clear();
+            saved.projected.par_iter_mut().zip(positions.par_iter()).with_min_len(4096).for_each(
+                |(o, p)| {
+                    *o = project(*p, m, half);
+                },
+            );
+        } else {
+            saved.positions.resize(positions.len(), Vec3::ZERO);
+            saved
+                .positions
+                .par_iter_mut()
+                .zip(saved.projected.par_iter_mut())
+                .zip(positions.par_iter())
+                .with_min_len(4096)
+                .for_each(|((kept, o), p)| {
+                    *kept = *p;
+                    *o = project(*p, m, half);
+                });
+        }
         let projected_at = Instant::now();
         // The rasterizer writes every pixel: sizes only, no clearing.
         saved.frame.resize(w, h);
@@ -1236,7 +1245,7 @@ impl Renderer {
     ) -> Result<(), BackwardError> {
         let nv = self.vertex_count;
         let Some(sh) = saved.sh.as_ref().filter(|_| {
-            saved.triangle_count == self.triangles.len() && saved.positions.len() == nv
+            saved.triangle_count == self.triangles.len() && saved.projected.len() == nv
         }) else {
             return Err(BackwardError::NotThisRenderer {
                 saved: saved.triangle_count,
