@@ -30,7 +30,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 use umesh_core::{Camera, MicroMesh, Normalization, Progress, TriMesh, camera};
 use umesh_query::{Scratch, Surface};
-use umesh_raster::{EMPTY, Image, RenderParams, RenderSaved, Renderer, Sh9};
+use umesh_raster::{EMPTY, Geometry, Image, RenderParams, RenderSaved, Renderer, Sh9};
 
 /// What can stop an evaluation.
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -426,14 +426,17 @@ fn psnr_views(
     // micro-mesh when images are kept) the level seen at each pixel.
     let render_all = |mesh: &TriMesh, levels: Option<&[u8]>, stage: &str| {
         let renderer = Renderer::new(mesh);
+        // The views share the vertex normals, as the diff loop's do.
+        let mut geometry = Geometry::default();
+        renderer.prepare(&mesh.positions, &mut geometry);
         let mut saved = RenderSaved::default();
         progress(stage, 0, cams.len() as u64);
         cams.iter()
             .enumerate()
             .map(|(k, cam)| {
                 let mut img = Image::default();
-                renderer.forward(
-                    &mesh.positions,
+                renderer.forward_prepared(
+                    &geometry,
                     cam,
                     &p.environment,
                     &params,

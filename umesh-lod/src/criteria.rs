@@ -5,7 +5,7 @@ use glam::Vec3;
 use rayon::prelude::*;
 use umesh_core::{Camera, TriMesh, camera};
 use umesh_query::{Scratch, Surface};
-use umesh_raster::{EMPTY, Image, RenderParams, RenderSaved, Renderer, Sh9};
+use umesh_raster::{EMPTY, Geometry, Image, RenderParams, RenderSaved, Renderer, Sh9};
 
 /// Algorithm 1: per base face, the L1 image error (summed over RGB) of the
 /// pixels that show it, over the training views, against the original's
@@ -52,13 +52,15 @@ impl Visual {
             ..Default::default()
         };
         let renderer = Renderer::new(original);
+        let mut geometry = Geometry::default();
+        renderer.prepare(&original.positions, &mut geometry);
         let mut saved = RenderSaved::default();
         let mut reference_ids = Vec::new();
         let references = cameras
             .iter()
             .map(|cam| {
                 let mut img = Image::default();
-                renderer.forward(&original.positions, cam, &sh, &params, &mut saved, &mut img);
+                renderer.forward_prepared(&geometry, cam, &sh, &params, &mut saved, &mut img);
                 reference_ids.push(saved.frame.triangle.clone());
                 img
             })
@@ -91,6 +93,8 @@ impl Criterion for Visual {
 
     fn face_errors(&self, micro: &Tessellated<'_>) -> Vec<f64> {
         let renderer = Renderer::new(micro.mesh);
+        let mut geometry = Geometry::default();
+        renderer.prepare(&micro.mesh.positions, &mut geometry);
         let mut saved = RenderSaved::default();
         let mut img = Image::default();
         let mut errors = vec![0.0f64; micro.base_faces];
@@ -107,14 +111,7 @@ impl Criterion for Visual {
         for ((cam, reference), ids) in
             self.cameras.iter().zip(&self.references).zip(&self.reference_ids)
         {
-            renderer.forward(
-                &micro.mesh.positions,
-                cam,
-                &self.sh,
-                &self.params,
-                &mut saved,
-                &mut img,
-            );
+            renderer.forward_prepared(&geometry, cam, &self.sh, &self.params, &mut saved, &mut img);
             let pixels =
                 saved.frame.triangle.iter().zip(ids).zip(img.data.iter().zip(&reference.data));
             for ((&t, &r), (c, want)) in pixels {

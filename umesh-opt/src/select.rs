@@ -11,7 +11,7 @@
 
 use serde::Serialize;
 use umesh_core::{MicroMesh, TriMesh, Vec3, camera};
-use umesh_raster::{Image, RenderParams, RenderSaved, Renderer, Sh9};
+use umesh_raster::{Geometry, Image, RenderParams, RenderSaved, Renderer, Sh9};
 
 /// Seed of the held-out views (not the evaluation's: `umesh eval` draws
 /// its own).
@@ -117,11 +117,13 @@ fn psnrs(original: &TriMesh, candidates: &[&MicroMesh], views: usize, resolution
         }
     }
     let reference = Renderer::new(original);
+    let mut geometry = Geometry::default();
+    reference.prepare(&original.positions, &mut geometry);
     let (mut saved, mut want, mut got) =
         (RenderSaved::default(), Image::default(), Image::default());
     let mut sums = vec![0.0; candidates.len()];
     for cam in &cams {
-        reference.forward(&original.positions, cam, &sh, &p, &mut saved, &mut want);
+        reference.forward_prepared(&geometry, cam, &sh, &p, &mut saved, &mut want);
         for ((&r, m), sum) in renderer_of.iter().zip(&meshes).zip(&mut sums) {
             renderers[r].forward(&m.positions, cam, &sh, &p, &mut saved, &mut got);
             *sum += psnr(&got, &want);
