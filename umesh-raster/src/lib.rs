@@ -27,6 +27,38 @@
 //! assert!(image.data[32 * 64 + 32].x > 0.1); // the sphere fills the centre
 //! assert_eq!(image.data[0], Vec3::ZERO); // the corner is background
 //! ```
+//!
+//! Several views of one pose share its vertex normals: prepare the
+//! geometry once, render and differentiate each view against it, and take
+//! the summed gradients to the positions once.
+//!
+//! ```
+//! use umesh_core::{Camera, camera::DEFAULT_FOV, glam::Vec3, sample::icosphere};
+//! use umesh_raster::{
+//!     BackwardScratch, Geometry, GeometryGrad, Image, RenderParams, RenderSaved, Renderer, Sh9,
+//!     l2_loss,
+//! };
+//!
+//! let mesh = icosphere(8);
+//! let renderer = Renderer::new(&mesh);
+//! let (sh, params) = (Sh9::default_environment(), RenderParams { width: 64, height: 64, ..Default::default() });
+//! let reference = Image::filled(64, 64, Vec3::splat(0.3));
+//! let (mut geometry, mut sums) = (Geometry::default(), GeometryGrad::default());
+//! let (mut saved, mut image, mut d_image) = (RenderSaved::default(), Image::default(), Vec::new());
+//! let mut scratch = BackwardScratch::default();
+//! renderer.prepare(&mesh.positions, &mut geometry);
+//! sums.clear(&geometry);
+//! for dir in [Vec3::Z, Vec3::X, -Vec3::Y] {
+//!     let camera = Camera::framing(dir, 1.0, DEFAULT_FOV);
+//!     renderer.forward_prepared(&geometry, &camera, &sh, &params, &mut saved, &mut image);
+//!     l2_loss(&image, &reference, &mut d_image);
+//!     renderer.backward_prepared(&saved, &geometry, &d_image, &mut scratch, &mut sums)?;
+//! }
+//! let mut grad = vec![Vec3::ZERO; mesh.vertex_count()];
+//! renderer.geometry_backward(&geometry, &sums, &mut scratch, &mut grad)?;
+//! assert!(grad.iter().any(|g| *g != Vec3::ZERO));
+//! # Ok::<(), umesh_raster::BackwardError>(())
+//! ```
 #![deny(missing_docs)]
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::missing_panics_doc)]
 
