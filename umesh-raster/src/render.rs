@@ -721,25 +721,7 @@ impl Renderer {
         let Geometry { positions: kept, face_cross, vertex_sum, normals, .. } = geometry;
         kept.clear();
         kept.extend_from_slice(positions);
-        face_cross.resize(self.triangles.len(), Vec3::ZERO);
-        face_cross.par_iter_mut().zip(self.triangles.par_iter()).with_min_len(4096).for_each(
-            |(c, t)| {
-                let [a, b, d] = t.map(|i| positions[i as usize]);
-                *c = (b - a).cross(d - a);
-            },
-        );
-        let face_cross = &*face_cross;
-        vertex_sum.resize(self.vertex_count, Vec3::ZERO);
-        normals.resize(self.vertex_count, Vec3::ZERO);
-        vertex_sum
-            .par_iter_mut()
-            .zip(normals.par_iter_mut())
-            .enumerate()
-            .with_min_len(4096)
-            .for_each(|(v, (s, n))| {
-                *s = self.incident.of(v).iter().map(|&f| face_cross[f as usize]).sum();
-                *n = s.normalize_or_zero();
-            });
+        self.vertex_normals(positions, |_| true, face_cross, vertex_sum, normals);
         geometry.triangle_count = self.triangles.len();
         geometry.generation = Some(GENERATION.fetch_add(1, Ordering::Relaxed));
     }
@@ -880,34 +862,67 @@ impl Renderer {
                 }
             }
         });
-        // Each face's cross product once (not once per corner), for the
-        // faces around a seen vertex: the only ones read below.
-        saved.face_cross.resize(self.triangles.len(), Vec3::ZERO);
-        saved.face_cross.par_iter_mut().zip(self.triangles.par_iter()).with_min_len(4096).for_each(
+        let seen = |v: usize| seen[v].load(Ordering::Relaxed);
+        let (face_cross, vertex_sum, normals) =
+            (&mut saved.face_cross, &mut saved.vertex_sum, &mut saved.normals);
+        self.vertex_normals(positions, seen, face_cross, vertex_sum, normals);
+    }
+
+    /// The vertex sums of the incident faces' cross products and their
+    /// normalized vertex normals, of the vertices `wanted` (zero at every
+    /// other), with each face's cross product computed once (not once per
+    /// corner) for the faces around a wanted vertex, the only ones read.
+    /// Plain and prepared passes both compute their normals here, so a
+    /// vertex's normal has the same bits in either.
+    fn vertex_normals(
+        &self,
+        positions: &[Vec3],
+        wanted: impl Fn(usize) -> bool + Sync,
+        face_cross: &mut Vec<Vec3>,
+        vertex_sum: &mut Vec<Vec3>,
+        normals: &mut Vec<Vec3>,
+    ) {
+        face_cross.resize(self.triangles.len(), Vec3::ZERO);
+        face_cross.par_iter_mut().zip(self.triangles.par_iter()).with_min_len(4096).for_each(
             |(c, t)| {
-                if t.iter().any(|&v| seen[v as usize].load(Ordering::Relaxed)) {
+                if t.iter().any(|&v| wanted(v as usize)) {
                     let [a, b, d] = t.map(|i| positions[i as usize]);
                     *c = (b - a).cross(d - a);
                 }
             },
         );
-        let face_cross = &saved.face_cross;
-        saved.vertex_sum.resize(nv, Vec3::ZERO);
-        saved.normals.resize(nv, Vec3::ZERO);
-        saved
-            .vertex_sum
+        let face_cross = &*face_cross;
+        vertex_sum.resize(self.vertex_count, Vec3::ZERO);
+        normals.resize(self.vertex_count, Vec3::ZERO);
+        vertex_sum
             .par_iter_mut()
-            .zip(saved.normals.par_iter_mut())
+            .zip(normals.par_iter_mut())
             .enumerate()
             .with_min_len(4096)
             .for_each(|(v, (s, n))| {
-                if !seen[v].load(Ordering::Relaxed) {
+                if !wanted(v) {
                     (*s, *n) = (Vec3::ZERO, Vec3::ZERO);
                     return;
                 }
                 *s = self.incident.of(v).iter().map(|&f| face_cross[f as usize]).sum();
                 *n = s.normalize_or_zero();
             });
+    }
+
+    /// Flags the corners of every face around a vertex `from` holds: the
+    /// vertices a gradient of those vertices' normals reaches.
+    fn flag_rings(&self, from: impl Fn(usize) -> bool + Sync, near: &mut Flags) {
+        near.reset(self.vertex_count);
+        let flags = &near.0;
+        (0..self.vertex_count).into_par_iter().with_min_len(4096).for_each(|v| {
+            if from(v) {
+                for &f in self.incident.of(v) {
+                    for c in self.triangles[f as usize] {
+                        flags[c as usize].store(true, Ordering::Relaxed);
+                    }
+                }
+            }
+        });
     }
 
     /// The shaded colour of every pixel, eight pixels at a time, compiled
@@ -1094,24 +1109,15 @@ impl Renderer {
             return Err(BackwardError::Prepared);
         }
         self.view_backward(saved, &saved.normals, d_image, scratch, grad.len())?;
-        let nv = self.vertex_count;
         let (w, h) = (saved.width as usize, saved.height as usize);
         let BackwardScratch { d_n, d_proj, d_s, near, .. } = scratch;
         // Normals: ∂N → ∂s (normalization) → per-face G → positions. Only
         // vertices that shade a pixel have a normal gradient, so only faces
         // around them, and only their 1-ring, get anything.
         normalization_backward(d_n, &saved.vertex_sum, &saved.normals, d_s);
-        near.reset(nv);
-        let (seen, near_flags) = (&saved.seen.0, &near.0);
-        (0..nv).into_par_iter().with_min_len(4096).for_each(|v| {
-            if seen[v].load(Ordering::Relaxed) {
-                for &f in self.incident.of(v) {
-                    for c in self.triangles[f as usize] {
-                        near_flags[c as usize].store(true, Ordering::Relaxed);
-                    }
-                }
-            }
-        });
+        let seen = &saved.seen.0;
+        self.flag_rings(|v| seen[v].load(Ordering::Relaxed), near);
+        let near_flags = &near.0;
         let d_s = &*d_s;
         self.positions_backward(
             &saved.positions,
@@ -1204,18 +1210,9 @@ impl Renderer {
         }
         let BackwardScratch { d_s, near, .. } = scratch;
         normalization_backward(&sums.normals, &geometry.vertex_sum, &geometry.normals, d_s);
-        near.reset(nv);
-        let near_flags = &near.0;
         let d_s = &*d_s;
-        (0..nv).into_par_iter().with_min_len(4096).for_each(|v| {
-            if d_s[v] != Vec3::ZERO {
-                for &f in self.incident.of(v) {
-                    for c in self.triangles[f as usize] {
-                        near_flags[c as usize].store(true, Ordering::Relaxed);
-                    }
-                }
-            }
-        });
+        self.flag_rings(|v| d_s[v] != Vec3::ZERO, near);
+        let near_flags = &near.0;
         let positions = &geometry.positions;
         grad.par_iter_mut().enumerate().with_min_len(2048).for_each(|(v, out)| {
             let acc = sums.projection[v];
