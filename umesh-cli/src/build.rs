@@ -786,6 +786,14 @@ fn build_metrics(json: &serde_json::Value) -> Vec<crate::html::Metric> {
             "evaluation.psnr_silhouettes_only",
         ),
         Metric::new("PSNR, only the interior's error (dB)", "evaluation.psnr_interior_only"),
+        Metric::new(
+            "inner edges' share of the interior's squared error",
+            "evaluation.interior_edge_error_share",
+        ),
+        Metric::new(
+            "PSNR, only the inner edges' error (dB)",
+            "evaluation.psnr_interior_edges_only",
+        ),
         Metric::new("pixels only the original covers", "evaluation.coverage_missed"),
         Metric::new("pixels only the micro-mesh covers", "evaluation.coverage_extra"),
         Metric::new("geometry error, mean (/ diagonal)", "evaluation.error_avg"),

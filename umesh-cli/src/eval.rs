@@ -154,6 +154,12 @@ fn write_html(
         Metric::new("silhouette band's share of the squared error", "silhouette_error_share"),
         Metric::new("PSNR, only the silhouette band's error (dB)", "psnr_silhouettes_only"),
         Metric::new("PSNR, only the interior's error (dB)", "psnr_interior_only"),
+        Metric::new(
+            "inner edges' share of the interior's squared error",
+            "interior_edge_error_share",
+        ),
+        Metric::new("inner edges' share of the interior's pixels", "interior_edge_pixel_share"),
+        Metric::new("PSNR, only the inner edges' error (dB)", "psnr_interior_edges_only"),
         Metric::new("pixels only the original covers", "coverage_missed"),
         Metric::new("pixels only the micro-mesh covers", "coverage_extra"),
         Metric::new("geometry error, mean (/ diagonal)", "error_avg"),
@@ -258,6 +264,12 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         100.0 * e.silhouettes.share,
         fmt(e.silhouettes.psnr_band_only),
         fmt(e.silhouettes.psnr_interior_only)
+    );
+    println!(
+        "  inner edges         {:.0} % of the interior's squared error on {:.1} % of its pixels; PSNR with only their error {}",
+        100.0 * e.silhouettes.interior_edge_share,
+        100.0 * e.silhouettes.interior_edge_pixels,
+        fmt(e.silhouettes.psnr_interior_edges_only)
     );
     println!(
         "  coverage            {} pixels only the original covers, {} only the micro-mesh (all views)",

@@ -172,7 +172,9 @@ impl Serialize for Percentiles<'_> {
 /// Everything [`evaluate`] measures. Serializes to the flat keys of
 /// `umesh eval --json` (docs/reports.md): `psnr`, `psnr_masked`,
 /// `per_view_psnr`, `per_view_psnr_masked`, `silhouette_error_share`,
-/// `psnr_silhouettes_only`, `psnr_interior_only`, `coverage_missed`,
+/// `psnr_silhouettes_only`, `psnr_interior_only`,
+/// `interior_edge_error_share`, `interior_edge_pixel_share`,
+/// `psnr_interior_edges_only`, `coverage_missed`,
 /// `coverage_extra`, `shell_volume`,
 /// `inverted_prismoids`, `error_avg`, `error_max`, `error_percentiles`,
 /// `isotropy_base`, `isotropy_micro`, `base_faces`, `micro_faces`,
@@ -233,6 +235,17 @@ pub struct ErrorSplit {
     pub psnr_band_only: f64,
     /// PSNR with only the interior's difference (the band equal).
     pub psnr_interior_only: f64,
+    /// The share of the interior's squared difference at the original's
+    /// **inner edges**: interior pixels where the original's render steps
+    /// by at least [`EDGE_STEP`] to a neighbour (occlusion contours inside
+    /// the outline, creases, engravings). Like the band, these flip with
+    /// sub-pixel differences of where an edge lies (0 when the interior
+    /// has no difference).
+    pub interior_edge_share: f64,
+    /// The inner edges' share of the interior's pixels.
+    pub interior_edge_pixels: f64,
+    /// PSNR with only the inner edges' difference (everything else equal).
+    pub psnr_interior_edges_only: f64,
     /// Pixels, summed over the views, that the original covers and the
     /// micro-mesh does not: where its outline lies inside the original's.
     pub coverage_missed: usize,
@@ -248,17 +261,36 @@ fn coverage_difference(covered_a: &[bool], covered_b: &[bool]) -> (usize, usize)
     })
 }
 
-/// Squared differences `(band, interior)` of one view, and the values
-/// counted (three per pixel).
-fn band_and_interior(
-    a: &Image,
-    b: &Image,
-    covered_a: &[bool],
-    covered_b: &[bool],
-) -> (f64, f64, usize) {
+/// The step between neighbouring pixels of the original's render (in any
+/// channel, linear, clamped to [0, 1] as the PSNR is) from which an
+/// interior pixel counts as an inner edge ([`ErrorSplit::interior_edge_share`]).
+/// A tenth of the range: on nefertiti 5 % of the interior's pixels, which
+/// hold 60 % of its squared difference (BENCHMARKS.md, session 18).
+pub const EDGE_STEP: f32 = 0.1;
+
+/// One view's squared differences split by [`band_and_interior`].
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct ViewSplit {
+    band: f64,
+    /// The whole interior's, inner edges included.
+    interior: f64,
+    /// The inner edges' part of `interior`.
+    edges: f64,
+    /// Interior pixels, and how many of them are inner edges.
+    interior_pixels: usize,
+    edge_pixels: usize,
+    /// Values counted (three per pixel).
+    values: usize,
+}
+
+/// Squared differences of one view, split between the band, the interior
+/// and the interior's inner edges (the original `a`'s steps of at least
+/// [`EDGE_STEP`] to a neighbour).
+fn band_and_interior(a: &Image, b: &Image, covered_a: &[bool], covered_b: &[bool]) -> ViewSplit {
     let (w, h) = (a.width as usize, a.height as usize);
     let both = |x: usize, y: usize| covered_a[y * w + x] && covered_b[y * w + x];
-    let (mut band, mut interior) = (0.0f64, 0.0f64);
+    let clamped = |i: usize| a.data[i].clamp(Vec3::ZERO, Vec3::ONE);
+    let mut s = ViewSplit { values: 3 * w * h, ..ViewSplit::default() };
     for y in 0..h {
         for x in 0..w {
             let i = y * w + x;
@@ -268,14 +300,24 @@ fn band_and_interior(
                 && x + 1 < w
                 && y + 1 < h
                 && (y - 1..=y + 1).all(|yy| (x - 1..=x + 1).all(|xx| both(xx, yy)));
-            if inside {
-                interior += e;
-            } else {
-                band += e;
+            if !inside {
+                s.band += e;
+                continue;
+            }
+            s.interior += e;
+            s.interior_pixels += 1;
+            let here = clamped(i);
+            let edge = (y - 1..=y + 1).any(|yy| {
+                (x - 1..=x + 1)
+                    .any(|xx| (clamped(yy * w + xx) - here).abs().max_element() >= EDGE_STEP)
+            });
+            if edge {
+                s.edges += e;
+                s.edge_pixels += 1;
             }
         }
     }
-    (band, interior, 3 * w * h)
+    s
 }
 
 /// PSNR of a squared difference summed over `n` values (infinite for none).
@@ -295,7 +337,7 @@ impl Serialize for Evaluation {
         let column = |k: fn(&(f64, f64)) -> f64| -> Vec<Psnr> {
             self.per_view.iter().map(|v| Psnr(k(v))).collect()
         };
-        let mut m = s.serialize_map(Some(19))?;
+        let mut m = s.serialize_map(Some(22))?;
         m.serialize_entry("psnr", &Psnr(self.psnr))?;
         m.serialize_entry("psnr_masked", &Psnr(self.psnr_masked))?;
         m.serialize_entry("per_view_psnr", &column(|v| v.0))?;
@@ -303,6 +345,12 @@ impl Serialize for Evaluation {
         m.serialize_entry("silhouette_error_share", &self.silhouettes.share)?;
         m.serialize_entry("psnr_silhouettes_only", &Psnr(self.silhouettes.psnr_band_only))?;
         m.serialize_entry("psnr_interior_only", &Psnr(self.silhouettes.psnr_interior_only))?;
+        m.serialize_entry("interior_edge_error_share", &self.silhouettes.interior_edge_share)?;
+        m.serialize_entry("interior_edge_pixel_share", &self.silhouettes.interior_edge_pixels)?;
+        m.serialize_entry(
+            "psnr_interior_edges_only",
+            &Psnr(self.silhouettes.psnr_interior_edges_only),
+        )?;
         m.serialize_entry("coverage_missed", &self.silhouettes.coverage_missed)?;
         m.serialize_entry("coverage_extra", &self.silhouettes.coverage_extra)?;
         m.serialize_entry("shell_volume", &self.shell_volume)?;
@@ -460,13 +508,18 @@ fn psnr_views(
     let b = render_all(tess, p.keep_images.then_some(level_of), "render micro-mesh");
     let mut out = Vec::with_capacity(cams.len());
     let (mut images, mut level_maps) = (Vec::new(), Vec::new());
-    let (mut band, mut interior, mut n) = (0.0, 0.0, 0);
+    let mut sum = ViewSplit::default();
     let (mut missed, mut extra) = (0, 0);
     for ((ia, ca, _), (ib, cb, lb)) in a.into_iter().zip(b) {
         let mask: Vec<bool> = ca.iter().zip(&cb).map(|(x, y)| *x || *y).collect();
         out.push((psnr(&ia, &ib, None), psnr(&ia, &ib, Some(&mask))));
-        let (sb, si, k) = band_and_interior(&ia, &ib, &ca, &cb);
-        (band, interior, n) = (band + sb, interior + si, n + k);
+        let v = band_and_interior(&ia, &ib, &ca, &cb);
+        sum.band += v.band;
+        sum.interior += v.interior;
+        sum.edges += v.edges;
+        sum.interior_pixels += v.interior_pixels;
+        sum.edge_pixels += v.edge_pixels;
+        sum.values += v.values;
         let (m, x) = coverage_difference(&ca, &cb);
         (missed, extra) = (missed + m, extra + x);
         if p.keep_images {
@@ -474,10 +527,18 @@ fn psnr_views(
             level_maps.push(lb);
         }
     }
+    let ViewSplit { band, interior, edges, values: n, .. } = sum;
     let split = ErrorSplit {
         share: if band + interior > 0.0 { band / (band + interior) } else { 0.0 },
         psnr_band_only: pooled_psnr(band, n),
         psnr_interior_only: pooled_psnr(interior, n),
+        interior_edge_share: if interior > 0.0 { edges / interior } else { 0.0 },
+        interior_edge_pixels: if sum.interior_pixels > 0 {
+            sum.edge_pixels as f64 / sum.interior_pixels as f64
+        } else {
+            0.0
+        },
+        psnr_interior_edges_only: pooled_psnr(edges, n),
         coverage_missed: missed,
         coverage_extra: extra,
     };
@@ -666,6 +727,9 @@ mod tests {
             "silhouette_error_share",
             "psnr_silhouettes_only",
             "psnr_interior_only",
+            "interior_edge_error_share",
+            "interior_edge_pixel_share",
+            "psnr_interior_edges_only",
             "coverage_missed",
             "coverage_extra",
             "shell_volume",
@@ -726,19 +790,58 @@ mod tests {
         b.data[0] = Vec3::ZERO;
         // The centre pixel (2, 2) is interior; (1, 1) touches the corner.
         b.data[12] = Vec3::splat(0.6);
-        let (band, interior, n) = band_and_interior(&a, &b, &ca, &cb);
+        let v = band_and_interior(&a, &b, &ca, &cb);
+        let (band, interior, n) = (v.band, v.interior, v.values);
         assert_eq!(n, 75);
         assert!((interior - 0.03).abs() < 1e-6, "{interior}");
         assert!((band - 0.75).abs() < 1e-6, "{band}");
+        // The original is flat: no inner edges.
+        assert_eq!((v.interior_pixels, v.edge_pixels, v.edges), (8, 0, 0.0));
         b.data[6] = Vec3::splat(0.6);
-        let (band2, interior2, _) = band_and_interior(&a, &b, &ca, &cb);
-        assert!((band2 - band - 0.03).abs() < 1e-6 && interior2 == interior);
+        let v2 = band_and_interior(&a, &b, &ca, &cb);
+        assert!((v2.band - band - 0.03).abs() < 1e-6 && v2.interior == interior);
         // The pooled PSNRs add up to the whole: 10^(−p/10) sums.
         let (sb, si) = (pooled_psnr(band, n), pooled_psnr(interior, n));
         let whole = pooled_psnr(band + interior, n);
         let sum = 10f64.powf(-sb / 10.0) + 10f64.powf(-si / 10.0);
         assert!((10f64.powf(-whole / 10.0) - sum).abs() < 1e-12);
         assert_eq!(pooled_psnr(0.0, n), f64::INFINITY);
+    }
+
+    #[test]
+    fn inner_edges_are_the_interior_pixels_next_to_a_step_of_the_original() {
+        // 7 × 7, all covered by both; the original steps by just over EDGE_STEP
+        // between columns 3 and 4, and by just under it between rows 4 and
+        // 5 of columns 0–2.
+        let (w, h) = (7u32, 7u32);
+        let mut a = Image::filled(w, h, Vec3::splat(0.2));
+        for y in 0..7 {
+            for x in 4..7 {
+                a.data[y * 7 + x] = Vec3::new(0.2, 0.2 + 1.01 * EDGE_STEP, 0.2);
+            }
+        }
+        for y in 5..7 {
+            for x in 0..3 {
+                a.data[y * 7 + x] = Vec3::splat(0.2 + 0.99 * EDGE_STEP);
+            }
+        }
+        let covered = vec![true; 49];
+        let mut b = a.clone();
+        // A difference on the step (3, 3), one beside the weak step (1, 4),
+        // one away from both (1, 1).
+        for (i, d) in [(3 * 7 + 3, 0.1f32), (4 * 7 + 1, 0.2), (7 + 1, 0.3)] {
+            b.data[i] += Vec3::new(d, 0.0, 0.0);
+        }
+        let v = band_and_interior(&a, &b, &covered, &covered);
+        // Interior: x, y in 1..=5. Edges: columns 3 and 4 of it.
+        assert_eq!((v.interior_pixels, v.edge_pixels), (25, 10));
+        assert!((v.edges - 0.01).abs() < 1e-6, "{v:?}");
+        assert!((v.interior - 0.14).abs() < 1e-6, "{v:?}");
+        assert_eq!(v.band, 0.0);
+        // Remove the step: no edges.
+        let flat = Image::filled(w, h, Vec3::splat(0.2));
+        let v = band_and_interior(&flat, &flat, &covered, &covered);
+        assert_eq!((v.edge_pixels, v.edges), (0, 0.0));
     }
 
     #[test]
