@@ -265,7 +265,7 @@ fn coverage_difference(covered_a: &[bool], covered_b: &[bool]) -> (usize, usize)
 /// channel, linear, clamped to [0, 1] as the PSNR is) from which an
 /// interior pixel counts as an inner edge ([`ErrorSplit::interior_edge_share`]).
 /// A tenth of the range: on nefertiti 5 % of the interior's pixels, which
-/// hold 60 % of its squared difference (BENCHMARKS.md, session 18).
+/// hold 64 % of its squared difference (BENCHMARKS.md, session 18).
 pub const EDGE_STEP: f32 = 0.1;
 
 /// One view's squared differences split by [`band_and_interior`].
@@ -281,6 +281,18 @@ struct ViewSplit {
     edge_pixels: usize,
     /// Values counted (three per pixel).
     values: usize,
+}
+
+impl std::ops::AddAssign for ViewSplit {
+    /// Pools another view's split into this one.
+    fn add_assign(&mut self, v: Self) {
+        self.band += v.band;
+        self.interior += v.interior;
+        self.edges += v.edges;
+        self.interior_pixels += v.interior_pixels;
+        self.edge_pixels += v.edge_pixels;
+        self.values += v.values;
+    }
 }
 
 /// Squared differences of one view, split between the band, the interior
@@ -513,13 +525,7 @@ fn psnr_views(
     for ((ia, ca, _), (ib, cb, lb)) in a.into_iter().zip(b) {
         let mask: Vec<bool> = ca.iter().zip(&cb).map(|(x, y)| *x || *y).collect();
         out.push((psnr(&ia, &ib, None), psnr(&ia, &ib, Some(&mask))));
-        let v = band_and_interior(&ia, &ib, &ca, &cb);
-        sum.band += v.band;
-        sum.interior += v.interior;
-        sum.edges += v.edges;
-        sum.interior_pixels += v.interior_pixels;
-        sum.edge_pixels += v.edge_pixels;
-        sum.values += v.values;
+        sum += band_and_interior(&ia, &ib, &ca, &cb);
         let (m, x) = coverage_difference(&ca, &cb);
         (missed, extra) = (missed + m, extra + x);
         if p.keep_images {
