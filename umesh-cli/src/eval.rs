@@ -267,8 +267,8 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     );
     println!(
         "  inner edges         {:.0} % of the interior's squared error on {:.1} % of its pixels; PSNR with only their error {}",
-        100.0 * e.silhouettes.interior_edge_share,
-        100.0 * e.silhouettes.interior_edge_pixels,
+        100.0 * e.silhouettes.interior_edge_error_share,
+        100.0 * e.silhouettes.interior_edge_pixel_share,
         fmt(e.silhouettes.psnr_interior_edges_only)
     );
     println!(

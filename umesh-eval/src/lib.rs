@@ -241,9 +241,9 @@ pub struct ErrorSplit {
     /// the outline, creases, engravings). Like the band, these flip with
     /// sub-pixel differences of where an edge lies (0 when the interior
     /// has no difference).
-    pub interior_edge_share: f64,
+    pub interior_edge_error_share: f64,
     /// The inner edges' share of the interior's pixels.
-    pub interior_edge_pixels: f64,
+    pub interior_edge_pixel_share: f64,
     /// PSNR with only the inner edges' difference (everything else equal).
     pub psnr_interior_edges_only: f64,
     /// Pixels, summed over the views, that the original covers and the
@@ -263,7 +263,7 @@ fn coverage_difference(covered_a: &[bool], covered_b: &[bool]) -> (usize, usize)
 
 /// The step between neighbouring pixels of the original's render (in any
 /// channel, linear, clamped to [0, 1] as the PSNR is) from which an
-/// interior pixel counts as an inner edge ([`ErrorSplit::interior_edge_share`]).
+/// interior pixel counts as an inner edge ([`ErrorSplit::interior_edge_error_share`]).
 /// A tenth of the range: on nefertiti 5 % of the interior's pixels, which
 /// hold 64 % of its squared difference (BENCHMARKS.md, session 18).
 pub const EDGE_STEP: f32 = 0.1;
@@ -357,8 +357,14 @@ impl Serialize for Evaluation {
         m.serialize_entry("silhouette_error_share", &self.silhouettes.share)?;
         m.serialize_entry("psnr_silhouettes_only", &Psnr(self.silhouettes.psnr_band_only))?;
         m.serialize_entry("psnr_interior_only", &Psnr(self.silhouettes.psnr_interior_only))?;
-        m.serialize_entry("interior_edge_error_share", &self.silhouettes.interior_edge_share)?;
-        m.serialize_entry("interior_edge_pixel_share", &self.silhouettes.interior_edge_pixels)?;
+        m.serialize_entry(
+            "interior_edge_error_share",
+            &self.silhouettes.interior_edge_error_share,
+        )?;
+        m.serialize_entry(
+            "interior_edge_pixel_share",
+            &self.silhouettes.interior_edge_pixel_share,
+        )?;
         m.serialize_entry(
             "psnr_interior_edges_only",
             &Psnr(self.silhouettes.psnr_interior_edges_only),
@@ -538,8 +544,8 @@ fn psnr_views(
         share: if band + interior > 0.0 { band / (band + interior) } else { 0.0 },
         psnr_band_only: pooled_psnr(band, n),
         psnr_interior_only: pooled_psnr(interior, n),
-        interior_edge_share: if interior > 0.0 { edges / interior } else { 0.0 },
-        interior_edge_pixels: if sum.interior_pixels > 0 {
+        interior_edge_error_share: if interior > 0.0 { edges / interior } else { 0.0 },
+        interior_edge_pixel_share: if sum.interior_pixels > 0 {
             sum.edge_pixels as f64 / sum.interior_pixels as f64
         } else {
             0.0
