@@ -40,12 +40,35 @@ pub struct DecimateParams {
     /// Whether boundary vertices are locked or free to move along their
     /// boundary first.
     pub boundaries: Boundaries,
+    /// How strongly meshopt evens out the base's triangles.
+    pub regularization: Regularization,
 }
 
 impl Default for DecimateParams {
     fn default() -> Self {
-        Self { ratio: 64.0, allow_dropped_components: false, boundaries: Boundaries::default() }
+        Self {
+            ratio: 64.0,
+            allow_dropped_components: false,
+            boundaries: Boundaries::default(),
+            regularization: Regularization::default(),
+        }
     }
+}
+
+/// How strongly decimation evens out the base's triangles (meshopt's
+/// regularization options). Neither is better on every mesh
+/// (BENCHMARKS.md): umesh-opt's pipeline can bake both and compare
+/// renders.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Regularization {
+    /// meshopt's `RegularizeLight`: more even triangles at little cost in
+    /// geometry.
+    #[default]
+    Light,
+    /// meshopt's `Regularize`: still more even triangles, for more
+    /// geometric error.
+    Full,
 }
 
 /// How decimation treats the input's boundaries (holes and open borders).
@@ -190,9 +213,9 @@ pub fn decimate_parts(
     // meshopt can leave a few non-manifold edges (3 at 1M → 15.7k faces,
     // measured); a slightly different target count or regularization
     // usually avoids them, and that is better than cutting holes to repair.
-    // `RegularizeLight`, not `Regularize`: with positions updated, the
-    // stronger regularization trades too much geometry for shape (−1.6 dB
-    // on armadillo, −1.5 dB on ogre, measured in BENCHMARKS.md).
+    // `RegularizeLight` by default; `Regularize` trades more geometry for
+    // even triangles, which renders better on some meshes (igea +0.7 dB)
+    // and worse on most (BENCHMARKS.md, session 19).
     //
     // `LockedFirst`: boundaries are locked first (an open scan keeps its
     // outline exactly); where the locked boundary vertices keep the base
@@ -208,11 +231,15 @@ pub fn decimate_parts(
         Boundaries::LockedFirst => [O::LockBorder, O::None],
         Boundaries::FreeFirst => [O::None, O::LockBorder],
     };
+    let regularize = match params.regularization {
+        Regularization::Light => O::RegularizeLight,
+        Regularization::Full => O::Regularize,
+    };
     for lock in locks {
         let attempts = [
-            (O::RegularizeLight | lock, 1.0f32),
-            (O::RegularizeLight | lock, 1.03),
-            (O::RegularizeLight | lock, 0.97),
+            (regularize | lock, 1.0f32),
+            (regularize | lock, 1.03),
+            (regularize | lock, 0.97),
             (lock, 1.0),
         ];
         for (options, factor) in attempts {
@@ -632,6 +659,36 @@ mod tests {
 
     fn ratio(r: f32) -> DecimateParams {
         DecimateParams { ratio: r, ..Default::default() }
+    }
+
+    #[test]
+    fn full_regularization_gives_more_even_triangles() {
+        // Mean shape quality 4√3·area / Σ edge² (1 for an equilateral
+        // triangle).
+        let quality = |m: &TriMesh| {
+            let q: f32 = m
+                .triangles
+                .iter()
+                .map(|t| {
+                    let [a, b, c] = t.map(|i| m.positions[i as usize]);
+                    let area = 0.5 * (b - a).cross(c - a).length();
+                    let l2 = (b - a).length_squared()
+                        + (c - b).length_squared()
+                        + (a - c).length_squared();
+                    4.0 * 3f32.sqrt() * area / l2
+                })
+                .sum();
+            q / m.face_count() as f32
+        };
+        let mesh = sample::noisy_sphere(32, 5);
+        let (light, _) = decimate(&mesh, &ratio(24.0)).unwrap();
+        let full = DecimateParams { regularization: Regularization::Full, ..ratio(24.0) };
+        let (full, r) = decimate(&mesh, &full).unwrap();
+        let v = validate(&full);
+        assert!(v.is_watertight() && v.is_manifold(), "{v:?}");
+        assert!(full.face_count().abs_diff(r.target_faces) * 100 <= 3 * r.target_faces, "{r:?}");
+        let (ql, qf) = (quality(&light), quality(&full));
+        assert!(qf > ql, "light {ql}, full {qf}");
     }
 
     #[test]

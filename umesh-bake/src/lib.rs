@@ -57,7 +57,9 @@
 mod decimate;
 mod directions;
 
-pub use decimate::{Boundaries, DecimateParams, DecimateReport, Parts, decimate, decimate_parts};
+pub use decimate::{
+    Boundaries, DecimateParams, DecimateReport, Parts, Regularization, decimate, decimate_parts,
+};
 pub use directions::max_visibility_directions;
 
 use glam::Vec3;
@@ -156,6 +158,8 @@ pub struct StagedParams {
     pub allow_dropped_components: bool,
     /// How decimation treats the input's boundaries.
     pub boundaries: Boundaries,
+    /// How strongly decimation evens out the base's triangles.
+    pub regularization: Regularization,
     /// Pull the micro-mesh onto the input vertices it misses most (sharp
     /// creases, narrow ridges and grooves between micro-vertices; see
     /// the crate docs).
@@ -172,6 +176,7 @@ impl Default for StagedParams {
             directions: Directions::MaxVisibility,
             allow_dropped_components: false,
             boundaries: Boundaries::default(),
+            regularization: Regularization::default(),
             snap_outliers: true,
         }
     }
@@ -278,6 +283,7 @@ pub fn build_staged_with(
         ratio: params.ratio,
         allow_dropped_components: params.allow_dropped_components,
         boundaries: params.boundaries,
+        regularization: params.regularization,
     };
     let (base, parts, decimation) = decimate_parts(input, &decimate_params)?;
     progress("decimate", 1, 1);

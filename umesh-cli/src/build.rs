@@ -13,7 +13,9 @@ use serde::Serialize;
 use std::path::{Path, PathBuf};
 use umesh_io::bary::Layout;
 use umesh_io::{BaryValues, MicromeshOptions, Overwrite};
-use umesh_opt::{BoundaryMode, BuildParams, BuildReport, Directions, Method, construct_with};
+use umesh_opt::{
+    BoundaryMode, BuildParams, BuildReport, Directions, Method, RegularizationMode, construct_with,
+};
 
 /// Construction methods.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -109,6 +111,20 @@ pub enum BoundariesArg {
     Locked,
     /// Free to move along themselves; the smallest holes close.
     Free,
+}
+
+/// How strongly decimation evens out the base's triangles.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum RegularizeArg {
+    /// Bake with light and with full regularization, keep the full one
+    /// where it renders closer to the input on held-out views with a shell
+    /// no larger.
+    Auto,
+    /// meshopt's light regularization (the better one on most meshes).
+    Light,
+    /// meshopt's full regularization: more even triangles, more
+    /// geometric error.
+    Full,
 }
 
 /// `.bary` value encodings.
@@ -267,6 +283,10 @@ pub struct BuildOptions {
     /// How decimation treats the input's boundaries (holes and open borders).
     #[arg(long, value_enum, default_value_t = BoundariesArg::Auto)]
     boundaries: BoundariesArg,
+    /// How strongly decimation evens out the base's triangles [default:
+    /// auto with --method diff, light with --method staged]
+    #[arg(long, value_enum)]
+    regularize: Option<RegularizeArg>,
     /// Keep every micro-vertex where its cast hit the input (or, with
     /// --method diff, where the optimization put it): do not pull the
     /// micro-mesh onto the input vertices it misses most (sharp creases,
@@ -530,6 +550,11 @@ pub fn run(args: &BuildArgs) -> Result<()> {
             BoundariesArg::Locked => BoundaryMode::Locked,
             BoundariesArg::Free => BoundaryMode::Free,
         },
+        regularization: args.options.regularize.map(|r| match r {
+            RegularizeArg::Auto => RegularizationMode::Auto,
+            RegularizeArg::Light => RegularizationMode::Light,
+            RegularizeArg::Full => RegularizationMode::Full,
+        }),
         snap_outliers: !args.options.no_snap,
         diff,
         lod: umesh_lod::LodParams {

@@ -97,6 +97,8 @@ fn a_harmful_optimization_gives_back_the_staged_result() {
         .arg("-o")
         .arg(d.join("staged"))
         .args(common)
+        // The differentiable method's default: its start is this build.
+        .args(["--regularize", "auto"])
         .output()
         .unwrap();
     assert!(staged.status.success(), "{}", String::from_utf8_lossy(&staged.stderr));

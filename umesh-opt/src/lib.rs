@@ -44,7 +44,7 @@ pub use diff::{
 pub use optim::{Adam, Optimizer, OptimizerState, UniformAdam};
 pub use pipeline::{
     BoundaryChoice, BoundaryMode, BuildError, BuildParams, BuildReport, Built, Method,
-    OptimizationReport, construct, construct_with,
+    OptimizationReport, RegularizationChoice, RegularizationMode, construct, construct_with,
 };
 pub use schedule::Schedule;
 pub use umesh_bake::Directions;

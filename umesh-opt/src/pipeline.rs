@@ -10,7 +10,9 @@ use crate::diff::{
 use crate::select::{Kept, Validation};
 use serde::Serialize;
 use std::time::Instant;
-use umesh_bake::{BakeError, Boundaries, Directions, Staged, StagedParams, build_staged_with};
+use umesh_bake::{
+    BakeError, Boundaries, Directions, Regularization, Staged, StagedParams, build_staged_with,
+};
 use umesh_core::{
     CleanupParams, CleanupReport, MicroMesh, Normalization, Progress, TriMesh, cleanup,
 };
@@ -63,10 +65,57 @@ pub struct BoundaryChoice {
     pub seconds: f64,
 }
 
+/// How strongly the staged decimation evens out the base's triangles
+/// (the default depends on the method: [`BuildParams::regularization_mode`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RegularizationMode {
+    /// Decimate with light and with full regularization, bake both, and
+    /// keep the full one where it renders closer to the input on held-out
+    /// views with a shell no larger (it is better on some meshes and worse
+    /// on most: BENCHMARKS.md).
+    Auto,
+    /// meshopt's `RegularizeLight`.
+    Light,
+    /// meshopt's `Regularize`.
+    Full,
+}
+
+/// What the choice between light and full regularization measured.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RegularizationChoice {
+    /// Held-out views.
+    pub views: usize,
+    /// Their image size.
+    pub resolution: u32,
+    /// Mean PSNR with light regularization (dB).
+    pub psnr_light: f64,
+    /// Mean PSNR with full regularization (dB).
+    pub psnr_full: f64,
+    /// Shell volume with light regularization (normalized units: the
+    /// input's bounding-box diagonal is 1).
+    pub shell_light: f64,
+    /// Shell volume with full regularization (normalized units).
+    pub shell_full: f64,
+    /// The one kept: full where it renders closer with a shell no larger.
+    pub kept: RegularizationMode,
+    /// Seconds the bake not kept and the renders took.
+    pub seconds: f64,
+}
+
 /// Held-out views and their size for [`BoundaryMode::Auto`].
 const BOUNDARY_VIEWS: usize = 16;
 /// See [`BOUNDARY_VIEWS`].
 const BOUNDARY_RESOLUTION: u32 = 256;
+/// Held-out views and their size for [`RegularizationMode::Auto`]: fewer
+/// views, or smaller ones, ranked skull's two bases the other way round
+/// from `umesh eval` (BENCHMARKS.md, session 19).
+const REGULARIZATION_VIEWS: usize = 48;
+/// See [`REGULARIZATION_VIEWS`].
+const REGULARIZATION_RESOLUTION: u32 = 512;
+/// A candidate base this far from the face budget (a fraction of it) is
+/// compared only when the other one is no nearer.
+const BUDGET_SLACK: f64 = 0.03;
 
 /// Options of [`construct`].
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -88,6 +137,9 @@ pub struct BuildParams {
     pub allow_dropped_components: bool,
     /// How decimation treats the input's boundaries.
     pub boundaries: BoundaryMode,
+    /// How strongly decimation evens out the base's triangles; `None`: the
+    /// method's default ([`Self::regularization_mode`]).
+    pub regularization: Option<RegularizationMode>,
     /// Pull the micro-mesh (staged, and with `--method diff` the result
     /// too) onto the input vertices it misses most (sharp creases, narrow
     /// ridges and grooves; `umesh_bake` docs).
@@ -110,6 +162,7 @@ impl Default for BuildParams {
             fold_bounds: true,
             allow_dropped_components: false,
             boundaries: BoundaryMode::Auto,
+            regularization: None,
             snap_outliers: true,
             diff: DiffParams::default(),
             lod: LodParams::default(),
@@ -123,6 +176,19 @@ impl BuildParams {
     /// overflow `f32` when written back.
     pub const MAX_DIAGONAL: f64 = 1e36;
 
+    /// The regularization used: the one asked for, or the method's default,
+    /// [`RegularizationMode::Auto`] for [`Method::Diff`] (the second bake
+    /// and the renders cost seconds of a build of minutes) and
+    /// [`RegularizationMode::Light`] for [`Method::Staged`] (they would
+    /// more than double its time).
+    #[must_use]
+    pub fn regularization_mode(&self) -> RegularizationMode {
+        self.regularization.unwrap_or(match self.method {
+            Method::Diff => RegularizationMode::Auto,
+            Method::Staged => RegularizationMode::Light,
+        })
+    }
+
     fn staged(&self) -> StagedParams {
         StagedParams {
             ratio: self.ratio,
@@ -134,6 +200,10 @@ impl BuildParams {
             boundaries: match self.boundaries {
                 BoundaryMode::Free => Boundaries::FreeFirst,
                 BoundaryMode::Auto | BoundaryMode::Locked => Boundaries::LockedFirst,
+            },
+            regularization: match self.regularization_mode() {
+                RegularizationMode::Full => Regularization::Full,
+                RegularizationMode::Auto | RegularizationMode::Light => Regularization::Light,
             },
             snap_outliers: self.snap_outliers,
         }
@@ -268,7 +338,7 @@ pub struct CleanupCounts {
 /// the file names and sizes (docs/reports.md).
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct BuildReport {
-    /// The options used.
+    /// The options used (the regularization resolved).
     pub parameters: BuildParams,
     /// Wall time per stage, in order, ending with `total`.
     pub timings: Vec<Timing>,
@@ -292,6 +362,9 @@ pub struct BuildReport {
     /// The choice between locked and free boundaries (with
     /// [`BoundaryMode::Auto`] on an input with boundaries).
     pub boundaries: Option<BoundaryChoice>,
+    /// The choice between light and full regularization (with
+    /// [`RegularizationMode::Auto`], where the two bases differ).
+    pub regularization: Option<RegularizationChoice>,
     /// Things the user should know although the build succeeded.
     pub warnings: Vec<String>,
 }
@@ -343,6 +416,13 @@ pub struct Built {
     pub report: BuildReport,
 }
 
+/// Seconds since `t` besides the stages of `kept`, the bake a choice keeps
+/// (they are reported as that bake's own stages).
+fn seconds_besides(t: Instant, kept: &Staged) -> f64 {
+    let kept_stages: f64 = kept.timings.iter().map(|(_, d)| d.as_secs_f64()).sum();
+    (t.elapsed().as_secs_f64() - kept_stages).max(0.0)
+}
+
 /// The staged options with the boundary mode resolved: with
 /// [`BoundaryMode::Auto`] on an input with boundaries, both modes are
 /// baked and the one that renders closer to `mesh` on held-out views is
@@ -373,18 +453,80 @@ fn choose_boundaries(
         crate::select::compare(mesh, &a.micro, &b.micro, BOUNDARY_VIEWS, BOUNDARY_RESOLUTION);
     progress("boundaries", 1, 1);
     let keep_free = psnr_free > psnr_locked;
-    // The kept build's stages are timed on their own.
-    let kept_stages: f64 =
-        if keep_free { &b } else { &a }.timings.iter().map(|(_, d)| d.as_secs_f64()).sum();
+    let seconds = seconds_besides(t, if keep_free { &b } else { &a });
     let choice = BoundaryChoice {
         views: BOUNDARY_VIEWS,
         resolution: BOUNDARY_RESOLUTION,
         psnr_locked,
         psnr_free,
         kept: if keep_free { BoundaryMode::Free } else { BoundaryMode::Locked },
-        seconds: (t.elapsed().as_secs_f64() - kept_stages).max(0.0),
+        seconds,
     };
     Ok(if keep_free { (free, Some(choice), Some(b)) } else { (locked, Some(choice), Some(a)) })
+}
+
+/// The staged options with the regularization resolved: with
+/// [`RegularizationMode::Auto`], the staged micro-mesh (`built`, made with
+/// `staged`'s light regularization, or baked here) and one decimated with
+/// full regularization are rendered from held-out views, and the fully
+/// regularized one is kept (returned too, to be reused) where it renders
+/// closer to the input with a shell no larger: a tight shell is the other
+/// half of the goal, and igea's full base renders better inside a shell
+/// 21 % larger (BENCHMARKS.md, session 19). Light on a tie, when both
+/// decimations gave the same micro-mesh, when the fully regularized base
+/// is further from the face budget than the slack and the light one, and
+/// when its bake fails.
+fn choose_regularization(
+    mesh: &TriMesh,
+    params: &BuildParams,
+    staged: StagedParams,
+    built: Option<Staged>,
+    progress: Progress<'_>,
+) -> Result<(StagedParams, Option<RegularizationChoice>, Option<Staged>), BuildError> {
+    if params.regularization_mode() != RegularizationMode::Auto {
+        return Ok((staged, None, built));
+    }
+    let t = Instant::now();
+    let a = match built {
+        Some(a) => a,
+        None => umesh_bake::build_staged(mesh, &staged, progress).map_err(BuildError::Bake)?,
+    };
+    let full = StagedParams { regularization: Regularization::Full, ..staged.clone() };
+    // The second bake is only a candidate: where it fails (a base that
+    // cannot be made manifold, say), the light one stands.
+    let Ok(b) = umesh_bake::build_staged(mesh, &full, progress) else {
+        return Ok((staged, None, Some(a)));
+    };
+    let off = |s: &Staged| {
+        let d = &s.decimation;
+        d.faces.abs_diff(d.target_faces) as f64 / d.target_faces.max(1) as f64
+    };
+    if a.micro == b.micro || off(&b) > off(&a).max(BUDGET_SLACK) {
+        return Ok((staged, None, Some(a)));
+    }
+    progress("regularization", 0, 1);
+    let (psnr_light, psnr_full) = crate::select::compare(
+        mesh,
+        &a.micro,
+        &b.micro,
+        REGULARIZATION_VIEWS,
+        REGULARIZATION_RESOLUTION,
+    );
+    progress("regularization", 1, 1);
+    let (shell_light, shell_full) = (a.micro.shell_volume().0, b.micro.shell_volume().0);
+    let keep_full = psnr_full > psnr_light && shell_full <= shell_light;
+    let seconds = seconds_besides(t, if keep_full { &b } else { &a });
+    let choice = RegularizationChoice {
+        views: REGULARIZATION_VIEWS,
+        resolution: REGULARIZATION_RESOLUTION,
+        psnr_light,
+        psnr_full,
+        shell_light,
+        shell_full,
+        kept: if keep_full { RegularizationMode::Full } else { RegularizationMode::Light },
+        seconds,
+    };
+    Ok(if keep_full { (full, Some(choice), Some(b)) } else { (staged, Some(choice), Some(a)) })
 }
 
 /// Builds the micro-mesh of `mesh` (as read; positions in any units).
@@ -490,6 +632,11 @@ pub fn construct_with(
     let (staged_params, boundaries, chosen) = choose_boundaries(&mesh, params, progress)?;
     if let Some(b) = &boundaries {
         timings.push(Timing { stage: "boundaries", seconds: b.seconds });
+    }
+    let (staged_params, regularization, chosen) =
+        choose_regularization(&mesh, params, staged_params, chosen, progress)?;
+    if let Some(r) = &regularization {
+        timings.push(Timing { stage: "regularization", seconds: r.seconds });
     }
     let staged = match chosen {
         // Without adaptive levels the level choice would change nothing.
@@ -664,7 +811,10 @@ pub fn construct_with(
         ));
     }
     let report = BuildReport {
-        parameters: params.clone(),
+        parameters: BuildParams {
+            regularization: Some(params.regularization_mode()),
+            ..params.clone()
+        },
         timings,
         counts: Counts {
             input_faces,
@@ -703,6 +853,7 @@ pub fn construct_with(
         optimization,
         lod,
         boundaries,
+        regularization,
         warnings,
     };
     Ok(Built { micro, tessellation, report })
@@ -754,6 +905,9 @@ mod tests {
         assert_eq!(r.timings.last().unwrap().stage, "total");
         let json = serde_json::to_value(r).unwrap();
         assert_eq!(json["parameters"]["method"], "staged");
+        // The method's default is recorded as resolved.
+        assert_eq!(json["parameters"]["regularization"], "light");
+        assert!(json["regularization"].is_null());
         assert!(json["counts"]["base_faces"].as_u64().unwrap() > 0);
     }
 
@@ -810,6 +964,47 @@ mod tests {
         let params = BuildParams { ratio: 32.0, level: 2, ..Default::default() };
         let closed = construct(sample::noisy_sphere(24, 4), &params, &|_, _, _| {}).unwrap();
         assert!(closed.report.boundaries.is_none());
+    }
+
+    #[test]
+    fn auto_regularization_keeps_the_better_rendering_of_light_and_full() {
+        let input = || sample::noisy_sphere(24, 4);
+        let run = |regularization| {
+            let params =
+                BuildParams { ratio: 32.0, level: 2, regularization, ..Default::default() };
+            construct(input(), &params, &|_, _, _| {}).unwrap()
+        };
+        let auto = run(Some(RegularizationMode::Auto));
+        let c = auto.report.regularization.clone().expect("the two bases differ");
+        assert_eq!((c.views, c.resolution), (REGULARIZATION_VIEWS, REGULARIZATION_RESOLUTION));
+        assert!(c.psnr_light.is_finite() && c.psnr_full.is_finite(), "{c:?}");
+        assert_ne!(c.psnr_light, c.psnr_full, "{c:?}");
+        assert!(c.shell_light > 0.0 && c.shell_full > 0.0, "{c:?}");
+        let want = if c.psnr_full > c.psnr_light && c.shell_full <= c.shell_light {
+            RegularizationMode::Full
+        } else {
+            RegularizationMode::Light
+        };
+        assert_eq!(c.kept, want);
+        assert!(auto.report.timings.iter().any(|t| t.stage == "regularization"));
+        // The micro-mesh kept is the one that mode builds on its own, and
+        // the other mode builds another one.
+        let alone = run(Some(want));
+        assert!(alone.report.regularization.is_none());
+        assert_eq!(alone.micro, auto.micro);
+        let other = if want == RegularizationMode::Full {
+            RegularizationMode::Light
+        } else {
+            RegularizationMode::Full
+        };
+        assert_ne!(run(Some(other)).micro, auto.micro);
+        // The staged method's default is light regularization, without the
+        // comparison; the differentiable method's is the comparison.
+        let staged = run(None);
+        assert!(staged.report.regularization.is_none());
+        assert_eq!(staged.micro, run(Some(RegularizationMode::Light)).micro);
+        let diff = BuildParams { method: Method::Diff, ..Default::default() };
+        assert_eq!(diff.regularization_mode(), RegularizationMode::Auto);
     }
 
     #[test]
