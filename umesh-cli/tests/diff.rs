@@ -228,4 +228,15 @@ fn a_killed_build_resumes_to_the_same_files() {
     assert_eq!(run.status.code(), Some(1));
     let e = String::from_utf8_lossy(&run.stderr);
     assert!(e.contains("does not belong to this run") && e.contains("other options"), "{e}");
+    // So is one of the same options but another staged start (the staged
+    // options are not the optimization's).
+    let run = args(&d.join("another"))
+        .args(["--directions", "normals", "--resume"])
+        .arg(&kept)
+        .output()
+        .unwrap();
+    assert_eq!(run.status.code(), Some(1));
+    let e = String::from_utf8_lossy(&run.stderr);
+    assert!(e.contains("starts from another micro-mesh"), "{e}");
+    assert!(!d.join("another").join("sphere.bary").exists());
 }

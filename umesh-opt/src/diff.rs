@@ -478,6 +478,14 @@ pub struct Checkpoint {
     pub options: String,
     /// Base vertices of the run (a resume must have the same base).
     pub base_vertices: usize,
+    /// A digest of the run's start (base mesh, staged micro-mesh and
+    /// displacements, parts; [`Start::digest`]): the staged options that
+    /// shape it (ratio, bound, directions, boundaries, regularization) and
+    /// the input are not in `options`, and a resume must start from the
+    /// same micro-mesh. (Defaulted so that an older checkpoint reads, and
+    /// is refused by its version.)
+    #[serde(default)]
+    pub start: String,
     /// The iteration to run next.
     pub iteration: u32,
     /// The current level.
@@ -541,7 +549,7 @@ pub struct Checkpoint {
 
 impl Checkpoint {
     /// The format written by this version.
-    pub const VERSION: u32 = 5;
+    pub const VERSION: u32 = 6;
 }
 
 /// Where a run's checkpoints go: `Err` stops the run with its message.
@@ -594,6 +602,59 @@ pub struct Start<'a> {
     /// most (sharp creases, narrow ridges), as the staged build does
     /// (`umesh_bake::snap_outliers_of`).
     pub snap_outliers: bool,
+}
+
+impl Start<'_> {
+    /// A digest (64-bit FNV-1a) of what the run starts from: the base
+    /// mesh, the staged micro-mesh's directions, bounds and values, its
+    /// displacements and the parts. Two starts with the same digest start
+    /// the same run.
+    #[must_use]
+    pub fn digest(&self) -> u64 {
+        let mut h = Fnv(0xcbf2_9ce4_8422_2325);
+        h.vec3s(&self.base.positions);
+        h.words(self.base.triangles.len(), self.base.triangles.iter().flatten().copied());
+        if let Some(m) = self.staged {
+            h.vec3s(&m.directions);
+            for v in [&m.bias, &m.scale, &m.values] {
+                h.floats(v);
+            }
+        }
+        if let Some(d) = self.displacements {
+            h.floats(d);
+        }
+        if let Some(p) = self.parts {
+            h.words(p.len(), p.iter().copied());
+        }
+        h.0
+    }
+}
+
+/// 64-bit FNV-1a over little-endian words (stable across builds, unlike
+/// `std`'s hasher). Every sequence is preceded by its length (the
+/// triangles' by their count).
+struct Fnv(u64);
+
+impl Fnv {
+    fn word(&mut self, w: u32) {
+        for b in w.to_le_bytes() {
+            self.0 = (self.0 ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+
+    fn words(&mut self, len: usize, words: impl Iterator<Item = u32>) {
+        self.word(len as u32);
+        words.for_each(|w| self.word(w));
+    }
+
+    fn floats(&mut self, v: &[f32]) {
+        self.words(v.len(), v.iter().map(|x| x.to_bits()));
+    }
+
+    /// As [`Fnv::floats`] of the coordinates, flat.
+    fn vec3s(&mut self, v: &[Vec3]) {
+        self.words(3 * v.len(), v.iter().flat_map(|p| p.to_array()).map(f32::to_bits));
+    }
 }
 
 /// Renders `mesh` from every camera (one renderer, one saved state, the
@@ -1093,6 +1154,7 @@ pub fn optimize_with(
     let lod_options =
         start.lod.map(|l| (l.criterion.name(), l.gain, l.threshold, l.micro_faces, l.levels));
     let fingerprint = format!("{params:?} level {level} lod {lod_options:?}");
+    let start_digest = format!("{:016x}", start.digest());
     let mut timings = DiffTimings::default();
     let base = start.base;
     let nb = base.vertex_count();
@@ -1173,6 +1235,11 @@ pub fn optimize_with(
                 "its base mesh has {} vertices, this one {nb}",
                 c.base_vertices
             ));
+        }
+        if c.start != start_digest {
+            return refuse(
+                "it starts from another micro-mesh (another input, or other staged options: ratio, bound, directions, boundaries, regularization)".into(),
+            );
         }
         if c.iteration >= params.iterations || c.level < first_level || c.level > last_level {
             return refuse(format!(
@@ -1375,6 +1442,7 @@ pub fn optimize_with(
                 version: Checkpoint::VERSION,
                 options: fingerprint.clone(),
                 base_vertices: nb,
+                start: start_digest.clone(),
                 iteration: it,
                 level: lvl.level,
                 o_bar: o_bar.clone(),
