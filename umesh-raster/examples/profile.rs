@@ -3,15 +3,17 @@
 //!
 //! Prints the median and the minimum over `REPS` calls (default 20) of the
 //! projection, the rasterization, the whole forward pass (and the median
-//! of each of its stages) and forward + L1 + backward on an icosphere of
-//! frequency `FREQ` (default 224: 1,003,520 triangles) at `RES`² (default
-//! 512), positions moved before every call.
+//! of each of its stages), forward + L1 + backward, and a prepared view
+//! with its L1 loss (the normals computed outside the timing, as Mitsuba's
+//! `params.update()` does) on an icosphere of frequency `FREQ` (default
+//! 224: 1,003,520 triangles) at `RES`² (default 512), positions moved
+//! before every call.
 
 use std::time::Instant;
 use umesh_core::{Camera, camera::DEFAULT_FOV, glam::Vec3, sample::icosphere};
 use umesh_raster::{
-    BackwardScratch, Cull, ForwardTimes, Frame, Image, Projected, Rasterizer, RenderParams,
-    RenderSaved, Renderer, Sh9, l1_loss, project_into,
+    BackwardScratch, Cull, ForwardTimes, Frame, Geometry, Image, Projected, Rasterizer,
+    RenderParams, RenderSaved, Renderer, Sh9, l1_loss, project_into,
 };
 
 fn time(name: &str, reps: usize, mut f: impl FnMut(usize)) {
@@ -96,6 +98,23 @@ fn main() {
     if let Err(e) = renderer.backward(&saved, &g, &mut scratch, &mut grad) {
         eprintln!("{e}");
     }
+    // Mitsuba's split (`../shared/bench/bench_mitsuba.py`): its forward
+    // time has the vertex normals already computed (`params.update()`
+    // recomputes them with the BVH) and includes the L1 loss. Here: the
+    // normals prepared per pose outside the timing, then a view and its
+    // L1 loss.
+    let geometries: Vec<Geometry> = positions
+        .iter()
+        .map(|p| {
+            let mut g = Geometry::default();
+            renderer.prepare(p, &mut g);
+            g
+        })
+        .collect();
+    time("prepared + L1", reps, |k| {
+        renderer.forward_prepared(&geometries[k % 7], &cam, &sh, &params, &mut saved, &mut img);
+        l1_loss(&img, &reference, &mut g);
+    });
     let grad_sum = fnv(&mut grad.iter().flat_map(|c| c.to_array()).map(f32::to_bits));
     println!("checksums: image {image_sum:016x}, gradient {grad_sum:016x}");
 }
