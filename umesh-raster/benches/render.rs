@@ -5,7 +5,10 @@
 //! its gradients summed, as the diff loop's iteration renders them: each
 //! view on its own (`forward` + `backward`) and the views sharing one
 //! prepared geometry (`prepare`, `forward_prepared`, `backward_prepared`,
-//! `geometry_backward`). `UMESH_BENCH_SMALL=1` skips the 4M mesh.
+//! `geometry_backward`); and a view of a prepared pose with its L1 loss,
+//! the vertices moved and their normals computed outside the timing as
+//! Mitsuba's `params.update()` does (what its forward time leaves out).
+//! `UMESH_BENCH_SMALL=1` skips the 4M mesh.
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use glam::Vec3;
@@ -46,6 +49,34 @@ fn bench(c: &mut Criterion) {
         if f == 224 {
             let reference = Image::filled(512, 512, Vec3::splat(0.3));
             let (mut gimg, mut grad) = (Vec::new(), vec![Vec3::ZERO; mesh.vertex_count()]);
+            // Mitsuba's split of the work (`../shared/bench/bench_mitsuba.py`):
+            // the vertices moved and their normals computed outside the
+            // timing (its `params.update()`), then one view and its L1 loss.
+            let poses: Vec<Geometry> = (0..7)
+                .map(|k| {
+                    let s = 1.0 + 1e-3 * k as f32;
+                    let moved: Vec<Vec3> = mesh.positions.iter().map(|p| *p * s).collect();
+                    let mut g = Geometry::default();
+                    renderer.prepare(&moved, &mut g);
+                    g
+                })
+                .collect();
+            let mut pose = 0;
+            group.bench_function(BenchmarkId::new("forward_prepared_l1", tris), |b| {
+                b.iter(|| {
+                    pose = (pose + 1) % poses.len();
+                    renderer.forward_prepared(
+                        &poses[pose],
+                        &camera,
+                        &sh,
+                        &params,
+                        &mut saved,
+                        &mut img,
+                    );
+                    l1_loss(&img, &reference, &mut gimg)
+                })
+            });
+            drop(poses);
             let mut scratch = BackwardScratch::default();
             group.bench_function(BenchmarkId::new("forward_l1_backward", tris), |b| {
                 b.iter(|| {
