@@ -53,11 +53,10 @@ fn bench(c: &mut Criterion) {
             // the vertices moved and their normals computed outside the
             // timing (its `params.update()`), then one view and its L1 loss.
             let poses: Vec<Geometry> = (0..7)
-                .map(|k| {
-                    let s = 1.0 + 1e-3 * k as f32;
-                    let moved: Vec<Vec3> = mesh.positions.iter().map(|p| *p * s).collect();
+                .map(|_| {
+                    moved(&mut pos);
                     let mut g = Geometry::default();
-                    renderer.prepare(&moved, &mut g);
+                    renderer.prepare(&pos, &mut g);
                     g
                 })
                 .collect();
