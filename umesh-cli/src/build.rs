@@ -338,7 +338,8 @@ pub struct BuildOptions {
     /// measures, and measured better).
     #[arg(long, value_enum, default_value_t = LossArg::L2)]
     loss: LossArg,
-    /// diff: weight of the isotropy loss of the offset base mesh.
+    /// diff: weight of the isotropy loss of the offset base mesh (it moves
+    /// only a moving base: --offsets-lr-scale above 0).
     #[arg(long, default_value_t = 100.0, value_parser = parse_non_negative)]
     iso_weight: f64,
     /// diff: weight of the shell-variance loss.
@@ -383,7 +384,8 @@ pub struct BuildOptions {
     /// diff ablation: no shell-variance loss.
     #[arg(long)]
     no_shell_loss: bool,
-    /// diff ablation: no isotropy loss.
+    /// diff ablation: no isotropy loss (a change only with
+    /// --offsets-lr-scale above 0: the default base stays in place).
     #[arg(long)]
     no_iso_loss: bool,
     /// diff: held-out views (seeded, none of the training views) on which
