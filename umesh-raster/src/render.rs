@@ -309,6 +309,12 @@ impl pulp::WithSimd for ShadeRow<'_> {
         let frame = pass.frame;
         for (g, out) in row.chunks_mut(LANES).enumerate() {
             let base = first + g * LANES;
+            // Background only (nearly half the pixels of a framed mesh):
+            // nothing to shade.
+            if frame.triangle[base..base + out.len()].iter().all(|&t| t == EMPTY) {
+                out.fill(pass.background);
+                continue;
+            }
             let mut c = [V8::default(); 3];
             let (mut b1, mut b2) = (F8::default(), F8::default());
             for i in 0..out.len() {
@@ -393,6 +399,10 @@ impl pulp::WithSimd for SilhouetteRow<'_> {
         let SilhouetteRow { renderer, pv, triangles, corners, masks } = self;
         let rows = triangles.chunks(LANES).zip(corners.chunks(LANES));
         for ((ts, cs), ms) in rows.zip(masks.chunks_mut(LANES)) {
+            if ts.iter().all(|&t| t == EMPTY) {
+                ms.fill(0);
+                continue;
+            }
             // Per corner and per edge's wing vertex (the opposite corner
             // where there is none: x·x < 0 never holds), x and y on lanes.
             let (mut cx, mut cy) = ([F8::default(); 3], [F8::default(); 3]);
