@@ -982,15 +982,22 @@ impl Renderer {
             // Most pairs end at the nearer pixel's zero mask, here.
             let silhouette =
                 |p0: usize, p1: usize| nearer(frame, p0, p1).filter(|&(q, _)| sil[q] != 0);
+            // A pair needs a silhouette edge at one of its two pixels: the
+            // masks, one byte a pixel, pass over the rest before any pixel
+            // of the frame is read.
+            let row = &sil[y * w..][..w];
+            let below = (y + 1 < h).then(|| &sil[(y + 1) * w..][..w]);
             for x in 0..w {
                 let i = y * w + x;
-                if x + 1 < w
+                let right = x + 1 < w && row[x] | row[x + 1] != 0;
+                let down = below.is_some_and(|b| row[x] | b[x] != 0);
+                if right
                     && let Some((q, o)) = silhouette(i, i + 1)
                     && let Some(r) = self.crossing(frame, pv, sil[q], (q, o), false, (x, y))
                 {
                     out.push(r);
                 }
-                if y + 1 < h
+                if down
                     && let Some((q, o)) = silhouette(i, i + w)
                     && let Some(r) = self.crossing(frame, pv, sil[q], (q, o), true, (x, y))
                 {
@@ -1760,5 +1767,54 @@ mod tests {
             }
         }
         assert!(kinds[0] > 100 && kinds[1] > 10, "{kinds:?}");
+    }
+
+    /// The antialiasing pass, which reads the frame only at pixel pairs
+    /// where a mask has a silhouette edge, keeps the records of a scan of
+    /// every pair, in the same order.
+    #[test]
+    fn antialiasing_records_equal_a_scan_of_every_pair() {
+        let mut mesh = icosphere(6);
+        mesh.triangles
+            .retain(|t| t.iter().map(|&v| mesh.positions[v as usize].y).sum::<f32>() < 1.5);
+        let renderer = Renderer::new(&mesh);
+        let camera = Camera::framing(Vec3::new(0.2, 1.0, 0.6), 1.1, DEFAULT_FOV);
+        // Odd sizes: the last column and row have no right or lower pair.
+        let params = RenderParams { width: 61, height: 47, ..Default::default() };
+        let (mut saved, mut image) = (RenderSaved::default(), Image::default());
+        renderer.forward(
+            &mesh.positions,
+            &camera,
+            &Sh9::default_environment(),
+            &params,
+            &mut saved,
+            &mut image,
+        );
+        let (w, h) = (saved.width as usize, saved.height as usize);
+        let (frame, pv, sil) = (&saved.frame, &saved.projected, &saved.silhouettes);
+        let mut every = Vec::new();
+        for y in 0..h {
+            for x in 0..w {
+                let i = y * w + x;
+                let pairs = [(x + 1 < w, i + 1, false), (y + 1 < h, i + w, true)];
+                for (inside, j, vertical) in pairs {
+                    if !inside {
+                        continue;
+                    }
+                    if let Some((q, o)) = nearer(frame, i, j).filter(|&(q, _)| sil[q] != 0)
+                        && let Some(r) =
+                            renderer.crossing(frame, pv, sil[q], (q, o), vertical, (x, y))
+                    {
+                        every.push(r);
+                    }
+                }
+            }
+        }
+        assert!(every.len() > 20, "{}", every.len());
+        let key = |r: &AaRecord| (r.target, r.source, r.alpha.to_bits(), r.a, r.b, r.vertical);
+        assert_eq!(
+            saved.records.iter().map(key).collect::<Vec<_>>(),
+            every.iter().map(key).collect::<Vec<_>>()
+        );
     }
 }
