@@ -102,26 +102,39 @@ pub fn l2_loss(image: &Image, reference: &Image, grad: &mut Vec<Vec3>) -> f64 {
     pixel_mean(image, reference, grad, 2.0, |d| (d.length_squared(), d))
 }
 
+/// Pixels per part of [`pixel_mean`]'s sum: a fixed size, so that the sum
+/// does not depend on the thread count.
+const LOSS_PART: usize = 4096;
+
 /// The mean over pixels and channels of `f(image − reference).0`, and
-/// `f(…).1 · k / n` per pixel into `grad` (`n` values in all).
+/// `f(…).1 · k / n` per pixel into `grad` (`n` values in all). Parts of
+/// [`LOSS_PART`] pixels are summed in parallel, each in pixel order, and
+/// the parts' sums in part order: the same bits for any thread count.
 fn pixel_mean(
     image: &Image,
     reference: &Image,
     grad: &mut Vec<Vec3>,
     k: f64,
-    f: impl Fn(Vec3) -> (f32, Vec3),
+    f: impl Fn(Vec3) -> (f32, Vec3) + Sync,
 ) -> f64 {
     assert_eq!(image.data.len(), reference.data.len(), "image sizes");
     let n = (image.data.len() * 3) as f64;
     grad.resize(image.data.len(), Vec3::ZERO);
     let scale = (k / n) as f32;
-    let mut sum = 0.0f64;
-    for ((g, a), b) in grad.iter_mut().zip(&image.data).zip(&reference.data) {
-        let (loss, slope) = f(*a - *b);
-        sum += f64::from(loss);
-        *g = slope * scale;
-    }
-    sum / n
+    let parts: Vec<f64> = grad
+        .par_chunks_mut(LOSS_PART)
+        .zip(image.data.par_chunks(LOSS_PART).zip(reference.data.par_chunks(LOSS_PART)))
+        .map(|(grad, (image, reference))| {
+            let mut sum = 0.0f64;
+            for ((g, a), b) in grad.iter_mut().zip(image).zip(reference) {
+                let (loss, slope) = f(*a - *b);
+                sum += f64::from(loss);
+                *g = slope * scale;
+            }
+            sum
+        })
+        .collect();
+    parts.iter().sum::<f64>() / n
 }
 
 /// `∂loss/∂image` at the forward pass's internal resolution: each output
