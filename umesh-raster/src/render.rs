@@ -1747,6 +1747,46 @@ mod tests {
         assert!(l2_loss(&image, &image, &mut Vec::new()) == 0.0);
     }
 
+    /// The losses' values and gradients have the same bits for any thread
+    /// count, over images of several parts and a short last one, and the
+    /// value is the mean of the per-pixel terms.
+    #[test]
+    fn image_losses_do_not_depend_on_the_thread_count() {
+        let n = 3 * LOSS_PART + 1000;
+        let pixel = |k: f32| {
+            move |i: usize| {
+                let t = i as f32 * 0.001;
+                Vec3::new((t * k).sin(), (t * 1.3).cos() * k, (t * 0.7 + k).sin() * 0.5)
+            }
+        };
+        let image = Image { width: n as u32, height: 1, data: (0..n).map(pixel(0.9)).collect() };
+        let reference =
+            Image { width: n as u32, height: 1, data: (0..n).map(pixel(1.1)).collect() };
+        type Loss = fn(&Image, &Image, &mut Vec<Vec3>) -> f64;
+        for loss in [l1_loss as Loss, l2_loss as Loss] {
+            let runs: Vec<(u64, Vec<Vec3>)> = [1, 2, 5]
+                .into_iter()
+                .map(|threads| {
+                    let pool =
+                        rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+                    let mut grad = Vec::new();
+                    let value = pool.install(|| loss(&image, &reference, &mut grad));
+                    (value.to_bits(), grad)
+                })
+                .collect();
+            assert!(runs.iter().all(|r| r == &runs[0]));
+        }
+        let sequential: f64 = image
+            .data
+            .iter()
+            .zip(&reference.data)
+            .map(|(a, b)| f64::from((*a - *b).abs().element_sum()))
+            .sum::<f64>()
+            / (3 * n) as f64;
+        let value = l1_loss(&image, &reference, &mut Vec::new());
+        assert!((value - sequential).abs() <= 1e-12 * sequential, "{value} vs {sequential}");
+    }
+
     /// The lanes' silhouette masks equal the scalar test on a mesh with
     /// boundary edges, folds and interior edges.
     #[test]
