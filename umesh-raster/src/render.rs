@@ -1787,17 +1787,20 @@ mod tests {
         assert!((value - sequential).abs() <= 1e-12 * sequential, "{value} vs {sequential}");
     }
 
-    /// The lanes' silhouette masks equal the scalar test on a mesh with
-    /// boundary edges, folds and interior edges.
-    #[test]
-    fn silhouette_lanes_equal_the_scalar_test() {
-        let mut mesh = icosphere(5);
-        // An open mesh: drop a cap of faces, so boundary edges show.
+    /// An icosphere of `frequency` with a cap of faces dropped (so that
+    /// boundary edges show beside folds and interior edges), rendered by
+    /// a camera framing `radius` from above at `size`.
+    fn open_sphere_seen_from_above(
+        frequency: u32,
+        radius: f32,
+        (width, height): (u32, u32),
+    ) -> (Renderer, RenderSaved) {
+        let mut mesh = icosphere(frequency);
         mesh.triangles
             .retain(|t| t.iter().map(|&v| mesh.positions[v as usize].y).sum::<f32>() < 1.5);
         let renderer = Renderer::new(&mesh);
-        let camera = Camera::framing(Vec3::new(0.2, 1.0, 0.6), 1.2, DEFAULT_FOV);
-        let params = RenderParams { width: 67, height: 45, ..Default::default() };
+        let camera = Camera::framing(Vec3::new(0.2, 1.0, 0.6), radius, DEFAULT_FOV);
+        let params = RenderParams { width, height, ..Default::default() };
         let (mut saved, mut image) = (RenderSaved::default(), Image::default());
         renderer.forward(
             &mesh.positions,
@@ -1807,6 +1810,14 @@ mod tests {
             &mut saved,
             &mut image,
         );
+        (renderer, saved)
+    }
+
+    /// The lanes' silhouette masks equal the scalar test on a mesh with
+    /// boundary edges, folds and interior edges.
+    #[test]
+    fn silhouette_lanes_equal_the_scalar_test() {
+        let (renderer, saved) = open_sphere_seen_from_above(5, 1.2, (67, 45));
         let mut kinds = [0; 2];
         for (i, &t) in saved.frame.triangle.iter().enumerate() {
             let want = if t == EMPTY {
@@ -1827,22 +1838,8 @@ mod tests {
     /// every pair, in the same order.
     #[test]
     fn antialiasing_records_equal_a_scan_of_every_pair() {
-        let mut mesh = icosphere(6);
-        mesh.triangles
-            .retain(|t| t.iter().map(|&v| mesh.positions[v as usize].y).sum::<f32>() < 1.5);
-        let renderer = Renderer::new(&mesh);
-        let camera = Camera::framing(Vec3::new(0.2, 1.0, 0.6), 1.1, DEFAULT_FOV);
         // Odd sizes: the last column and row have no right or lower pair.
-        let params = RenderParams { width: 61, height: 47, ..Default::default() };
-        let (mut saved, mut image) = (RenderSaved::default(), Image::default());
-        renderer.forward(
-            &mesh.positions,
-            &camera,
-            &Sh9::default_environment(),
-            &params,
-            &mut saved,
-            &mut image,
-        );
+        let (renderer, saved) = open_sphere_seen_from_above(6, 1.1, (61, 47));
         let (w, h) = (saved.width as usize, saved.height as usize);
         let (frame, pv, sil) = (&saved.frame, &saved.projected, &saved.silhouettes);
         let mut every = Vec::new();
