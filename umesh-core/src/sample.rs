@@ -181,10 +181,56 @@ pub fn noisy_sphere(frequency: u32, seed: u64) -> TriMesh {
     mesh
 }
 
+/// The scene in which `../shared/bench/bench_mitsuba.py` times Mitsuba 3,
+/// on the mesh of its `meshgen.py frequency`: the icosphere with each point
+/// scaled by `1 + 0.06 sin 7x sin 7y sin 7z + 0.03 sin(13x + 5y) +
+/// 0.015 cos(23z − 4x)` (`bumpy`), its bounding box centred at the origin
+/// and its largest distance from there scaled to 1.1 (`normalizer`), and
+/// the script's camera: from (0, 0.6, 4.2) at the origin with a 35° field
+/// of view. So a renderer benchmark can time the triangles on the pixels
+/// Mitsuba's forward pass is timed on (the vertices numbered as in
+/// [`icosphere`], not as in the script's file).
+///
+/// # Panics
+/// When `frequency` is 0.
+#[must_use]
+pub fn peer_bench_scene(frequency: u32) -> (TriMesh, crate::Camera) {
+    let mut mesh = icosphere(frequency);
+    for p in &mut mesh.positions {
+        let (x, y, z) = (p.x, p.y, p.z);
+        let r = 1.0
+            + 0.06 * (7.0 * x).sin() * (7.0 * y).sin() * (7.0 * z).sin()
+            + 0.03 * (13.0 * x + 5.0 * y).sin()
+            + 0.015 * (23.0 * z - 4.0 * x).cos();
+        *p *= r;
+    }
+    let c = mesh.bounding_box().map_or(DVec3::ZERO, |b| b.center()).as_vec3();
+    let r = mesh.positions.iter().map(|p| p.distance(c)).fold(0.0f32, f32::max);
+    for p in &mut mesh.positions {
+        *p = (*p - c) * (1.1 / r);
+    }
+    let camera = crate::Camera::look_at(Vec3::new(0.0, 0.6, 4.2), Vec3::ZERO, 35f32.to_radians());
+    (mesh, camera)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::validate;
+
+    #[test]
+    fn the_peer_bench_scene_is_placed_as_the_script_places_it() {
+        let (mesh, camera) = peer_bench_scene(24);
+        assert_eq!(mesh.face_count(), 20 * 24 * 24);
+        let c = mesh.bounding_box().map(|b| b.center()).unwrap_or_default();
+        assert!(c.length() < 1e-5, "{c:?}");
+        let r = mesh.positions.iter().map(|p| p.length()).fold(0.0f32, f32::max);
+        assert!((r - 1.1).abs() < 1e-5, "{r}");
+        // The bumps: radii from about 0.9 to 1.1 before the scaling.
+        let min = mesh.positions.iter().map(|p| p.length()).fold(f32::INFINITY, f32::min);
+        assert!(min < 1.0 && min > 0.8, "{min}");
+        assert_eq!(camera.eye, Vec3::new(0.0, 0.6, 4.2));
+    }
 
     #[test]
     fn icospheres_are_closed_genus_zero() {
