@@ -8,11 +8,21 @@
 //! `geometry_backward`); and a view of a prepared pose with its L1 loss,
 //! the vertices moved and their normals computed outside the timing as
 //! Mitsuba's `params.update()` does (what its forward time leaves out).
-//! `UMESH_BENCH_SMALL=1` skips the 4M mesh.
+//! In `render_512_peer_scene`, the forward pass and a prepared view with
+//! its L1 loss at 1M triangles in the scene where
+//! `../shared/bench/bench_mitsuba.py` times Mitsuba 3
+//! (`umesh_core::sample::peer_bench_scene`): issue 18's comparison, on the
+//! same pixels. `UMESH_BENCH_SMALL=1` skips the 4M mesh.
 
-use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use criterion::{
+    BenchmarkGroup, BenchmarkId, Criterion, criterion_group, criterion_main, measurement::WallTime,
+};
 use glam::Vec3;
-use umesh_core::{Camera, camera::DEFAULT_FOV, sample::icosphere};
+use umesh_core::{
+    Camera,
+    camera::DEFAULT_FOV,
+    sample::{icosphere, peer_bench_scene},
+};
 use umesh_raster::{
     BackwardScratch, Geometry, GeometryGrad, Image, RenderParams, RenderSaved, Renderer, Sh9,
     l1_loss,
@@ -60,21 +70,7 @@ fn bench(c: &mut Criterion) {
                     g
                 })
                 .collect();
-            let mut pose = 0;
-            group.bench_function(BenchmarkId::new("forward_prepared_l1", tris), |b| {
-                b.iter(|| {
-                    pose = (pose + 1) % poses.len();
-                    renderer.forward_prepared(
-                        &poses[pose],
-                        &camera,
-                        &sh,
-                        &params,
-                        &mut saved,
-                        &mut img,
-                    );
-                    l1_loss(&img, &reference, &mut gimg)
-                })
-            });
+            bench_prepared_l1(&mut group, &renderer, &poses, &camera, &sh);
             drop(poses);
             let mut scratch = BackwardScratch::default();
             group.bench_function(BenchmarkId::new("forward_l1_backward", tris), |b| {
@@ -133,6 +129,60 @@ fn bench(c: &mut Criterion) {
         }
     }
     group.finish();
+
+    // Mitsuba's scene: its bumpy sphere, frame and camera.
+    let mut group = c.benchmark_group("render_512_peer_scene");
+    group.sample_size(10);
+    let (mesh, camera) = peer_bench_scene(224);
+    let tris = mesh.face_count();
+    let renderer = Renderer::new(&mesh);
+    let (mut saved, mut img) = (RenderSaved::default(), Image::default());
+    // Seven poses made in advance, as `bench_mitsuba.py` scales its
+    // vertices by 1 + 0.001 k before each call; the prepared ones with
+    // their normals, which Mitsuba's `params.update()` computes untimed.
+    let poses: Vec<Vec<Vec3>> = (0..7)
+        .map(|k| mesh.positions.iter().map(|p| *p * (1.0 + 1e-3 * k as f32)).collect())
+        .collect();
+    let geometries: Vec<Geometry> = poses
+        .iter()
+        .map(|p| {
+            let mut g = Geometry::default();
+            renderer.prepare(p, &mut g);
+            g
+        })
+        .collect();
+    let mut pose = 0;
+    group.bench_function(BenchmarkId::new("forward", tris), |b| {
+        b.iter(|| {
+            pose = (pose + 1) % poses.len();
+            renderer.forward(&poses[pose], &camera, &sh, &params, &mut saved, &mut img);
+        })
+    });
+    bench_prepared_l1(&mut group, &renderer, &geometries, &camera, &sh);
+    group.finish();
+}
+
+/// `forward_prepared_l1`: a view of each of `poses` in turn, with its L1
+/// loss against a flat grey image.
+fn bench_prepared_l1(
+    group: &mut BenchmarkGroup<'_, WallTime>,
+    renderer: &Renderer,
+    poses: &[Geometry],
+    camera: &Camera,
+    sh: &Sh9,
+) {
+    let params = RenderParams::default();
+    let reference = Image::filled(params.width, params.height, Vec3::splat(0.3));
+    let (mut saved, mut img, mut gimg) = (RenderSaved::default(), Image::default(), Vec::new());
+    let mut pose = 0;
+    let id = BenchmarkId::new("forward_prepared_l1", renderer.triangles().len());
+    group.bench_function(id, |b| {
+        b.iter(|| {
+            pose = (pose + 1) % poses.len();
+            renderer.forward_prepared(&poses[pose], camera, sh, &params, &mut saved, &mut img);
+            l1_loss(&img, &reference, &mut gimg)
+        })
+    });
 }
 
 criterion_group!(benches, bench);

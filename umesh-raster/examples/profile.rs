@@ -10,14 +10,16 @@
 //! before every call.
 //!
 //! With `mitsuba`, the scene of `../shared/bench/bench_mitsuba.py` on the
-//! mesh of its `meshgen.py FREQ`: the icosphere with that script's bumps,
-//! its bounding box centred at the origin and its bounding radius scaled to
-//! 1.1, seen from (0, 0.6, 4.2) with a 35° field of view. So the shape and
-//! the frame of Mitsuba's timing: the same triangles on the same pixels
-//! (the vertices numbered in our icosphere's order, not the file's).
+//! mesh of its `meshgen.py FREQ` (`umesh_core::sample::peer_bench_scene`):
+//! the triangles on the pixels Mitsuba's forward pass is timed on.
 
 use std::time::Instant;
-use umesh_core::{Camera, camera::DEFAULT_FOV, glam::Vec3, sample::icosphere};
+use umesh_core::{
+    Camera,
+    camera::DEFAULT_FOV,
+    glam::Vec3,
+    sample::{icosphere, peer_bench_scene},
+};
 use umesh_raster::{
     BackwardScratch, Cull, ForwardTimes, Frame, Geometry, Image, Projected, Rasterizer,
     RenderParams, RenderSaved, Renderer, Sh9, l1_loss, project_into,
@@ -43,7 +45,7 @@ fn main() {
     let reps: usize = args.next().and_then(|a| a.parse().ok()).unwrap_or(20).max(1);
     let (mesh, cam) = match args.next().as_deref() {
         None => (icosphere(f), Camera::framing(Vec3::new(0.3, 0.4, 1.0), 1.0, DEFAULT_FOV)),
-        Some("mitsuba") => mitsuba_scene(bumpy(icosphere(f))),
+        Some("mitsuba") => peer_bench_scene(f),
         Some(other) => {
             eprintln!("profile: the fourth argument is `mitsuba` or nothing, got {other:?}");
             std::process::exit(2);
@@ -89,11 +91,11 @@ fn main() {
     stage("- shade", &|t| t.shade);
     stage("- antialias", &|t| t.antialias);
     stage("- blend", &|t| t.blend);
-    let covered = saved.frame.triangle.iter().filter(|&&t| t != umesh_raster::EMPTY).count();
-    println!("{:>20}  {covered} of {} pixels", "covered", saved.frame.triangle.len());
     // A checksum of the last image and of a gradient, to check that a
     // faster renderer draws the same bits.
     renderer.forward(&positions[1], &cam, &sh, &params, &mut saved, &mut img);
+    let covered = saved.frame.triangle.iter().filter(|&&t| t != umesh_raster::EMPTY).count();
+    println!("{:>20}  {covered} of {} pixels (pose 1)", "covered", saved.frame.triangle.len());
     let fnv = |bits: &mut dyn Iterator<Item = u32>| {
         bits.fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3))
     };
@@ -132,38 +134,4 @@ fn main() {
     });
     let grad_sum = fnv(&mut grad.iter().flat_map(|c| c.to_array()).map(f32::to_bits));
     println!("checksums: image {image_sum:016x}, gradient {grad_sum:016x}");
-}
-
-/// `meshgen.py`'s `bumpy`: each point of the unit sphere scaled by
-/// `1 + 0.06 sin 7x sin 7y sin 7z + 0.03 sin(13x + 5y) + 0.015 cos(23z − 4x)`.
-fn bumpy(mut mesh: umesh_core::TriMesh) -> umesh_core::TriMesh {
-    for p in &mut mesh.positions {
-        let (x, y, z) = (p.x, p.y, p.z);
-        let r = 1.0
-            + 0.06 * (7.0 * x).sin() * (7.0 * y).sin() * (7.0 * z).sin()
-            + 0.03 * (13.0 * x + 5.0 * y).sin()
-            + 0.015 * (23.0 * z - 4.0 * x).cos();
-        *p *= r;
-    }
-    mesh
-}
-
-/// `mesh` placed as `bench_mitsuba.py` places it (`normalizer`: the
-/// bounding box's centre at the origin, the largest distance of a vertex
-/// from it scaled to 1.1), and that script's camera (`look_at` from
-/// (0, 0.6, 4.2) at the origin, `fov` 35°, square film).
-fn mitsuba_scene(mut mesh: umesh_core::TriMesh) -> (umesh_core::TriMesh, Camera) {
-    let (lo, hi) = mesh
-        .positions
-        .iter()
-        .fold((Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)), |(lo, hi), p| {
-            (lo.min(*p), hi.max(*p))
-        });
-    let c = 0.5 * (lo + hi);
-    let r = mesh.positions.iter().map(|p| p.distance(c)).fold(0.0f32, f32::max);
-    let s = 1.1 / r;
-    for p in &mut mesh.positions {
-        *p = (*p - c) * s;
-    }
-    (mesh, Camera::look_at(Vec3::new(0.0, 0.6, 4.2), Vec3::ZERO, 35f32.to_radians()))
 }
