@@ -68,7 +68,8 @@ mod render;
 pub mod sh;
 
 pub use raster::{
-    Cull, EMPTY, Frame, Projected, RasterTimes, Rasterizer, project_into, rasterize_reference,
+    Cull, EMPTY, EdgeMesh, Facing, Frame, Projected, RasterTimes, Rasterizer, project_into,
+    rasterize_reference,
 };
 pub use render::{
     BackwardError, BackwardScratch, ForwardTimes, Geometry, GeometryGrad, Image, RenderParams,

@@ -9,6 +9,13 @@
 //! ones take the scalar setup; the lanes and the resolve are compiled for
 //! AVX2 where the CPU has it (the same operations, so the same bits).
 //!
+//! The triangle pass also keeps every triangle's [`Facing`] (the sign of
+//! its fixed-point area). Given an [`EdgeMesh`] (each triangle's neighbours
+//! across its edges), the resolve then writes each pixel's silhouette edges
+//! (those whose neighbour turns the other way on screen, or that have
+//! none) for the renderer's antialiasing: the neighbours are loaded beside
+//! the winning triangle's corners, so that their cache misses overlap.
+//!
 //! Screen space: x to the right, y down, pixel `(x, y)` centred at
 //! `(x + 0.5, y + 0.5)`. Vertices are snapped to 1/256 pixel; each edge
 //! function is exact in `i64`, and a pixel centre exactly on an edge belongs
@@ -23,6 +30,7 @@ use glam::{Mat4, Vec3};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
+use umesh_core::{EdgeTopology, NONE, TriMesh};
 
 /// Marker of an empty pixel in [`Frame::triangle`].
 pub const EMPTY: u32 = u32::MAX;
@@ -91,6 +99,10 @@ pub struct Frame {
     /// empty): what per-pixel passes read in pixel order instead of looking
     /// the triangle up.
     pub corners: Vec<[u32; 3]>,
+    /// The silhouette edges of each pixel's triangle
+    /// ([`EdgeMesh::silhouette_edges`]; 0 where empty, and everywhere
+    /// unless the frame came from [`Rasterizer::rasterize_with_silhouettes`]).
+    pub silhouette: Vec<u8>,
 }
 
 impl Frame {
@@ -100,6 +112,7 @@ impl Frame {
         self.bary.clear();
         self.depth.clear();
         self.corners.clear();
+        self.silhouette.clear();
         self.resize(width, height);
     }
 
@@ -114,7 +127,94 @@ impl Frame {
         self.bary.resize(n, [0.0; 2]);
         self.depth.resize(n, 1.0);
         self.corners.resize(n, [EMPTY; 3]);
+        self.silhouette.resize(n, 0);
     }
+}
+
+/// A triangle list with, per triangle edge `k` (corner `k` to `k + 1`),
+/// the triangle on its other side: what decides which edges are
+/// silhouettes on screen ([`Rasterizer::rasterize_with_silhouettes`]).
+/// Built once per topology.
+#[derive(Clone, Debug, Default)]
+pub struct EdgeMesh {
+    pub(crate) triangles: Vec<[u32; 3]>,
+    /// Per triangle, its neighbours across its edges: a neighbour has
+    /// [`EdgeMesh::SAME_WINDING`] set when it runs the edge in the same
+    /// direction (an inconsistently oriented pair), or is [`NONE`] (a
+    /// boundary or non-manifold edge).
+    across: Vec<[u32; 3]>,
+}
+
+impl EdgeMesh {
+    /// The flag of a neighbour that runs the shared edge in the same
+    /// direction.
+    const SAME_WINDING: u32 = 1 << 31;
+
+    /// The triangles of `mesh` and their neighbours across its manifold
+    /// edges.
+    ///
+    /// # Panics
+    /// With 2³¹ triangles or more.
+    #[must_use]
+    pub fn new(mesh: &TriMesh) -> Self {
+        Self::with_topology(mesh, &EdgeTopology::new(mesh))
+    }
+
+    /// [`EdgeMesh::new`] with `mesh`'s edges already built.
+    ///
+    /// # Panics
+    /// With 2³¹ triangles or more, or when `topo` is not `mesh`'s.
+    #[must_use]
+    pub fn with_topology(mesh: &TriMesh, topo: &EdgeTopology) -> Self {
+        assert!(
+            mesh.face_count() < Self::SAME_WINDING as usize,
+            "silhouettes take fewer than 2³¹ triangles, got {}",
+            mesh.face_count()
+        );
+        let mut across = vec![[NONE; 3]; mesh.face_count()];
+        for e in 0..topo.edge_count() {
+            if let &[h0, h1] = topo.half_edges(e) {
+                // Half-edge h is corner h % 3 → h % 3 + 1 of face h / 3.
+                let from = |h: u32| mesh.triangles[(h / 3) as usize][(h % 3) as usize];
+                let same = if from(h0) == from(h1) { Self::SAME_WINDING } else { 0 };
+                across[(h0 / 3) as usize][(h0 % 3) as usize] = (h1 / 3) | same;
+                across[(h1 / 3) as usize][(h1 % 3) as usize] = (h0 / 3) | same;
+            }
+        }
+        Self { triangles: mesh.triangles.clone(), across }
+    }
+
+    /// The triangles.
+    #[must_use]
+    pub fn triangles(&self) -> &[[u32; 3]] {
+        &self.triangles
+    }
+
+    /// The silhouette edges of triangle `t` (bit `k` for edge `k`) under
+    /// the `facing` of a [`Rasterizer`] call: an edge without a neighbour,
+    /// or whose neighbour folds behind (the two turn opposite ways on
+    /// screen, once their windings of the edge are taken into account), and
+    /// every edge of a triangle with no area.
+    #[must_use]
+    pub fn silhouette_edges(&self, t: usize, facing: &[Facing]) -> u8 {
+        silhouette_mask(facing[t], self.across[t], facing)
+    }
+}
+
+/// [`EdgeMesh::silhouette_edges`] of a triangle facing `own` with
+/// neighbours `across`.
+#[inline(always)]
+fn silhouette_mask(own: Facing, across: [u32; 3], facing: &[Facing]) -> u8 {
+    let interior = |n: u32| {
+        if n == NONE || own == Facing::None {
+            return false;
+        }
+        let other = facing[(n & !EdgeMesh::SAME_WINDING) as usize];
+        other != Facing::None && ((own == other) == (n & EdgeMesh::SAME_WINDING == 0))
+    };
+    u8::from(!interior(across[0]))
+        | u8::from(!interior(across[1])) << 1
+        | u8::from(!interior(across[2])) << 2
 }
 
 /// Reusable rasterizer storage: the snapped vertices and one visibility key
@@ -124,6 +224,8 @@ impl Frame {
 pub struct Rasterizer {
     snapped: Vec<Snapped>,
     keys: Vec<AtomicU64>,
+    /// The last call's [`Facing`] of every triangle.
+    facing: Vec<Facing>,
     /// The last call's stage times.
     times: RasterTimes,
     /// A call began and did not finish (it panicked): the keys may hold
@@ -148,6 +250,37 @@ pub struct RasterTimes {
     pub triangles: Duration,
     /// Each pixel's winning key into its triangle, barycentrics and depth.
     pub resolve: Duration,
+}
+
+/// Which way a triangle faces on screen, from the sign of its fixed-point
+/// area (exact: what decides its coverage and [`Cull::Back`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[repr(i8)]
+pub enum Facing {
+    /// Counter-clockwise as the viewer sees it (the front of a CCW mesh).
+    Front = -1,
+    /// No area, or a corner that cannot be drawn (behind the eye, not
+    /// finite, or too far off screen).
+    #[default]
+    None = 0,
+    /// Clockwise as the viewer sees it.
+    Back = 1,
+}
+
+impl Facing {
+    /// The facing of a triangle with snapped corners `s`, in `i64`.
+    fn of(s: [Snapped; 3]) -> Self {
+        if s.contains(&Snapped::INVALID) {
+            return Self::None;
+        }
+        let p = s.map(Snapped::point);
+        // Screen y points down, so a front face has a negative area.
+        match edge(p[0], p[1], p[2]).cmp(&0) {
+            std::cmp::Ordering::Less => Self::Front,
+            std::cmp::Ordering::Equal => Self::None,
+            std::cmp::Ordering::Greater => Self::Back,
+        }
+    }
 }
 
 /// A vertex snapped to fixed point, or [`Snapped::INVALID`] (behind the eye,
@@ -373,6 +506,9 @@ struct LaneHit {
     mask: u32,
     x0: i32,
     y0: i32,
+    /// Its facing; `None` for a triangle too large for the lanes' `i32`
+    /// area, whose facing [`Facing::of`] decides.
+    facing: Option<Facing>,
 }
 
 impl LaneHit {
@@ -394,6 +530,7 @@ struct ChunkRun<'a> {
     pass: TrianglePass<'a>,
     first: u32,
     chunk: &'a [[u32; 3]],
+    facing: &'a mut [Facing],
 }
 
 impl pulp::WithSimd for ChunkRun<'_> {
@@ -401,7 +538,7 @@ impl pulp::WithSimd for ChunkRun<'_> {
 
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _: S) {
-        self.pass.run(self.first, self.chunk);
+        self.pass.run(self.first, self.chunk, self.facing);
     }
 }
 
@@ -409,17 +546,22 @@ impl TrianglePass<'_> {
     /// Rasterizes `chunk`, whose first triangle has id `first`, into the
     /// keys: groups of [`LANES`] triangles are tested on lanes, and only
     /// the triangles the lanes cannot decide (large ones, or more than
-    /// 2 × 2 candidate pixels) take the scalar setup.
+    /// 2 × 2 candidate pixels) take the scalar setup. Writes each
+    /// triangle's facing into `facing`.
     #[inline(always)]
-    fn run(&self, first: u32, chunk: &[[u32; 3]]) {
+    fn run(&self, first: u32, chunk: &[[u32; 3]], facing: &mut [Facing]) {
         let mut groups = chunk.chunks_exact(LANES);
+        let mut faces = facing.chunks_exact_mut(LANES);
         let mut id = first;
-        for group in groups.by_ref() {
+        for (group, faces) in groups.by_ref().zip(faces.by_ref()) {
             let mut corners = [[Snapped::default(); 3]; LANES];
             for (c, t) in corners.iter_mut().zip(group) {
                 *c = t.map(|v| self.snapped[v as usize]);
             }
             let hits = self.small_lanes(&corners);
+            for ((f, hit), c) in faces.iter_mut().zip(&hits).zip(&corners) {
+                *f = hit.facing.unwrap_or_else(|| Facing::of(*c));
+            }
             // The lanes with covered pixels, as bits: one loop over them
             // instead of a hard-to-predict branch per lane.
             let (mut live, mut slow) = (0u32, 0u32);
@@ -448,8 +590,10 @@ impl TrianglePass<'_> {
             }
             id += LANES as u32;
         }
-        for t in groups.remainder() {
-            self.scalar(id, t, t.map(|v| self.snapped[v as usize]));
+        for (t, f) in groups.remainder().iter().zip(faces.into_remainder()) {
+            let corners = t.map(|v| self.snapped[v as usize]);
+            *f = Facing::of(corners);
+            self.scalar(id, t, corners);
             id += 1;
         }
     }
@@ -474,6 +618,8 @@ impl TrianglePass<'_> {
         let mut mask = [0u32; LANES];
         let mut x0 = [0i32; LANES];
         let mut y0 = [0i32; LANES];
+        // -1, 0, 1 as `Facing`; 2 where the area may not fit an `i32`.
+        let mut facing = [0i8; LANES];
         for i in 0..LANES {
             let invalid = Snapped::INVALID.x;
             let valid = ax[i] != invalid && bx0[i] != invalid && cx0[i] != invalid;
@@ -533,8 +679,25 @@ impl TrianglePass<'_> {
                 0
             };
             (x0[i], y0[i]) = (px0, py0);
+            facing[i] = if !valid {
+                0
+            } else if !small {
+                2
+            } else {
+                i8::from(area > 0) - i8::from(area < 0)
+            };
         }
-        std::array::from_fn(|i| LaneHit { mask: mask[i], x0: x0[i], y0: y0[i] })
+        std::array::from_fn(|i| LaneHit {
+            mask: mask[i],
+            x0: x0[i],
+            y0: y0[i],
+            facing: match facing[i] {
+                -1 => Some(Facing::Front),
+                0 => Some(Facing::None),
+                1 => Some(Facing::Back),
+                _ => None,
+            },
+        })
     }
 
     /// The scalar setup and coverage of one triangle.
@@ -587,6 +750,31 @@ impl Rasterizer {
         cull: Cull,
         frame: &mut Frame,
     ) {
+        self.rasterize(vertices, triangles, None, cull, frame);
+    }
+
+    /// [`Rasterizer::rasterize_into`] of `mesh`'s triangles, and each
+    /// pixel's silhouette edges into [`Frame::silhouette`]
+    /// ([`EdgeMesh::silhouette_edges`] under this call's facings), found in
+    /// the same pass over the pixels.
+    pub fn rasterize_with_silhouettes(
+        &mut self,
+        vertices: &[Projected],
+        mesh: &EdgeMesh,
+        cull: Cull,
+        frame: &mut Frame,
+    ) {
+        self.rasterize(vertices, &mesh.triangles, Some(&mesh.across), cull, frame);
+    }
+
+    fn rasterize(
+        &mut self,
+        vertices: &[Projected],
+        triangles: &[[u32; 3]],
+        across: Option<&[[u32; 3]]>,
+        cull: Cull,
+        frame: &mut Frame,
+    ) {
         let start = Instant::now();
         let (width, height) = (frame.width, frame.height);
         let w = width as usize;
@@ -609,23 +797,36 @@ impl Rasterizer {
         let snapped = &self.snapped;
         let arch = pulp::Arch::new();
         let snapped_at = Instant::now();
-        triangles.par_chunks(CHUNK).enumerate().for_each(|(c, chunk)| {
+        // Every entry is written below.
+        self.facing.resize(triangles.len(), Facing::None);
+        let facing = self.facing.par_chunks_mut(CHUNK);
+        triangles.par_chunks(CHUNK).zip(facing).enumerate().for_each(|(c, (chunk, facing))| {
             let pass = TrianglePass { snapped, vertices, keys, width, height, cull };
             // AVX2 where the CPU has it: the same operations on wider
             // registers, so the same bits.
-            arch.dispatch(ChunkRun { pass, first: (c * CHUNK) as u32, chunk });
+            arch.dispatch(ChunkRun { pass, first: (c * CHUNK) as u32, chunk, facing });
         });
         let covered_at = Instant::now();
-        let resolve = Resolve { keys, triangles, vertices, width: w };
+        let resolve = Resolve { keys, triangles, vertices, width: w, across, facing: &self.facing };
         frame
             .triangle
             .par_chunks_mut(w)
             .zip(frame.bary.par_chunks_mut(w))
             .zip(frame.depth.par_chunks_mut(w))
             .zip(frame.corners.par_chunks_mut(w))
+            .zip(frame.silhouette.par_chunks_mut(w))
             .enumerate()
-            .for_each(|(y, (((triangle, bary), depth), corners))| {
-                arch.dispatch(ResolveRow { resolve: &resolve, y, triangle, bary, depth, corners });
+            .for_each(|(y, ((((triangle, bary), depth), corners), silhouette))| {
+                let resolve = &resolve;
+                arch.dispatch(ResolveRow {
+                    resolve,
+                    y,
+                    triangle,
+                    bary,
+                    depth,
+                    corners,
+                    silhouette,
+                });
             });
         self.dirty = false;
         self.times = RasterTimes {
@@ -633,6 +834,13 @@ impl Rasterizer {
             triangles: covered_at - snapped_at,
             resolve: covered_at.elapsed(),
         };
+    }
+
+    /// The [`Facing`] of every triangle of the last
+    /// [`Rasterizer::rasterize_into`] call, culled or not, on screen or not.
+    #[must_use]
+    pub fn facing(&self) -> &[Facing] {
+        &self.facing
     }
 
     /// The stage times of the last [`Rasterizer::rasterize_into`] call.
@@ -649,6 +857,10 @@ struct Resolve<'a> {
     triangles: &'a [[u32; 3]],
     vertices: &'a [Projected],
     width: usize,
+    /// The neighbours of the triangles ([`EdgeMesh`]), for the silhouette
+    /// masks.
+    across: Option<&'a [[u32; 3]]>,
+    facing: &'a [Facing],
 }
 
 /// One row of the resolve, compiled for the CPU's instruction set.
@@ -659,6 +871,7 @@ struct ResolveRow<'a> {
     bary: &'a mut [[f32; 2]],
     depth: &'a mut [f32],
     corners: &'a mut [[u32; 3]],
+    silhouette: &'a mut [u8],
 }
 
 impl pulp::WithSimd for ResolveRow<'_> {
@@ -666,18 +879,21 @@ impl pulp::WithSimd for ResolveRow<'_> {
 
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _: S) {
-        let Self { resolve, y, triangle, bary, depth, corners } = self;
+        let Self { resolve, y, triangle, bary, depth, corners, silhouette } = self;
         let keys = &resolve.keys[y * resolve.width..][..resolve.width];
         // Batches of BATCH pixels, in three passes whose loads do not
         // depend on each other within a pass (the keys, then the winning
-        // triangles, then their corners), so that the cache misses of a
-        // batch overlap instead of forming one chain per pixel.
+        // triangles and their neighbours, then their corners and the
+        // neighbours' facings), so that the cache misses of a batch overlap
+        // instead of forming one chain per pixel.
         let rows = triangle
             .chunks_mut(BATCH)
             .zip(bary.chunks_mut(BATCH))
             .zip(depth.chunks_mut(BATCH))
-            .zip(corners.chunks_mut(BATCH));
-        for (b, (keys, (((tri, bary), depth), corners))) in keys.chunks(BATCH).zip(rows).enumerate()
+            .zip(corners.chunks_mut(BATCH))
+            .zip(silhouette.chunks_mut(BATCH));
+        for (b, (keys, ((((tri, bary), depth), corners), sil))) in
+            keys.chunks(BATCH).zip(rows).enumerate()
         {
             let mut ids = [EMPTY; BATCH];
             let mut live = 0u64;
@@ -690,6 +906,7 @@ impl pulp::WithSimd for ResolveRow<'_> {
                     live |= 1 << i;
                 }
             }
+            sil.fill(0);
             if live == 0 {
                 tri.fill(EMPTY);
                 bary.fill([0.0; 2]);
@@ -703,6 +920,22 @@ impl pulp::WithSimd for ResolveRow<'_> {
                 let i = bits.trailing_zeros() as usize;
                 bits &= bits - 1;
                 ts[i] = resolve.triangles[ids[i] as usize];
+            }
+            if let Some(neighbours) = resolve.across {
+                let mut across = [[NONE; 3]; BATCH];
+                let mut bits = live;
+                while bits != 0 {
+                    let i = bits.trailing_zeros() as usize;
+                    bits &= bits - 1;
+                    across[i] = neighbours[ids[i] as usize];
+                }
+                let mut bits = live;
+                while bits != 0 {
+                    let i = bits.trailing_zeros() as usize;
+                    bits &= bits - 1;
+                    let own = resolve.facing[ids[i] as usize];
+                    sil[i] = silhouette_mask(own, across[i], resolve.facing);
+                }
             }
             let mut vs = [DUMMY; BATCH];
             let mut bits = live;
@@ -924,6 +1157,116 @@ mod tests {
         assert_eq!(frame, reference);
     }
 
+    /// A flat `n × n` grid of quads in the plane z = 0, each split in two
+    /// counter-clockwise triangles seen from +z.
+    fn grid(n: u32) -> TriMesh {
+        let mut positions = Vec::new();
+        for y in 0..=n {
+            for x in 0..=n {
+                positions.push(Vec3::new(x as f32 / n as f32 - 0.5, y as f32 / n as f32 - 0.5, 0.0));
+            }
+        }
+        let at = |x: u32, y: u32| y * (n + 1) + x;
+        let mut triangles = Vec::new();
+        for y in 0..n {
+            for x in 0..n {
+                triangles.push([at(x, y), at(x + 1, y), at(x + 1, y + 1)]);
+                triangles.push([at(x, y), at(x + 1, y + 1), at(x, y + 1)]);
+            }
+        }
+        TriMesh::new(positions, triangles)
+    }
+
+    /// Each pixel's silhouette edges as vertex pairs (smaller id first).
+    fn silhouette_pairs(mesh: &TriMesh, frame: &Frame) -> Vec<Vec<(u32, u32)>> {
+        let pair = |a: u32, b: u32| (a.min(b), a.max(b));
+        frame
+            .triangle
+            .iter()
+            .zip(&frame.silhouette)
+            .map(|(&t, &m)| {
+                let mut edges: Vec<_> = (0..3)
+                    .filter(|&k| t != EMPTY && m & (1 << k) != 0)
+                    .map(|k| {
+                        let c = mesh.triangles[t as usize];
+                        pair(c[k], c[(k + 1) % 3])
+                    })
+                    .collect();
+                edges.sort_unstable();
+                edges
+            })
+            .collect()
+    }
+
+    fn render_silhouettes(mesh: &TriMesh, cam: &Camera, size: u32) -> (Frame, Rasterizer) {
+        let m = cam.view_projection(1.0);
+        let mut pv = vec![Projected::default(); mesh.vertex_count()];
+        project_into(&mesh.positions, &m, size, size, &mut pv);
+        let mut frame = Frame::default();
+        frame.reset(size, size);
+        let mut r = Rasterizer::default();
+        r.rasterize_with_silhouettes(&pv, &EdgeMesh::new(mesh), Cull::None, &mut frame);
+        (frame, r)
+    }
+
+    #[test]
+    fn silhouettes_are_the_outline_and_the_fold_whatever_the_winding() {
+        // A flat grid seen from the front: only its border is a silhouette.
+        let mesh = grid(12);
+        let cam = Camera::look_at(Vec3::new(0.1, 0.2, 1.6), Vec3::ZERO, DEFAULT_FOV);
+        let (frame, r) = render_silhouettes(&mesh, &cam, 96);
+        let edges = EdgeMesh::new(&mesh);
+        let border = |(a, b): (u32, u32)| {
+            let on = |v: u32| {
+                let (x, y) = (v % 13, v / 13);
+                [x == 0 || x == 12, y == 0 || y == 12]
+            };
+            let (pa, pb) = (on(a), on(b));
+            (pa[0] && pb[0] && a % 13 == b % 13) || (pa[1] && pb[1] && a / 13 == b / 13)
+        };
+        let pairs = silhouette_pairs(&mesh, &frame);
+        let mut seen = 0;
+        for (i, (&t, p)) in frame.triangle.iter().zip(&pairs).enumerate() {
+            if t != EMPTY {
+                assert_eq!(frame.silhouette[i], edges.silhouette_edges(t as usize, r.facing()));
+                assert!(p.iter().all(|&e| border(e)), "pixel {i}: {p:?}");
+                seen += p.len();
+            }
+        }
+        assert!(seen > 10, "{seen}");
+        // Every other triangle wound the other way: the same edges.
+        let mut flipped = mesh.clone();
+        for t in flipped.triangles.iter_mut().step_by(2) {
+            t.swap(1, 2);
+        }
+        let (frame_flipped, _) = render_silhouettes(&flipped, &cam, 96);
+        assert_eq!(frame_flipped.triangle, frame.triangle);
+        assert_eq!(silhouette_pairs(&flipped, &frame_flipped), pairs);
+        // Folded in two along x = 0, the right half under the left one
+        // (facing away): the ridge's edges become silhouettes.
+        let mut folded = mesh.clone();
+        for p in &mut folded.positions {
+            if p.x > 0.0 {
+                (p.x, p.z) = (-0.3 * p.x, -2.0 * p.x);
+            }
+        }
+        let (frame_folded, rf) = render_silhouettes(&folded, &cam, 96);
+        let ridge = |(a, b): (u32, u32)| a % 13 == 6 && b % 13 == 6;
+        let pairs_folded = silhouette_pairs(&folded, &frame_folded);
+        assert!(pairs_folded.iter().flatten().any(|&e| ridge(e)), "no ridge edge seen");
+        assert!(pairs_folded.iter().flatten().all(|&e| ridge(e) || border(e)));
+        assert!(rf.facing().contains(&Facing::Back) && rf.facing().contains(&Facing::Front));
+        // Without the neighbours, no masks.
+        let mut plain = Frame::default();
+        plain.reset(96, 96);
+        let m = cam.view_projection(1.0);
+        let mut pv = vec![Projected::default(); mesh.vertex_count()];
+        project_into(&mesh.positions, &m, 96, 96, &mut pv);
+        Rasterizer::default().rasterize_into(&pv, &mesh.triangles, Cull::None, &mut plain);
+        assert!(plain.silhouette.iter().all(|&m| m == 0));
+        assert_eq!(plain.triangle, frame.triangle);
+    }
+
     fn arb_soup() -> impl Strategy<Value = (Vec<Projected>, Vec<[u32; 3]>)> {
         // Few distinct depths and shared corners, so that ties, duplicates,
         // degenerate and off-screen triangles are common.
@@ -1061,6 +1404,12 @@ mod tests {
                 });
                 prop_assert_eq!(&fast.triangle, &reference.triangle);
                 prop_assert_eq!(&fast.corners, &reference.corners);
+                // Every triangle's facing, on the lanes or not, in `i64`.
+                let facing: Vec<Facing> = triangles
+                    .iter()
+                    .map(|t| Facing::of(t.map(|v| Snapped::of(&vertices[v as usize]))))
+                    .collect();
+                prop_assert_eq!(r.facing(), &facing[..]);
                 let bits = |f: &Frame| -> Vec<u32> {
                     f.depth.iter().map(|d| d.to_bits()).chain(f.bary.iter().flat_map(|b| b.map(f32::to_bits))).collect()
                 };

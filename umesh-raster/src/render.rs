@@ -7,8 +7,11 @@
 //! Antialiasing: for every pair of horizontally or vertically adjacent
 //! pixels whose triangle ids differ, the nearer triangle's edges are
 //! examined; an edge counts if it is a silhouette (no triangle on the other
-//! side, or the other triangle folds behind: both opposite vertices on the
-//! same side of the edge on screen), runs more across the pair than along
+//! side, or the other triangle folds behind: the two triangles turn opposite
+//! ways on screen, by the sign of the rasterizer's fixed-point area, taking
+//! their windings of the shared edge into account; a triangle of no area
+//! or with an undrawable corner has silhouette edges only), runs more
+//! across the pair than along
 //! it, and crosses the segment between the two pixel centres at a fraction
 //! `f ∈ [−1/16, 1 + 1/16]` (clamped to [0, 1]) from the covered pixel. The
 //! covered pixel then blends towards the other by `0.5 − f` when
@@ -24,13 +27,13 @@
 //! [`RenderSaved`], so the backward pass takes none of them again.
 
 use crate::lanes::{F8, LANES, V8};
-use crate::raster::{Cull, EMPTY, Frame, Projected, RasterTimes, Rasterizer, project};
+use crate::raster::{Cull, EMPTY, EdgeMesh, Frame, Projected, RasterTimes, Rasterizer, project};
 use crate::sh::Sh9;
 use glam::{Mat4, Vec3};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
-use umesh_core::{Camera, EdgeTopology, Lists, NONE, TriMesh};
+use umesh_core::{Camera, EdgeTopology, Lists, TriMesh};
 
 /// Options of a render.
 #[derive(Clone, Debug, PartialEq)]
@@ -242,15 +245,16 @@ fn sign(x: f32) -> f32 {
 }
 
 /// What is built once per topology: incident faces per vertex (for the
-/// normals) and, per triangle edge, the vertex opposite it in the
-/// neighbouring triangle (for silhouette tests).
+/// normals) and, per triangle edge, the neighbouring triangle (for
+/// silhouette tests).
 #[derive(Clone, Debug)]
 pub struct Renderer {
-    triangles: Vec<[u32; 3]>,
     vertex_count: usize,
     /// The faces incident to each vertex.
     incident: Lists,
-    wings: Vec<[u32; 3]>,
+    /// The triangles and the triangles across their edges (silhouette
+    /// tests).
+    mesh: EdgeMesh,
 }
 
 /// One row of the shading gradient, compiled for the CPU's instruction
@@ -394,66 +398,6 @@ fn nearer(frame: &Frame, p0: usize, p1: usize) -> Option<(usize, usize)> {
     }
 }
 
-/// One row of silhouette masks, compiled for the CPU's instruction set:
-/// [`Renderer::silhouette_edges`] of eight pixels at a time.
-struct SilhouetteRow<'a> {
-    renderer: &'a Renderer,
-    pv: &'a [Projected],
-    triangles: &'a [u32],
-    corners: &'a [[u32; 3]],
-    masks: &'a mut [u8],
-}
-
-impl pulp::WithSimd for SilhouetteRow<'_> {
-    type Output = ();
-
-    #[inline(always)]
-    fn with_simd<S: pulp::Simd>(self, _: S) {
-        let SilhouetteRow { renderer, pv, triangles, corners, masks } = self;
-        let rows = triangles.chunks(LANES).zip(corners.chunks(LANES));
-        for ((ts, cs), ms) in rows.zip(masks.chunks_mut(LANES)) {
-            if ts.iter().all(|&t| t == EMPTY) {
-                ms.fill(0);
-                continue;
-            }
-            // Per corner and per edge's wing vertex (the opposite corner
-            // where there is none: x·x < 0 never holds), x and y on lanes.
-            let (mut cx, mut cy) = ([F8::default(); 3], [F8::default(); 3]);
-            let (mut wx, mut wy) = ([F8::default(); 3], [F8::default(); 3]);
-            for (i, &t) in ts.iter().enumerate() {
-                if t == EMPTY {
-                    continue;
-                }
-                let tri = cs[i];
-                let wings = renderer.wings[t as usize];
-                for k in 0..3 {
-                    let p = pv[tri[k] as usize];
-                    (cx[k].0[i], cy[k].0[i]) = (p.x, p.y);
-                    let v = if wings[k] == NONE { tri[(k + 2) % 3] } else { wings[k] };
-                    let q = pv[v as usize];
-                    (wx[k].0[i], wy[k].0[i]) = (q.x, q.y);
-                }
-            }
-            let mut m = [0u8; LANES];
-            for k in 0..3 {
-                let (a, b, c) = (k, (k + 1) % 3, (k + 2) % 3);
-                let (ex, ey) = (cx[b] - cx[a], cy[b] - cy[a]);
-                let side_c = ex * (cy[c] - cy[a]) - ey * (cx[c] - cx[a]);
-                let side_w = ex * (wy[k] - cy[a]) - ey * (wx[k] - cx[a]);
-                let product = side_c * side_w;
-                for i in 0..LANES {
-                    // NaN counts as a silhouette.
-                    let interior = product.0[i] < 0.0;
-                    m[i] |= u8::from(!interior) << k;
-                }
-            }
-            for (i, (o, &t)) in ms.iter_mut().zip(ts).enumerate() {
-                *o = if t == EMPTY { 0 } else { m[i] };
-            }
-        }
-    }
-}
-
 /// One antialiased pixel pair, kept for the backward pass.
 #[derive(Clone, Copy, Debug)]
 struct AaRecord {
@@ -514,8 +458,6 @@ pub struct RenderSaved {
     /// The antialiased image at the internal resolution (supersampling only).
     antialiased: Vec<Vec3>,
     records: Vec<AaRecord>,
-    /// Per pixel, the silhouette edges of its triangle (bit `k`: edge `k`).
-    silhouettes: Vec<u8>,
     /// Per-row antialiasing records before they are joined (reused).
     row_records: Vec<Vec<AaRecord>>,
     width: u32,
@@ -697,22 +639,14 @@ impl Renderer {
         let n = mesh.vertex_count();
         let topo = EdgeTopology::new(mesh);
         let rings = umesh_core::VertexRings::new(mesh, &topo);
-        let mut wings = vec![[NONE; 3]; mesh.face_count()];
-        for e in 0..topo.edge_count() {
-            let hes = topo.half_edges(e);
-            if let &[h0, h1] = hes {
-                let opp = |h: u32| mesh.triangles[(h / 3) as usize][((h % 3 + 2) % 3) as usize];
-                wings[(h0 / 3) as usize][(h0 % 3) as usize] = opp(h1);
-                wings[(h1 / 3) as usize][(h1 % 3) as usize] = opp(h0);
-            }
-        }
-        Self { triangles: mesh.triangles.clone(), vertex_count: n, incident: rings.faces, wings }
+        let edges = EdgeMesh::with_topology(mesh, &topo);
+        Self { vertex_count: n, incident: rings.faces, mesh: edges }
     }
 
     /// The triangles rendered.
     #[must_use]
     pub fn triangles(&self) -> &[[u32; 3]] {
-        &self.triangles
+        &self.mesh.triangles
     }
 
     /// Renders `positions` seen by `camera` under `sh` into `out`.
@@ -745,7 +679,7 @@ impl Renderer {
         kept.clear();
         kept.extend_from_slice(positions);
         self.vertex_normals(positions, |_| true, face_cross, vertex_sum, normals);
-        geometry.triangle_count = self.triangles.len();
+        geometry.triangle_count = self.mesh.triangles.len();
         geometry.generation = Some(GENERATION.fetch_add(1, Ordering::Relaxed));
     }
 
@@ -767,7 +701,7 @@ impl Renderer {
         out: &mut Image,
     ) {
         assert!(
-            geometry.generation.is_some() && geometry.triangle_count == self.triangles.len(),
+            geometry.generation.is_some() && geometry.triangle_count == self.mesh.triangles.len(),
             "a geometry prepared by this renderer"
         );
         let positions = &geometry.positions;
@@ -790,7 +724,7 @@ impl Renderer {
         saved.prepared = geometry.and_then(|g| g.generation);
         saved.sh = Some(*sh);
         saved.params.clone_from(params);
-        saved.triangle_count = self.triangles.len();
+        saved.triangle_count = self.mesh.triangles.len();
         let s = if params.supersample { 2 } else { 1 };
         let (w, h) = (params.width * s, params.height * s);
         saved.width = w;
@@ -823,12 +757,12 @@ impl Renderer {
         let projected_at = Instant::now();
         // The rasterizer writes every pixel: sizes only, no clearing.
         saved.frame.resize(w, h);
-        saved.rasterizer.rasterize_into(
-            &saved.projected,
-            &self.triangles,
-            Cull::None,
-            &mut saved.frame,
-        );
+        let (pv, frame) = (&saved.projected, &mut saved.frame);
+        if params.antialias {
+            saved.rasterizer.rasterize_with_silhouettes(pv, &self.mesh, Cull::None, frame);
+        } else {
+            saved.rasterizer.rasterize_into(pv, &self.mesh.triangles, Cull::None, frame);
+        }
         let rasterized_at = Instant::now();
         if geometry.is_none() {
             self.normals(positions, saved);
@@ -905,8 +839,8 @@ impl Renderer {
         vertex_sum: &mut Vec<Vec3>,
         normals: &mut Vec<Vec3>,
     ) {
-        face_cross.resize(self.triangles.len(), Vec3::ZERO);
-        face_cross.par_iter_mut().zip(self.triangles.par_iter()).with_min_len(4096).for_each(
+        face_cross.resize(self.mesh.triangles.len(), Vec3::ZERO);
+        face_cross.par_iter_mut().zip(self.mesh.triangles.par_iter()).with_min_len(4096).for_each(
             |(c, t)| {
                 if t.iter().any(|&v| wanted(v as usize)) {
                     let [a, b, d] = t.map(|i| positions[i as usize]);
@@ -940,7 +874,7 @@ impl Renderer {
         (0..self.vertex_count).into_par_iter().with_min_len(4096).for_each(|v| {
             if from(v) {
                 for &f in self.incident.of(v) {
-                    for c in self.triangles[f as usize] {
+                    for c in self.mesh.triangles[f as usize] {
                         flags[c as usize].store(true, Ordering::Relaxed);
                     }
                 }
@@ -977,18 +911,9 @@ impl Renderer {
         let (w, h) = (saved.width as usize, saved.height as usize);
         let frame = &saved.frame;
         let pv = &saved.projected;
-        // Each covered pixel's silhouette edges, once: most pixel pairs
-        // then stop at a zero mask, before any corner is loaded.
-        saved.silhouettes.resize(w * h, 0);
-        let arch = pulp::Arch::new();
-        saved
-            .silhouettes
-            .par_chunks_mut(w.max(1))
-            .zip(frame.triangle.par_chunks(w.max(1)).zip(frame.corners.par_chunks(w.max(1))))
-            .for_each(|(masks, (triangles, corners))| {
-                arch.dispatch(SilhouetteRow { renderer: self, pv, triangles, corners, masks });
-            });
-        let sil = &saved.silhouettes;
+        // Each covered pixel's silhouette edges, from the rasterizer: most
+        // pixel pairs stop at a zero mask, before any corner is loaded.
+        let sil = &frame.silhouette;
         saved.row_records.resize_with(h, Vec::new);
         saved.row_records.par_iter_mut().enumerate().for_each(|(y, out)| {
             out.clear();
@@ -1040,7 +965,7 @@ impl Renderer {
     ) -> Option<AaRecord> {
         let p0 = y * frame.width as usize + x;
         let t = frame.triangle[q] as usize;
-        let tri = self.triangles[t];
+        let tri = self.mesh.triangles[t];
         // Pixel p0 is (x, y); p1 is its right or lower neighbour.
         let (qx, qy) = match (q == p0, vertical) {
             (true, _) => (x, y),
@@ -1093,30 +1018,6 @@ impl Renderer {
         None
     }
 
-    /// The silhouette edges of triangle `t` (bit `k` for edge `k`, from
-    /// corner `k` to `k + 1`): an edge without a neighbour, or whose
-    /// neighbour's opposite vertex is on the same side of it on screen as
-    /// this triangle's (the neighbour folds behind). Both sides facing the
-    /// same way make an interior edge. [`SilhouetteRow`] computes the same
-    /// on lanes; this is the reference it is tested against.
-    #[cfg(test)]
-    fn silhouette_edges(&self, t: usize, pv: &[Projected]) -> u8 {
-        let tri = self.triangles[t];
-        let corners = [pv[tri[0] as usize], pv[tri[1] as usize], pv[tri[2] as usize]];
-        let mut mask = 0;
-        for k in 0..3 {
-            let (pa, pb, pc) = (corners[k], corners[(k + 1) % 3], corners[(k + 2) % 3]);
-            let side = |p: &Projected| (pb.x - pa.x) * (p.y - pa.y) - (pb.y - pa.y) * (p.x - pa.x);
-            let wing = self.wings[t][k];
-            // NaN counts as a silhouette, as it did when tested per pair.
-            let interior = wing != NONE && side(&pc) * side(&pv[wing as usize]) < 0.0;
-            if !interior {
-                mask |= 1 << k;
-            }
-        }
-        mask
-    }
-
     /// Writes `∂loss/∂positions` into `grad` given `∂loss/∂image` of the
     /// forward pass saved in `saved` (which holds that pass's positions,
     /// environment and options), using `scratch`'s buffers.
@@ -1154,7 +1055,7 @@ impl Renderer {
             saved,
             d_proj,
             |f| {
-                let t = self.triangles[f as usize];
+                let t = self.mesh.triangles[f as usize];
                 d_s[t[0] as usize] + d_s[t[1] as usize] + d_s[t[2] as usize]
             },
             |v| near_flags[v].load(Ordering::Relaxed),
@@ -1230,7 +1131,7 @@ impl Renderer {
         let nv = self.vertex_count;
         if geometry.generation.is_none()
             || sums.generation != geometry.generation
-            || geometry.triangle_count != self.triangles.len()
+            || geometry.triangle_count != self.mesh.triangles.len()
             || geometry.positions.len() != nv
         {
             return Err(BackwardError::OtherGeometry);
@@ -1248,7 +1149,7 @@ impl Renderer {
             let acc = sums.projection[v];
             *out = if near_flags[v].load(Ordering::Relaxed) {
                 let g_face = |f: u32| {
-                    let t = self.triangles[f as usize];
+                    let t = self.mesh.triangles[f as usize];
                     d_s[t[0] as usize] + d_s[t[1] as usize] + d_s[t[2] as usize]
                 };
                 self.add_face_grads(v, positions, g_face, acc)
@@ -1272,11 +1173,11 @@ impl Renderer {
     ) -> Result<(), BackwardError> {
         let nv = self.vertex_count;
         let Some(sh) = saved.sh.as_ref().filter(|_| {
-            saved.triangle_count == self.triangles.len() && saved.projected.len() == nv
+            saved.triangle_count == self.mesh.triangles.len() && saved.projected.len() == nv
         }) else {
             return Err(BackwardError::NotThisRenderer {
                 saved: saved.triangle_count,
-                renderer: self.triangles.len(),
+                renderer: self.mesh.triangles.len(),
             });
         };
         let params = &saved.params;
@@ -1386,7 +1287,7 @@ impl Renderer {
             if gf == Vec3::ZERO {
                 continue;
             }
-            let t = self.triangles[f as usize];
+            let t = self.mesh.triangles[f as usize];
             let [p0, p1, p2] = t.map(|i| positions[i as usize]);
             let (e1, e2) = (p1 - p0, p2 - p0);
             let (d1, d2) = (e2.cross(gf), gf.cross(e1));
@@ -1450,7 +1351,7 @@ impl Renderer {
                         }
                         let p = (x as f32 + 0.5, y as f32 + 0.5);
                         if let Some(pg) = self.shade_grad(t, frame.bary[i], p, gs, k, sh, saved) {
-                            let tri = self.triangles[t as usize];
+                            let tri = self.mesh.triangles[t as usize];
                             for c in 0..3 {
                                 d_n[tri[c] as usize] += pg.g_n * pg.b[c];
                             }
@@ -1481,6 +1382,7 @@ impl Renderer {
             })
             .collect();
         let g_face: Vec<Vec3> = self
+            .mesh
             .triangles
             .par_iter()
             .with_min_len(4096)
@@ -1606,7 +1508,7 @@ impl Renderer {
         sh: &Sh9,
         saved: &RenderSaved,
     ) -> Option<PixelGrad> {
-        let tri = self.triangles[t as usize];
+        let tri = self.mesh.triangles[t as usize];
         let b = [1.0 - bary[0] - bary[1], bary[0], bary[1]];
         let normals = &saved.normals;
         let nv = [normals[tri[0] as usize], normals[tri[1] as usize], normals[tri[2] as usize]];
@@ -1823,9 +1725,9 @@ mod tests {
             let want = if t == EMPTY {
                 0
             } else {
-                renderer.silhouette_edges(t as usize, &saved.projected)
+                renderer.mesh.silhouette_edges(t as usize, saved.rasterizer.facing())
             };
-            assert_eq!(saved.silhouettes[i], want, "pixel {i}");
+            assert_eq!(saved.frame.silhouette[i], want, "pixel {i}");
             if t != EMPTY {
                 kinds[usize::from(want != 0)] += 1;
             }
@@ -1841,7 +1743,7 @@ mod tests {
         // Odd sizes: the last column and row have no right or lower pair.
         let (renderer, saved) = open_sphere_seen_from_above(6, 1.1, (61, 47));
         let (w, h) = (saved.width as usize, saved.height as usize);
-        let (frame, pv, sil) = (&saved.frame, &saved.projected, &saved.silhouettes);
+        let (frame, pv, sil) = (&saved.frame, &saved.projected, &saved.frame.silhouette);
         let mut every = Vec::new();
         for y in 0..h {
             for x in 0..w {
