@@ -2318,9 +2318,11 @@ mod tests {
         let tess = Tessellation::uniform(base, 1).unwrap();
         let (d, lvl) = new_level(&base.positions, &directions, tess, d0, &params, 0).unwrap();
         let reparam_base = reparam_of(base, params.lambda_base, Precision::Double, 0).unwrap();
-        // Both image losses; L2's changes are smaller against the f32
-        // rounding of the renders, so its smallest step is larger.
-        for (loss, steps) in [(ImageLoss::L1, [1e-4, 1e-5]), (ImageLoss::L2, [1e-4, 3e-5])] {
+        // Both image losses, at steps of 1e-4 and 3e-5: at 1e-5 the f32
+        // rounding of the renders' outline blends (which every outline
+        // pixel has since the renderer walks to the silhouette edge) is
+        // 12 % of the L1 difference.
+        for (loss, steps) in [(ImageLoss::L1, [1e-4, 3e-5]), (ImageLoss::L2, [1e-4, 3e-5])] {
             let objective = Objective {
                 v_base: &base.positions,
                 triangles: &base.triangles,
@@ -2373,8 +2375,8 @@ mod tests {
                     eval(&o, &db, &mut w)
                 };
                 // Larger steps change pixel coverage, smaller ones drown in
-                // f32 rounding (measured: 2–4 % off here with L1; with L2,
-                // 16 % at 1e-5).
+                // f32 rounding (measured at 1e-5: 12 % off with L1, 16 %
+                // with L2; at 3e-5 within 0.5 % with L1).
                 for h in steps {
                     let fd = (probe(h) - probe(-h)) / (2.0 * h);
                     assert!(

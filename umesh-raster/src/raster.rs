@@ -184,6 +184,13 @@ impl EdgeMesh {
         Self { triangles: mesh.triangles.clone(), across }
     }
 
+    /// The triangle across edge `k` of triangle `t`, if any.
+    #[must_use]
+    pub fn neighbour(&self, t: usize, k: usize) -> Option<usize> {
+        let n = self.across[t][k];
+        (n != NONE).then_some((n & !Self::SAME_WINDING) as usize)
+    }
+
     /// The triangles.
     #[must_use]
     pub fn triangles(&self) -> &[[u32; 3]] {
@@ -1163,7 +1170,11 @@ mod tests {
         let mut positions = Vec::new();
         for y in 0..=n {
             for x in 0..=n {
-                positions.push(Vec3::new(x as f32 / n as f32 - 0.5, y as f32 / n as f32 - 0.5, 0.0));
+                positions.push(Vec3::new(
+                    x as f32 / n as f32 - 0.5,
+                    y as f32 / n as f32 - 0.5,
+                    0.0,
+                ));
             }
         }
         let at = |x: u32, y: u32| y * (n + 1) + x;

@@ -11,13 +11,22 @@
 //! ways on screen, by the sign of the rasterizer's fixed-point area, taking
 //! their windings of the shared edge into account; a triangle of no area
 //! or with an undrawable corner has silhouette edges only), runs more
-//! across the pair than along
-//! it, and crosses the segment between the two pixel centres at a fraction
-//! `f ∈ [−1/16, 1 + 1/16]` (clamped to [0, 1]) from the covered pixel. The
-//! covered pixel then blends towards the other by `0.5 − f` when
-//! `f < 0.5`, or the other pixel towards it by `f − 0.5`. This makes the
-//! image continuous in the vertex positions and gives silhouette and
-//! occlusion gradients; position gradients are zero where `f` was clamped.
+//! across the pair than along it, and crosses the segment between the two
+//! pixel centres at a fraction `f ∈ [−1/16, 1 + 1/16]` (clamped to [0, 1])
+//! from the covered pixel. The covered pixel then blends towards the other
+//! by `0.5 − f` when `f < 0.5`, or the other pixel towards it by `f − 0.5`.
+//! This makes the image continuous in the vertex positions and gives
+//! silhouette and occlusion gradients; position gradients are zero where
+//! `f` was clamped.
+//!
+//! At the outline (the other pixel empty) of a mesh whose triangles are
+//! smaller than a pixel, the covered pixel's triangle rarely has a
+//! silhouette edge: the outline runs through the slivers of the rim, which
+//! cover no pixel centre (about 15 records for a million-triangle sphere's
+//! 1500 outline pairs). There the blend walks the surface from the covered
+//! pixel's triangle towards the empty pixel, across the edge where the line
+//! through the two centres leaves each triangle, until that edge is a
+//! silhouette, and blends with that edge's crossing under the same rules.
 //!
 //! Determinism: the backward pass computes one gradient record per pixel in
 //! parallel, then every vertex sums the records of the pixels it shades in
@@ -27,7 +36,9 @@
 //! [`RenderSaved`], so the backward pass takes none of them again.
 
 use crate::lanes::{F8, LANES, V8};
-use crate::raster::{Cull, EMPTY, EdgeMesh, Frame, Projected, RasterTimes, Rasterizer, project};
+use crate::raster::{
+    Cull, EMPTY, EdgeMesh, Facing, Frame, Projected, RasterTimes, Rasterizer, project,
+};
 use crate::sh::Sh9;
 use glam::{Mat4, Vec3};
 use rayon::prelude::*;
@@ -394,6 +405,41 @@ fn nearer(frame: &Frame, p0: usize, p1: usize) -> Option<(usize, usize)> {
         (true, false) => Some((p1, p0)),
         (false, false) => {
             Some(if frame.depth[p0] <= frame.depth[p1] { (p0, p1) } else { (p1, p0) })
+        }
+    }
+}
+
+/// Triangles an outline walk crosses at most ([`Renderer::walk`]).
+const WALK: usize = 64;
+
+impl AaRecord {
+    /// The blend of the pair `(q, o)` (`q` covered by the nearer triangle)
+    /// whose silhouette edge `a → b` crosses the line through the two pixel
+    /// centres at the fraction `f ∈ [−1/16, 1 + 1/16]` from `q` (clamped to
+    /// [0, 1]): `q` blends towards `o` by `0.5 − f`, or `o` towards `q` by
+    /// `f − 0.5`.
+    fn new(
+        (q, o): (usize, usize),
+        f: f32,
+        (a, b): (u32, u32),
+        vertical: bool,
+        dir: f32,
+        centre: f32,
+    ) -> Self {
+        let fc = f.clamp(0.0, 1.0);
+        let clamped = fc != f;
+        let (target, source, alpha, df_sign) =
+            if fc < 0.5 { (q, o, 0.5 - fc, -1.0) } else { (o, q, fc - 0.5, 1.0) };
+        Self {
+            target: target as u32,
+            source: source as u32,
+            alpha,
+            a,
+            b,
+            df_sign: if clamped { 0.0 } else { df_sign },
+            vertical,
+            dir,
+            centre,
         }
     }
 }
@@ -914,31 +960,46 @@ impl Renderer {
         // Each covered pixel's silhouette edges, from the rasterizer: most
         // pixel pairs stop at a zero mask, before any corner is loaded.
         let sil = &frame.silhouette;
+        let facing = saved.rasterizer.facing();
         saved.row_records.resize_with(h, Vec::new);
         saved.row_records.par_iter_mut().enumerate().for_each(|(y, out)| {
             out.clear();
-            // Most pairs end at the nearer pixel's zero mask, here.
-            let silhouette =
-                |p0: usize, p1: usize| nearer(frame, p0, p1).filter(|&(q, _)| sil[q] != 0);
-            // A pair needs a silhouette edge at one of its two pixels: the
-            // masks, one byte a pixel, pass over the rest before any pixel
-            // of the frame is read.
+            // The record of a pair: a silhouette edge of the nearer pixel's
+            // triangle that crosses it, or, at the outline (the other pixel
+            // empty), the silhouette edge found by walking the surface
+            // towards the empty pixel.
+            let pair = |p0: usize, p1: usize, vertical: bool| {
+                let (q, o) = nearer(frame, p0, p1)?;
+                let pixel = (p0 % w, y);
+                let direct = if sil[q] != 0 {
+                    self.crossing(frame, pv, sil[q], (q, o), vertical, pixel)
+                } else {
+                    None
+                };
+                direct.or_else(|| {
+                    (frame.triangle[o] == EMPTY)
+                        .then(|| self.walk(frame, pv, facing, (q, o), vertical, pixel))
+                        .flatten()
+                })
+            };
+            // A pair needs a silhouette edge at one of its two pixels or
+            // one covered pixel and one empty: the masks, one byte a pixel,
+            // and the row's triangle ids pass over the rest.
             let row = &sil[y * w..][..w];
-            let below = (y + 1 < h).then(|| &sil[(y + 1) * w..][..w]);
+            let ids = &frame.triangle[y * w..][..w];
+            let below = (y + 1 < h)
+                .then(|| (&sil[(y + 1) * w..][..w], &frame.triangle[(y + 1) * w..][..w]));
             for x in 0..w {
                 let i = y * w + x;
-                let right = x + 1 < w && row[x] | row[x + 1] != 0;
-                let down = below.is_some_and(|b| row[x] | b[x] != 0);
-                if right
-                    && let Some((q, o)) = silhouette(i, i + 1)
-                    && let Some(r) = self.crossing(frame, pv, sil[q], (q, o), false, (x, y))
-                {
+                let right = x + 1 < w
+                    && (row[x] | row[x + 1] != 0 || (ids[x] == EMPTY) != (ids[x + 1] == EMPTY));
+                let down = below.is_some_and(|(b, bi)| {
+                    row[x] | b[x] != 0 || (ids[x] == EMPTY) != (bi[x] == EMPTY)
+                });
+                if right && let Some(r) = pair(i, i + 1, false) {
                     out.push(r);
                 }
-                if down
-                    && let Some((q, o)) = silhouette(i, i + w)
-                    && let Some(r) = self.crossing(frame, pv, sil[q], (q, o), true, (x, y))
-                {
+                if down && let Some(r) = pair(i, i + w, true) {
                     out.push(r);
                 }
             }
@@ -947,6 +1008,81 @@ impl Renderer {
         for row in &saved.row_records[..h] {
             saved.records.extend_from_slice(row);
         }
+    }
+
+    /// The antialiasing record of an outline pair, whose covered pixel `q`
+    /// shows a triangle without a silhouette edge across the pair and
+    /// whose other pixel `o` is empty: at a million triangles the outline
+    /// runs through triangles thinner than a pixel that cover no pixel
+    /// centre. The walk goes from `q`'s triangle across the edge where the
+    /// line through the two pixel centres leaves it (the farther of its
+    /// two crossings; never back across the edge it came in by), triangle
+    /// after triangle, until that edge is a silhouette (the record is then
+    /// that edge's, if it runs more across the pair than along it and
+    /// crosses within `[−1/16, 1 + 1/16]`) or the line is past `o`'s centre
+    /// or [`WALK`] triangles were crossed (no record).
+    #[allow(clippy::too_many_arguments)]
+    #[cold]
+    fn walk(
+        &self,
+        frame: &Frame,
+        pv: &[Projected],
+        facing: &[Facing],
+        (q, o): (usize, usize),
+        vertical: bool,
+        (x, y): (usize, usize),
+    ) -> Option<AaRecord> {
+        let p0 = y * frame.width as usize + x;
+        let (qx, qy) = match (q == p0, vertical) {
+            (true, _) => (x, y),
+            (false, false) => (x + 1, y),
+            (false, true) => (x, y + 1),
+        };
+        let (qx, qy) = (qx as f32 + 0.5, qy as f32 + 0.5);
+        let (cu, cv) = if vertical { (qy, qx) } else { (qx, qy) };
+        let dir = if o > q { 1.0 } else { -1.0 };
+        let mut t = frame.triangle[q] as usize;
+        let mut from = None;
+        for _ in 0..WALK {
+            let tri = self.mesh.triangles[t];
+            // The edge where the line leaves the triangle (not the one it
+            // came in by), and where.
+            let mut exit: Option<(usize, f32, bool)> = None;
+            for k in 0..3 {
+                if from.is_some() && self.mesh.neighbour(t, k) == from {
+                    continue;
+                }
+                let (pa, pb) = (pv[tri[k] as usize], pv[tri[(k + 1) % 3] as usize]);
+                let (au, av, bu, bv) =
+                    if vertical { (pa.y, pa.x, pb.y, pb.x) } else { (pa.x, pa.y, pb.x, pb.y) };
+                let (du, dv) = (bu - au, bv - av);
+                if dv == 0.0 {
+                    continue;
+                }
+                let s = (cv - av) / dv;
+                if !(0.0..=1.0).contains(&s) {
+                    continue;
+                }
+                let f = (au + s * du - cu) * dir;
+                if exit.is_none_or(|(_, g, _)| f > g) {
+                    exit = Some((k, f, dv.abs() >= du.abs()));
+                }
+            }
+            let (k, f, steep) = exit?;
+            if f > 1.0 + 1.0 / 16.0 {
+                return None;
+            }
+            if self.mesh.silhouette_edges(t, facing) & (1 << k) != 0 {
+                if !steep || f < -1.0 / 16.0 {
+                    return None;
+                }
+                let (a, b) = (tri[k], tri[(k + 1) % 3]);
+                return Some(AaRecord::new((q, o), f, (a, b), vertical, dir, cv));
+            }
+            from = Some(t);
+            t = self.mesh.neighbour(t, k)?;
+        }
+        None
     }
 
     /// The antialiasing record of the pixel pair whose covered pixel of
@@ -999,21 +1135,7 @@ impl Renderer {
             if !(-1.0 / 16.0..=1.0 + 1.0 / 16.0).contains(&f) {
                 continue;
             }
-            let fc = f.clamp(0.0, 1.0);
-            let clamped = fc != f;
-            let (target, source, alpha, df_sign) =
-                if fc < 0.5 { (q, o, 0.5 - fc, -1.0) } else { (o, q, fc - 0.5, 1.0) };
-            return Some(AaRecord {
-                target: target as u32,
-                source: source as u32,
-                alpha,
-                a,
-                b,
-                df_sign: if clamped { 0.0 } else { df_sign },
-                vertical,
-                dir,
-                centre: cv,
-            });
+            return Some(AaRecord::new((q, o), f, (a, b), vertical, dir, cv));
         }
         None
     }
@@ -1058,7 +1180,9 @@ impl Renderer {
                 let t = self.mesh.triangles[f as usize];
                 d_s[t[0] as usize] + d_s[t[1] as usize] + d_s[t[2] as usize]
             },
-            |v| near_flags[v].load(Ordering::Relaxed),
+            // The outline's edges can lie beyond the 1-ring of what is
+            // seen (`Renderer::walk`); they have a projection gradient.
+            |v| near_flags[v].load(Ordering::Relaxed) || d_proj[v] != Vec3::ZERO,
             w,
             h,
             grad,
@@ -1753,10 +1877,17 @@ mod tests {
                     if !inside {
                         continue;
                     }
-                    if let Some((q, o)) = nearer(frame, i, j).filter(|&(q, _)| sil[q] != 0)
-                        && let Some(r) =
-                            renderer.crossing(frame, pv, sil[q], (q, o), vertical, (x, y))
-                    {
+                    let Some((q, o)) = nearer(frame, i, j) else { continue };
+                    let direct = (sil[q] != 0)
+                        .then(|| renderer.crossing(frame, pv, sil[q], (q, o), vertical, (x, y)))
+                        .flatten();
+                    let facing = saved.rasterizer.facing();
+                    let walked = || {
+                        (frame.triangle[o] == EMPTY)
+                            .then(|| renderer.walk(frame, pv, facing, (q, o), vertical, (x, y)))
+                            .flatten()
+                    };
+                    if let Some(r) = direct.or_else(walked) {
                         every.push(r);
                     }
                 }

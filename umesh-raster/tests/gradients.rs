@@ -506,3 +506,58 @@ fn prepared_views_equal_the_plain_passes() {
         }
     }
 }
+
+#[test]
+fn outline_of_subpixel_triangles_moves_continuously() {
+    // About twenty triangles to a pixel: the outline's pixels are covered
+    // by triangles that have no silhouette edge, and the outline itself
+    // runs through slivers that cover no pixel centre.
+    let mesh = icosphere(40);
+    let s = Setup::new(&mesh, Camera::framing(Vec3::new(0.1, 0.2, 1.0), 1.2, DEFAULT_FOV), 40);
+    let (saved, _) = s.render(&mesh.positions);
+    let tri = &saved.frame.triangle;
+    let rim = |i: usize| {
+        let (x, y) = ((i % 40) as i32, (i / 40) as i32);
+        [(0i32, 1i32), (1, 0), (0, -1), (-1, 0)].iter().any(|(dx, dy)| {
+            let (nx, ny) = (x + dx, y + dy);
+            (0..40).contains(&nx)
+                && (0..40).contains(&ny)
+                && (tri[(ny * 40 + nx) as usize] == EMPTY) != (tri[i] == EMPTY)
+        })
+    };
+    let w: Vec<Vec3> =
+        (0..40 * 40).map(|i| if rim(i) { Vec3::new(1.0, 0.8, 0.6) } else { Vec3::ZERO }).collect();
+    // Grow the sphere by a small fraction of a pixel, at base positions
+    // where no pixel changes between covered and empty. A walk can still
+    // change the edge it stops at between the two probes (a jump), so the
+    // test asks five probes of seven to agree within 5 %.
+    let delta = mesh.positions.clone();
+    let px = 2.0 * (s.camera.fov_y * 0.5).tan() * s.camera.eye.length() / 40.0;
+    let h = 2e-3 * px;
+    let covered =
+        |p: &[Vec3]| -> Vec<bool> { s.triangle_ids(p).iter().map(|&t| t != EMPTY).collect() };
+    let mut probes = Vec::new();
+    for attempt in 0..40 {
+        let base: Vec<Vec3> =
+            mesh.positions.iter().map(|p| *p * (1.0 + attempt as f32 * 0.05 * px)).collect();
+        let shift = |k: f32| -> Vec<Vec3> { base.iter().map(|p| *p * (1.0 + k)).collect() };
+        let (up, dn) = (shift(h), shift(-h));
+        if covered(&up) != covered(&dn) {
+            continue;
+        }
+        let fd = (s.phi(&up, &w) - s.phi(&dn, &w)) / (2.0 * f64::from(h));
+        let g = s.grad(&base, &w);
+        let an: f64 = g.iter().zip(&delta).map(|(g, d)| f64::from(g.dot(*d))).sum();
+        // Growing the disk blends the outline's empty pixels towards the
+        // surface: the rim's weighted sum grows with the radius at about
+        // the perimeter's length (100 px here).
+        assert!(an > 30.0 / f64::from(px), "analytic {an}");
+        probes.push((fd - an).abs() <= 0.05 * fd.abs().max(an.abs()));
+        if probes.len() == 7 {
+            break;
+        }
+    }
+    assert!(probes.len() == 7, "fewer than seven probes without a coverage change");
+    let agree = probes.iter().filter(|&&p| p).count();
+    assert!(agree >= 5, "{agree} of 7 probes agree with the finite difference");
+}
