@@ -394,6 +394,11 @@ pub struct BuildOptions {
     /// the best one is written (0: write the optimized one unchecked).
     #[arg(long, default_value_t = 48, value_parser = clap::value_parser!(u16).range(0..=4096))]
     validation_views: u16,
+    /// diff: the held-out selection keeps only candidates whose mean
+    /// distance to the input is at most R times the staged start's (at
+    /// least 1; `inf`: PSNR alone).
+    #[arg(long, value_name = "R", default_value_t = 1.2)]
+    max_distance_ratio: f64,
     /// diff: save the optimizer's state every N iterations into
     /// OUTPUT/.umesh-checkpoint.json (removed when the build completes).
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
@@ -530,6 +535,7 @@ pub fn run(args: &BuildArgs) -> Result<()> {
         shading_anchor: args.options.shading_anchor,
         shading_surface: args.options.shading_surface,
         validation_views: usize::from(args.options.validation_views),
+        max_distance_ratio: args.options.max_distance_ratio,
         within_staged_shell: !args.options.no_staged_shell,
         ..defaults
     };

@@ -176,6 +176,10 @@ pub struct DiffParams {
     /// the shading fit's result are compared at the end, the best one kept
     /// ([`crate::select`]); 0 keeps the optimized one unchecked.
     pub validation_views: usize,
+    /// The held-out selection keeps only candidates whose mean distance to
+    /// the original is at most this many times the staged start's (≥ 1;
+    /// infinity: PSNR alone).
+    pub max_distance_ratio: f64,
     /// Narrow each result's bounds, base vertex by base vertex, to within
     /// the staged bake's ([`MicroMesh::narrow_to_shell_of`]; started from
     /// the staged bake with the base mesh in place): the shell is never
@@ -244,6 +248,7 @@ impl Default for DiffParams {
             // 16 views measure a difference of means to about ±0.15 dB
             // (per-view differences scatter by 0.5–0.6 dB on nefertiti).
             validation_views: 48,
+            max_distance_ratio: 1.2,
             // Measured (BENCHMARKS.md, session 11): the shells become
             // thinner than the staged build's for 0.01–0.03 dB.
             within_staged_shell: true,
@@ -339,6 +344,9 @@ impl DiffParams {
         }
         if let Some(&v) = self.smooth_scales.iter().find(|v| !(0.0..1.0).contains(*v)) {
             return bad("smooth_scales", v, "each in [0, 1)");
+        }
+        if self.max_distance_ratio.is_nan() || self.max_distance_ratio < 1.0 {
+            return bad("max_distance_ratio", self.max_distance_ratio, "at least 1");
         }
         if self.validation_views > 4096 {
             return bad("validation_views", self.validation_views as f64, "0..=4096");

@@ -711,6 +711,7 @@ pub fn construct_with(
                     candidates,
                     params.diff.validation_views,
                     params.diff.train_res,
+                    params.diff.max_distance_ratio,
                 );
                 progress("validate", 1, 1);
                 timings.push(Timing { stage: "validate", seconds: t.elapsed().as_secs_f64() });

@@ -3,7 +3,10 @@
 //! right after that fit and the optimized one with the smooth part of the
 //! render loop's change scaled down ([`crate::DiffParams::smooth_scales`])
 //! are rendered from views that training never saw, and the one with the
-//! highest PSNR against the original is kept. The
+//! highest PSNR against the original is kept, among those whose mean
+//! distance to the original is within [`crate::DiffParams::max_distance_ratio`]
+//! of the staged start's (the outline's gradients can trade the second for
+//! the first). The
 //! optimization fits its training views (the loss falls at every level)
 //! but on some meshes the held-out pictures get worse (BENCHMARKS.md,
 //! dataset table); with this step `--method diff` is never worse than
@@ -38,6 +41,16 @@ pub struct Validation {
     /// The smooth-part scale of the damped candidate kept (`None`, null in
     /// report.json, unless `kept` is `damped`).
     pub kept_smooth_scale: Option<f64>,
+    /// The staged start's mean distance from the original's vertices to
+    /// its surface (normalized units).
+    pub distance_staged: f64,
+    /// The optimized one's over the staged one's.
+    pub distance_ratio_optimized: f64,
+    /// The shading fit's result's over the staged one's (`None`, null in
+    /// report.json, without the fit).
+    pub distance_ratio_shaded: Option<f64>,
+    /// The candidates' largest ratio allowed.
+    pub max_distance_ratio: f64,
 }
 
 /// A damped candidate's held-out PSNR.
@@ -47,6 +60,8 @@ pub struct DampedPsnr {
     pub smooth_scale: f64,
     /// Mean PSNR (dB).
     pub psnr: f64,
+    /// Its mean distance to the original over the staged start's.
+    pub distance_ratio: f64,
 }
 
 /// The micro-mesh a build returns.
@@ -132,6 +147,34 @@ fn psnrs(original: &TriMesh, candidates: &[&MicroMesh], views: usize, resolution
     sums.iter().map(|s| s / cams.len().max(1) as f64).collect()
 }
 
+/// The mean distance from `original`'s vertices to the closest point of
+/// `micro`'s surface (what `umesh eval` reports as `error_avg`, before the
+/// division by the diagonal), summed in vertex order.
+fn mean_distance(original: &TriMesh, micro: &MicroMesh) -> f64 {
+    use rayon::prelude::*;
+    let surface = umesh_query::Surface::new(&micro.tessellate());
+    let d: Vec<f64> = original
+        .positions
+        .par_iter()
+        .with_min_len(1024)
+        .map_init(umesh_query::Scratch::default, |scratch, &p| {
+            surface.closest_point(p, scratch).map_or(0.0, |h| f64::from(h.point.distance(p)))
+        })
+        .collect();
+    d.iter().sum::<f64>() / d.len().max(1) as f64
+}
+
+/// The index of the first highest of `psnr` among the candidates whose
+/// `ratio` is at most `max_ratio`; the last candidate (the staged start,
+/// ratio 1) always qualifies.
+fn choose(psnr: &[f64], ratio: &[f64], max_ratio: f64) -> usize {
+    let last = psnr.len() - 1;
+    let ok = |i: usize| i == last || ratio[i] <= max_ratio;
+    (0..psnr.len())
+        .filter(|&i| ok(i))
+        .fold(last, |b, i| if psnr[i] > psnr[b] || (psnr[i] == psnr[b] && i < b) { i } else { b })
+}
+
 /// The candidates of [`select`].
 #[derive(Clone, Copy)]
 pub struct Candidates<'a> {
@@ -148,25 +191,43 @@ pub struct Candidates<'a> {
 /// Renders `original` and the candidates (normalized units) from `views`
 /// seeded held-out views at `resolution`² and says which to keep: the
 /// highest mean PSNR, on a tie the optimized one, then the damped ones in
-/// their order, then the shaded one, then the staged one.
+/// their order, then the shaded one, then the staged one, among those
+/// whose mean distance to the original is at most `max_distance_ratio`
+/// times the staged one's.
 #[must_use]
-pub fn select(original: &TriMesh, c: Candidates<'_>, views: usize, resolution: u32) -> Validation {
+pub fn select(
+    original: &TriMesh,
+    c: Candidates<'_>,
+    views: usize,
+    resolution: u32,
+    max_distance_ratio: f64,
+) -> Validation {
     let mut meshes = vec![c.optimized];
     meshes.extend(c.damped.iter().map(|(_, m)| m));
     meshes.extend(c.shaded);
     meshes.push(c.staged);
     let p = psnrs(original, &meshes, views, resolution);
+    let distance: Vec<f64> = meshes.iter().map(|m| mean_distance(original, m)).collect();
+    let distance_staged = distance[distance.len() - 1];
+    let ratio: Vec<f64> = distance
+        .iter()
+        .map(|&d| if d <= distance_staged { 1.0 } else { d / distance_staged })
+        .collect();
     let nd = c.damped.len();
     let (psnr_optimized, psnr_staged) = (p[0], p[p.len() - 1]);
     let psnr_shaded = c.shaded.map(|_| p[1 + nd]);
     let damped: Vec<DampedPsnr> = c
         .damped
         .iter()
-        .zip(&p[1..=nd])
-        .map(|(&(smooth_scale, _), &psnr)| DampedPsnr { smooth_scale, psnr })
+        .zip(p[1..=nd].iter().zip(&ratio[1..=nd]))
+        .map(|(&(smooth_scale, _), (&psnr, &distance_ratio))| DampedPsnr {
+            smooth_scale,
+            psnr,
+            distance_ratio,
+        })
         .collect();
     // The first maximum, in the order of the tie rule.
-    let best = (1..p.len()).fold(0, |b, i| if p[i] > p[b] { i } else { b });
+    let best = choose(&p, &ratio, max_distance_ratio);
     let (kept, kept_smooth_scale) = match best {
         0 => (Kept::Optimized, None),
         i if i <= nd => (Kept::Damped, Some(damped[i - 1].smooth_scale)),
@@ -182,6 +243,10 @@ pub fn select(original: &TriMesh, c: Candidates<'_>, views: usize, resolution: u
         damped,
         kept,
         kept_smooth_scale,
+        distance_staged,
+        distance_ratio_optimized: ratio[0],
+        distance_ratio_shaded: c.shaded.map(|_| ratio[1 + nd]),
+        max_distance_ratio,
     }
 }
 
@@ -197,7 +262,39 @@ mod tests {
         shaded: Option<&MicroMesh>,
         damped: &[(f64, MicroMesh)],
     ) -> Validation {
-        select(unit, Candidates { staged, optimized, shaded, damped }, 4, 64)
+        select(unit, Candidates { staged, optimized, shaded, damped }, 4, 64, f64::INFINITY)
+    }
+
+    #[test]
+    fn a_candidate_too_far_from_the_original_is_not_kept() {
+        // PSNRs of optimized, two damped, shaded, staged; their distance
+        // ratios.
+        let psnr = [50.0, 49.5, 49.0, 48.0, 47.0];
+        let ratio = [1.36, 1.19, 1.0, 1.25, 1.0];
+        assert_eq!(choose(&psnr, &ratio, f64::INFINITY), 0);
+        assert_eq!(choose(&psnr, &ratio, 1.2), 1);
+        assert_eq!(choose(&psnr, &ratio, 1.0), 2);
+        // The staged start qualifies whatever its ratio; ties keep the
+        // first.
+        assert_eq!(choose(&[40.0, 41.0], &[2.0, 1.0], 1.0), 1);
+        assert_eq!(choose(&[41.0, 41.0, 41.0], &[1.0, 1.0, 1.0], 1.2), 0);
+        // On meshes: a candidate with every displacement at the top of the
+        // shell lies farther from the original than the staged bake.
+        let original = sample::noisy_sphere(16, 3);
+        let mut unit = original.clone();
+        umesh_core::Normalization::fit(&original).unwrap().apply(&mut unit);
+        let params = umesh_bake::StagedParams { ratio: 16.0, level: 2, ..Default::default() };
+        let staged = umesh_bake::build_staged(&unit, &params, &|_, _, _| {}).unwrap().micro;
+        let mut worse = staged.clone();
+        worse.values.iter_mut().for_each(|v| *v = 1.0);
+        let c = Candidates { staged: &worse, optimized: &staged, shaded: None, damped: &[] };
+        // The staged bake is nearer than the pushed one: ratio 1 (clamped).
+        let v = select(&unit, c, 4, 64, 1.0);
+        assert_eq!((v.kept, v.distance_ratio_optimized), (Kept::Optimized, 1.0), "{v:?}");
+        let c = Candidates { staged: &staged, optimized: &worse, shaded: None, damped: &[] };
+        let v = select(&unit, c, 4, 64, 1.0);
+        assert!(v.distance_ratio_optimized > 1.5 && v.distance_staged > 0.0, "{v:?}");
+        assert_eq!(v.kept, Kept::Staged);
     }
 
     #[test]
