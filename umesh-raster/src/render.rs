@@ -409,6 +409,57 @@ fn nearer(frame: &Frame, p0: usize, p1: usize) -> Option<(usize, usize)> {
     }
 }
 
+/// The line through a pixel pair's two centres, in the pair's axes: `u`
+/// along the pair, `v` across it.
+struct PairLine {
+    /// The covered pixel's centre along and across.
+    cu: f32,
+    cv: f32,
+    /// From the covered pixel towards the other (±1).
+    dir: f32,
+    vertical: bool,
+}
+
+impl PairLine {
+    /// The pair of pixel `(x, y)` (index `y · width + x`) and its right
+    /// (or, `vertical`, lower) neighbour, whose covered pixel is `q` and
+    /// other pixel `o`.
+    fn new(width: usize, (q, o): (usize, usize), vertical: bool, (x, y): (usize, usize)) -> Self {
+        let (qx, qy) = match (q == y * width + x, vertical) {
+            (true, _) => (x, y),
+            (false, false) => (x + 1, y),
+            (false, true) => (x, y + 1),
+        };
+        let (qx, qy) = (qx as f32 + 0.5, qy as f32 + 0.5);
+        let (cu, cv) = if vertical { (qy, qx) } else { (qx, qy) };
+        Self { cu, cv, dir: if o > q { 1.0 } else { -1.0 }, vertical }
+    }
+
+    /// Where the edge `pa → pb` crosses the line, as the fraction `f` of
+    /// the way from the covered pixel's centre to the other's, and whether
+    /// the edge runs more across the pair than along it; `None` when it
+    /// does not reach the line.
+    #[inline]
+    fn crossing(&self, pa: &Projected, pb: &Projected) -> Option<(f32, bool)> {
+        let (au, av, bu, bv) =
+            if self.vertical { (pa.y, pa.x, pb.y, pb.x) } else { (pa.x, pa.y, pb.x, pb.y) };
+        let (du, dv) = (bu - au, bv - av);
+        if dv == 0.0 {
+            return None;
+        }
+        let s = (self.cv - av) / dv;
+        if !(0.0..=1.0).contains(&s) {
+            return None;
+        }
+        Some(((au + s * du - self.cu) * self.dir, dv.abs() >= du.abs()))
+    }
+
+    /// The blend of the pair `(q, o)` with the edge `a → b` crossing at `f`.
+    fn record(&self, pair: (usize, usize), f: f32, edge: (u32, u32)) -> AaRecord {
+        AaRecord::new(pair, f, edge, self.vertical, self.dir, self.cv)
+    }
+}
+
 /// Triangles an outline walk crosses at most ([`Renderer::walk`]).
 const WALK: usize = 64;
 
@@ -1032,15 +1083,7 @@ impl Renderer {
         vertical: bool,
         (x, y): (usize, usize),
     ) -> Option<AaRecord> {
-        let p0 = y * frame.width as usize + x;
-        let (qx, qy) = match (q == p0, vertical) {
-            (true, _) => (x, y),
-            (false, false) => (x + 1, y),
-            (false, true) => (x, y + 1),
-        };
-        let (qx, qy) = (qx as f32 + 0.5, qy as f32 + 0.5);
-        let (cu, cv) = if vertical { (qy, qx) } else { (qx, qy) };
-        let dir = if o > q { 1.0 } else { -1.0 };
+        let line = PairLine::new(frame.width as usize, (q, o), vertical, (x, y));
         let mut t = frame.triangle[q] as usize;
         let mut from = None;
         for _ in 0..WALK {
@@ -1052,20 +1095,10 @@ impl Renderer {
                 if from.is_some() && self.mesh.neighbour(t, k) == from {
                     continue;
                 }
-                let (pa, pb) = (pv[tri[k] as usize], pv[tri[(k + 1) % 3] as usize]);
-                let (au, av, bu, bv) =
-                    if vertical { (pa.y, pa.x, pb.y, pb.x) } else { (pa.x, pa.y, pb.x, pb.y) };
-                let (du, dv) = (bu - au, bv - av);
-                if dv == 0.0 {
-                    continue;
-                }
-                let s = (cv - av) / dv;
-                if !(0.0..=1.0).contains(&s) {
-                    continue;
-                }
-                let f = (au + s * du - cu) * dir;
+                let pb = pv[tri[(k + 1) % 3] as usize];
+                let Some((f, steep)) = line.crossing(&pv[tri[k] as usize], &pb) else { continue };
                 if exit.is_none_or(|(_, g, _)| f > g) {
-                    exit = Some((k, f, dv.abs() >= du.abs()));
+                    exit = Some((k, f, steep));
                 }
             }
             let (k, f, steep) = exit?;
@@ -1076,8 +1109,7 @@ impl Renderer {
                 if !steep || f < -1.0 / 16.0 {
                     return None;
                 }
-                let (a, b) = (tri[k], tri[(k + 1) % 3]);
-                return Some(AaRecord::new((q, o), f, (a, b), vertical, dir, cv));
+                return Some(line.record((q, o), f, (tri[k], tri[(k + 1) % 3])));
             }
             from = Some(t);
             t = self.mesh.neighbour(t, k)?;
@@ -1099,45 +1131,14 @@ impl Renderer {
         vertical: bool,
         (x, y): (usize, usize),
     ) -> Option<AaRecord> {
-        let p0 = y * frame.width as usize + x;
-        let t = frame.triangle[q] as usize;
-        let tri = self.mesh.triangles[t];
-        // Pixel p0 is (x, y); p1 is its right or lower neighbour.
-        let (qx, qy) = match (q == p0, vertical) {
-            (true, _) => (x, y),
-            (false, false) => (x + 1, y),
-            (false, true) => (x, y + 1),
-        };
-        let (qx, qy) = (qx as f32 + 0.5, qy as f32 + 0.5);
-        let dir = if o > q { 1.0 } else { -1.0 };
+        let line = PairLine::new(frame.width as usize, (q, o), vertical, (x, y));
+        let tri = self.mesh.triangles[frame.triangle[q] as usize];
         let corners = [pv[tri[0] as usize], pv[tri[1] as usize], pv[tri[2] as usize]];
-        for k in 0..3 {
-            if mask & (1 << k) == 0 {
-                continue;
-            }
-            let (a, b) = (tri[k], tri[(k + 1) % 3]);
-            let (pa, pb) = (corners[k], corners[(k + 1) % 3]);
-            // Along-pair axis u, across axis v.
-            let (au, av, bu, bv, cu, cv) = if vertical {
-                (pa.y, pa.x, pb.y, pb.x, qy, qx)
-            } else {
-                (pa.x, pa.y, pb.x, pb.y, qx, qy)
-            };
-            let (du, dv) = (bu - au, bv - av);
-            if dv.abs() < du.abs() || dv == 0.0 {
-                continue;
-            }
-            let s = (cv - av) / dv;
-            if !(0.0..=1.0).contains(&s) {
-                continue;
-            }
-            let f = (au + s * du - cu) * dir;
-            if !(-1.0 / 16.0..=1.0 + 1.0 / 16.0).contains(&f) {
-                continue;
-            }
-            return Some(AaRecord::new((q, o), f, (a, b), vertical, dir, cv));
-        }
-        None
+        (0..3).filter(|&k| mask & (1 << k) != 0).find_map(|k| {
+            let (f, steep) = line.crossing(&corners[k], &corners[(k + 1) % 3])?;
+            (steep && (-1.0 / 16.0..=1.0 + 1.0 / 16.0).contains(&f))
+                .then(|| line.record((q, o), f, (tri[k], tri[(k + 1) % 3])))
+        })
     }
 
     /// Writes `∂loss/∂positions` into `grad` given `∂loss/∂image` of the
