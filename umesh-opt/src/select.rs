@@ -104,20 +104,20 @@ pub fn compare(
     views: usize,
     resolution: u32,
 ) -> (f64, f64) {
-    let p = psnrs(original, &[a, b], views, resolution);
+    let p = psnrs(original, &[a.tessellate(), b.tessellate()], views, resolution);
     (p[0], p[1])
 }
 
-/// The mean PSNR of each of `candidates` (normalized units) against
-/// `original` from `views` seeded held-out views at `resolution`², view by
-/// view (one image of each alive at a time: 48 views of a million
-/// micro-triangles would otherwise hold 150 MB per candidate).
-fn psnrs(original: &TriMesh, candidates: &[&MicroMesh], views: usize, resolution: u32) -> Vec<f64> {
+/// The mean PSNR of each of the tessellated candidates `meshes`
+/// (normalized units) against `original` from `views` seeded held-out
+/// views at `resolution`², view by view (one image of each alive at a
+/// time: 48 views of a million micro-triangles would otherwise hold 150 MB
+/// per candidate).
+fn psnrs(original: &TriMesh, meshes: &[TriMesh], views: usize, resolution: u32) -> Vec<f64> {
     let p = RenderParams { width: resolution, height: resolution, ..Default::default() };
     let cams = camera::evaluation_views(views, SEED, &[], 0.0, camera::DEFAULT_FOV)
         .unwrap_or_else(|| camera::training_views(views, camera::DEFAULT_FOV));
     let sh = Sh9::default_environment();
-    let meshes: Vec<TriMesh> = candidates.iter().map(|m| m.tessellate()).collect();
     // Candidates of one topology (the optimized ones, the shaded one) share
     // a renderer: it holds the topology only.
     let mut renderers: Vec<Renderer> = Vec::new();
@@ -136,10 +136,10 @@ fn psnrs(original: &TriMesh, candidates: &[&MicroMesh], views: usize, resolution
     reference.prepare(&original.positions, &mut geometry);
     let (mut saved, mut want, mut got) =
         (RenderSaved::default(), Image::default(), Image::default());
-    let mut sums = vec![0.0; candidates.len()];
+    let mut sums = vec![0.0; meshes.len()];
     for cam in &cams {
         reference.forward_prepared(&geometry, cam, &sh, &p, &mut saved, &mut want);
-        for ((&r, m), sum) in renderer_of.iter().zip(&meshes).zip(&mut sums) {
+        for ((&r, m), sum) in renderer_of.iter().zip(meshes).zip(&mut sums) {
             renderers[r].forward(&m.positions, cam, &sh, &p, &mut saved, &mut got);
             *sum += psnr(&got, &want);
         }
@@ -148,11 +148,12 @@ fn psnrs(original: &TriMesh, candidates: &[&MicroMesh], views: usize, resolution
 }
 
 /// The mean distance from `original`'s vertices to the closest point of
-/// `micro`'s surface (what `umesh eval` reports as `error_avg`, before the
-/// division by the diagonal), summed in vertex order.
-fn mean_distance(original: &TriMesh, micro: &MicroMesh) -> f64 {
+/// the tessellated micro-mesh `micro` (what `umesh eval` reports as
+/// `error_avg`, before the division by the diagonal), summed in vertex
+/// order.
+fn mean_distance(original: &TriMesh, micro: &TriMesh) -> f64 {
     use rayon::prelude::*;
-    let surface = umesh_query::Surface::new(&micro.tessellate());
+    let surface = umesh_query::Surface::new(micro);
     let d: Vec<f64> = original
         .positions
         .par_iter()
@@ -206,6 +207,7 @@ pub fn select(
     meshes.extend(c.damped.iter().map(|(_, m)| m));
     meshes.extend(c.shaded);
     meshes.push(c.staged);
+    let meshes: Vec<TriMesh> = meshes.iter().map(|m| m.tessellate()).collect();
     let p = psnrs(original, &meshes, views, resolution);
     let distance: Vec<f64> = meshes.iter().map(|m| mean_distance(original, m)).collect();
     let distance_staged = distance[distance.len() - 1];
@@ -265,6 +267,19 @@ mod tests {
         select(unit, Candidates { staged, optimized, shaded, damped }, 4, 64, f64::INFINITY)
     }
 
+    /// A normalized noisy sphere, its staged bake, and a worse candidate:
+    /// every displacement pushed to the top of the shell.
+    fn sphere_staged_and_worse() -> (TriMesh, MicroMesh, MicroMesh) {
+        let original = sample::noisy_sphere(16, 3);
+        let mut unit = original.clone();
+        umesh_core::Normalization::fit(&original).unwrap().apply(&mut unit);
+        let params = umesh_bake::StagedParams { ratio: 16.0, level: 2, ..Default::default() };
+        let staged = umesh_bake::build_staged(&unit, &params, &|_, _, _| {}).unwrap().micro;
+        let mut worse = staged.clone();
+        worse.values.iter_mut().for_each(|v| *v = 1.0);
+        (unit, staged, worse)
+    }
+
     #[test]
     fn a_candidate_too_far_from_the_original_is_not_kept() {
         // PSNRs of optimized, two damped, shaded, staged; their distance
@@ -280,13 +295,7 @@ mod tests {
         assert_eq!(choose(&[41.0, 41.0, 41.0], &[1.0, 1.0, 1.0], 1.2), 0);
         // On meshes: a candidate with every displacement at the top of the
         // shell lies farther from the original than the staged bake.
-        let original = sample::noisy_sphere(16, 3);
-        let mut unit = original.clone();
-        umesh_core::Normalization::fit(&original).unwrap().apply(&mut unit);
-        let params = umesh_bake::StagedParams { ratio: 16.0, level: 2, ..Default::default() };
-        let staged = umesh_bake::build_staged(&unit, &params, &|_, _, _| {}).unwrap().micro;
-        let mut worse = staged.clone();
-        worse.values.iter_mut().for_each(|v| *v = 1.0);
+        let (unit, staged, worse) = sphere_staged_and_worse();
         let c = Candidates { staged: &worse, optimized: &staged, shaded: None, damped: &[] };
         // The staged bake is nearer than the pushed one: ratio 1 (clamped).
         let v = select(&unit, c, 4, 64, 1.0);
@@ -299,14 +308,7 @@ mod tests {
 
     #[test]
     fn the_better_micro_mesh_is_kept() {
-        let original = sample::noisy_sphere(16, 3);
-        let mut unit = original.clone();
-        umesh_core::Normalization::fit(&original).unwrap().apply(&mut unit);
-        let params = umesh_bake::StagedParams { ratio: 16.0, level: 2, ..Default::default() };
-        let staged = umesh_bake::build_staged(&unit, &params, &|_, _, _| {}).unwrap().micro;
-        // A worse candidate: every displacement pushed to the top of the shell.
-        let mut worse = staged.clone();
-        worse.values.iter_mut().for_each(|v| *v = 1.0);
+        let (unit, staged, worse) = sphere_staged_and_worse();
         let v = pick(&unit, &staged, &worse, None, &[]);
         assert_eq!(v.kept, Kept::Staged, "{v:?}");
         assert!(v.psnr_staged > v.psnr_optimized + 1.0, "{v:?}");
