@@ -2013,6 +2013,7 @@ mod tests {
     fn options_are_checked() {
         let d = DiffParams::default;
         assert!(d().validate().is_ok());
+        assert!(DiffParams { max_distance_ratio: f64::INFINITY, ..d() }.validate().is_ok());
         for bad in [
             DiffParams { iterations: 0, ..d() },
             DiffParams { lr: f64::NAN, ..d() },
@@ -2026,6 +2027,8 @@ mod tests {
             DiffParams { clip_quantile: 1.5, ..d() },
             DiffParams { smooth_scales: vec![0.5, 1.0], ..d() },
             DiffParams { smooth_scales: vec![-0.1], ..d() },
+            DiffParams { max_distance_ratio: 0.99, ..d() },
+            DiffParams { max_distance_ratio: f64::NAN, ..d() },
         ] {
             assert!(matches!(bad.validate(), Err(DiffError::Parameter { .. })), "{bad:?}");
         }
