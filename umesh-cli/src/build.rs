@@ -296,6 +296,11 @@ pub struct BuildOptions {
     /// diff: iterations in all (the paper: 1600).
     #[arg(long, default_value_t = 800, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
     iterations: u32,
+    /// diff: the last iterations, in which the base is frozen and the
+    /// displacements' learning rate falls to 0 along a cosine (fewer than
+    /// --iterations) [default: --iterations / 8]
+    #[arg(long, value_name = "N")]
+    final_iterations: Option<u32>,
     /// diff: training views (a Fibonacci sphere; the paper: 48).
     #[arg(long, default_value_t = 192, value_parser = clap::value_parser!(u16).range(1..=4096))]
     views: u16,
@@ -503,7 +508,7 @@ pub fn run(args: &BuildArgs) -> Result<()> {
     let defaults = umesh_opt::DiffParams::default();
     let diff = umesh_opt::DiffParams {
         iterations: args.options.iterations,
-        final_iterations: args.options.iterations / 8,
+        final_iterations: args.options.final_iterations.unwrap_or(args.options.iterations / 8),
         views: usize::from(args.options.views),
         batch: usize::from(args.options.batch),
         train_res: args.options.train_res,
