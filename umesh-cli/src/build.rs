@@ -399,9 +399,10 @@ pub struct BuildOptions {
     /// the best one is written (0: write the optimized one unchecked).
     #[arg(long, default_value_t = 48, value_parser = clap::value_parser!(u16).range(0..=4096))]
     validation_views: u16,
-    /// diff: the held-out selection keeps only candidates whose mean
-    /// distance to the input is at most R times the staged start's (at
-    /// least 1; `inf`: PSNR alone).
+    /// diff: the held-out selection keeps only candidates whose geometry
+    /// error (`umesh eval`'s error avg) is at most R times that of what
+    /// --method staged writes with the same options (at least 1; `inf`:
+    /// PSNR alone).
     #[arg(long, value_name = "R", default_value_t = 1.2)]
     max_distance_ratio: f64,
     /// diff: save the optimizer's state every N iterations into

@@ -176,9 +176,9 @@ pub struct DiffParams {
     /// the shading fit's result are compared at the end, the best one kept
     /// ([`crate::select`]); 0 keeps the optimized one unchecked.
     pub validation_views: usize,
-    /// The held-out selection keeps only candidates whose mean distance to
-    /// the original is at most this many times the staged start's (≥ 1;
-    /// infinity: PSNR alone).
+    /// The held-out selection keeps only candidates whose geometry error
+    /// (`umesh eval`'s `error_avg`) is at most this many times the staged
+    /// start's (≥ 1; infinity: PSNR alone).
     pub max_distance_ratio: f64,
     /// Narrow each result's bounds, base vertex by base vertex, to within
     /// the staged bake's ([`MicroMesh::narrow_to_shell_of`]; started from

@@ -475,16 +475,17 @@ fn choose_boundaries(
 /// 21 % larger (BENCHMARKS.md, session 19). Light on a tie, when both
 /// decimations gave the same micro-mesh, when the fully regularized base
 /// is further from the face budget than the slack and the light one, and
-/// when its bake fails.
+/// when its bake fails. The last of the four results is the light one's
+/// micro-mesh where the full one is kept: what `--method staged` writes.
 fn choose_regularization(
     mesh: &TriMesh,
     params: &BuildParams,
     staged: StagedParams,
     built: Option<Staged>,
     progress: Progress<'_>,
-) -> Result<(StagedParams, Option<RegularizationChoice>, Option<Staged>), BuildError> {
+) -> Result<Chosen, BuildError> {
     if params.regularization_mode() != RegularizationMode::Auto {
-        return Ok((staged, None, built));
+        return Ok((staged, None, built, None));
     }
     let t = Instant::now();
     let a = match built {
@@ -495,14 +496,14 @@ fn choose_regularization(
     // The second bake is only a candidate: where it fails (a base that
     // cannot be made manifold, say), the light one stands.
     let Ok(b) = umesh_bake::build_staged(mesh, &full, progress) else {
-        return Ok((staged, None, Some(a)));
+        return Ok((staged, None, Some(a), None));
     };
     let off = |s: &Staged| {
         let d = &s.decimation;
         d.faces.abs_diff(d.target_faces) as f64 / d.target_faces.max(1) as f64
     };
     if a.micro == b.micro || off(&b) > off(&a).max(BUDGET_SLACK) {
-        return Ok((staged, None, Some(a)));
+        return Ok((staged, None, Some(a), None));
     }
     progress("regularization", 0, 1);
     let (psnr_light, psnr_full) = crate::select::compare(
@@ -526,8 +527,17 @@ fn choose_regularization(
         kept: if keep_full { RegularizationMode::Full } else { RegularizationMode::Light },
         seconds,
     };
-    Ok(if keep_full { (full, Some(choice), Some(b)) } else { (staged, Some(choice), Some(a)) })
+    Ok(if keep_full {
+        (full, Some(choice), Some(b), Some(a.micro))
+    } else {
+        (staged, Some(choice), Some(a), None)
+    })
 }
+
+/// What [`choose_regularization`] returns: the staged options, the choice,
+/// the bake of the options (when made), and `--method staged`'s micro-mesh
+/// where it is not that bake.
+type Chosen = (StagedParams, Option<RegularizationChoice>, Option<Staged>, Option<MicroMesh>);
 
 /// Builds the micro-mesh of `mesh` (as read; positions in any units).
 ///
@@ -633,7 +643,7 @@ pub fn construct_with(
     if let Some(b) = &boundaries {
         timings.push(Timing { stage: "boundaries", seconds: b.seconds });
     }
-    let (staged_params, regularization, chosen) =
+    let (staged_params, regularization, chosen, staged_build) =
         choose_regularization(&mesh, params, staged_params, chosen, progress)?;
     if let Some(r) = &regularization {
         timings.push(Timing { stage: "regularization", seconds: r.seconds });
@@ -705,6 +715,9 @@ pub fn construct_with(
                     optimized: &out.micro,
                     shaded: out.shaded.as_ref(),
                     damped: &out.damped,
+                    // With adaptive levels the start is relevelled, and
+                    // measured against itself.
+                    staged_build: staged_build.as_ref().filter(|_| relevelled.is_none()),
                 };
                 let v = crate::select::select(
                     &mesh,

@@ -3,10 +3,10 @@
 //! right after that fit and the optimized one with the smooth part of the
 //! render loop's change scaled down ([`crate::DiffParams::smooth_scales`])
 //! are rendered from views that training never saw, and the one with the
-//! highest PSNR against the original is kept, among those whose mean
-//! distance to the original is within [`crate::DiffParams::max_distance_ratio`]
-//! of the staged start's (the outline's gradients can trade the second for
-//! the first). The
+//! highest PSNR against the original is kept, among those whose geometry
+//! error (`umesh eval`'s `error_avg`, [`umesh_query::geometry_error`]) is
+//! within [`crate::DiffParams::max_distance_ratio`] of the staged start's
+//! (the outline's gradients can trade the second for the first). The
 //! optimization fits its training views (the loss falls at every level)
 //! but on some meshes the held-out pictures get worse (BENCHMARKS.md,
 //! dataset table); with this step `--method diff` is never worse than
@@ -41,9 +41,15 @@ pub struct Validation {
     /// The smooth-part scale of the damped candidate kept (`None`, null in
     /// report.json, unless `kept` is `damped`).
     pub kept_smooth_scale: Option<f64>,
-    /// The staged start's mean distance from the original's vertices to
-    /// its surface (normalized units).
+    /// The staged start's geometry error: the area-weighted mean distance
+    /// from the original's vertices to its surface, over the original's
+    /// diagonal (`umesh eval`'s `error_avg`); of what `--method staged`
+    /// writes with the same options where the start is another
+    /// ([`Candidates::staged_build`]).
     pub distance_staged: f64,
+    /// The staged start's over that (1 unless the start is another
+    /// micro-mesh than `--method staged`'s).
+    pub distance_ratio_start: f64,
     /// The optimized one's over the staged one's.
     pub distance_ratio_optimized: f64,
     /// The shading fit's result's over the staged one's (`None`, null in
@@ -60,7 +66,7 @@ pub struct DampedPsnr {
     pub smooth_scale: f64,
     /// Mean PSNR (dB).
     pub psnr: f64,
-    /// Its mean distance to the original over the staged start's.
+    /// Its geometry error over the staged start's.
     pub distance_ratio: f64,
 }
 
@@ -147,22 +153,12 @@ fn psnrs(original: &TriMesh, meshes: &[TriMesh], views: usize, resolution: u32) 
     sums.iter().map(|s| s / cams.len().max(1) as f64).collect()
 }
 
-/// The mean distance from `original`'s vertices to the closest point of
-/// the tessellated micro-mesh `micro` (what `umesh eval` reports as
-/// `error_avg`, before the division by the diagonal), summed in vertex
-/// order.
+/// The geometry error of the tessellated micro-mesh `micro`: the same
+/// measure as `umesh eval`'s `error_avg` ([`umesh_query::geometry_error`],
+/// the area-weighted mean distance of `original`'s vertices at or below
+/// their 99th percentile, over its diagonal); 0 for an input without extent.
 fn mean_distance(original: &TriMesh, micro: &TriMesh) -> f64 {
-    use rayon::prelude::*;
-    let surface = umesh_query::Surface::new(micro);
-    let d: Vec<f64> = original
-        .positions
-        .par_iter()
-        .with_min_len(1024)
-        .map_init(umesh_query::Scratch::default, |scratch, &p| {
-            surface.closest_point(p, scratch).map_or(0.0, |h| f64::from(h.point.distance(p)))
-        })
-        .collect();
-    d.iter().sum::<f64>() / d.len().max(1) as f64
+    umesh_query::geometry_error(original, micro, &|_, _, _| {}).map_or(0.0, |e| e.avg)
 }
 
 /// The index of the first highest of `psnr` among the candidates whose
@@ -187,14 +183,19 @@ pub struct Candidates<'a> {
     pub shaded: Option<&'a MicroMesh>,
     /// The damped ones, with their smooth-part scales.
     pub damped: &'a [(f64, MicroMesh)],
+    /// What `--method staged` writes with the same options, where the
+    /// staged start is another micro-mesh (the fully regularized base that
+    /// `--regularize auto` kept): the geometry errors are measured against
+    /// it, not against the start (`None`: against the start).
+    pub staged_build: Option<&'a MicroMesh>,
 }
 
 /// Renders `original` and the candidates (normalized units) from `views`
 /// seeded held-out views at `resolution`² and says which to keep: the
 /// highest mean PSNR, on a tie the optimized one, then the damped ones in
 /// their order, then the shaded one, then the staged one, among those
-/// whose mean distance to the original is at most `max_distance_ratio`
-/// times the staged one's.
+/// whose geometry error is at most `max_distance_ratio` times the staged
+/// one's.
 #[must_use]
 pub fn select(
     original: &TriMesh,
@@ -210,10 +211,17 @@ pub fn select(
     let meshes: Vec<TriMesh> = meshes.iter().map(|m| m.tessellate()).collect();
     let p = psnrs(original, &meshes, views, resolution);
     let distance: Vec<f64> = meshes.iter().map(|m| mean_distance(original, m)).collect();
-    let distance_staged = distance[distance.len() - 1];
+    let distance_start = distance[distance.len() - 1];
+    let distance_staged =
+        c.staged_build.map_or(distance_start, |m| mean_distance(original, &m.tessellate()));
     let ratio: Vec<f64> = distance
         .iter()
-        .map(|&d| if d <= distance_staged { 1.0 } else { d / distance_staged })
+        .map(|&d| match (d, distance_staged) {
+            (d, s) if s > 0.0 => d / s,
+            // The staged start on the input: only as good qualifies.
+            (d, _) if d <= 0.0 => 1.0,
+            _ => f64::INFINITY,
+        })
         .collect();
     let nd = c.damped.len();
     let (psnr_optimized, psnr_staged) = (p[0], p[p.len() - 1]);
@@ -246,6 +254,7 @@ pub fn select(
         kept,
         kept_smooth_scale,
         distance_staged,
+        distance_ratio_start: ratio[ratio.len() - 1],
         distance_ratio_optimized: ratio[0],
         distance_ratio_shaded: c.shaded.map(|_| ratio[1 + nd]),
         max_distance_ratio,
@@ -264,7 +273,13 @@ mod tests {
         shaded: Option<&MicroMesh>,
         damped: &[(f64, MicroMesh)],
     ) -> Validation {
-        select(unit, Candidates { staged, optimized, shaded, damped }, 4, 64, f64::INFINITY)
+        select(
+            unit,
+            Candidates { staged, optimized, shaded, damped, staged_build: None },
+            4,
+            64,
+            f64::INFINITY,
+        )
     }
 
     /// A normalized noisy sphere, its staged bake, and a worse candidate:
@@ -296,13 +311,38 @@ mod tests {
         // On meshes: a candidate with every displacement at the top of the
         // shell lies farther from the original than the staged bake.
         let (unit, staged, worse) = sphere_staged_and_worse();
-        let c = Candidates { staged: &worse, optimized: &staged, shaded: None, damped: &[] };
-        // The staged bake is nearer than the pushed one: ratio 1 (clamped).
+        let c = Candidates {
+            staged: &worse,
+            optimized: &staged,
+            shaded: None,
+            damped: &[],
+            staged_build: None,
+        };
+        // The staged bake is nearer than the pushed one: a ratio below 1.
         let v = select(&unit, c, 4, 64, 1.0);
-        assert_eq!((v.kept, v.distance_ratio_optimized), (Kept::Optimized, 1.0), "{v:?}");
-        let c = Candidates { staged: &staged, optimized: &worse, shaded: None, damped: &[] };
+        assert_eq!(v.kept, Kept::Optimized, "{v:?}");
+        assert!(v.distance_ratio_optimized < 0.7, "{v:?}");
+        let c = Candidates {
+            staged: &staged,
+            optimized: &worse,
+            shaded: None,
+            damped: &[],
+            staged_build: None,
+        };
         let v = select(&unit, c, 4, 64, 1.0);
-        assert!(v.distance_ratio_optimized > 1.5 && v.distance_staged > 0.0, "{v:?}");
+        assert!(v.distance_ratio_optimized > 1.5, "{v:?}");
+        // The measure `umesh eval` reports as `error_avg`.
+        let error = umesh_query::geometry_error(&unit, &staged.tessellate(), &|_, _, _| {});
+        assert_eq!(Some(v.distance_staged), error.map(|e| e.avg));
+        assert_eq!(v.distance_ratio_start, 1.0);
+        // Measured against what `--method staged` writes where the start is
+        // another micro-mesh: the same candidate is now within the ratio.
+        let c = Candidates { staged_build: Some(&worse), ..c };
+        let v = select(&unit, c, 4, 64, 1.0);
+        assert_eq!(v.distance_ratio_optimized, 1.0, "{v:?}");
+        assert!(v.distance_ratio_start < 0.7, "{v:?}");
+        let error = umesh_query::geometry_error(&unit, &worse.tessellate(), &|_, _, _| {});
+        assert_eq!(Some(v.distance_staged), error.map(|e| e.avg));
         assert_eq!(v.kept, Kept::Staged);
     }
 

@@ -7,7 +7,10 @@
 //! on each other: staged baking (umesh-bake) casts micro-vertices onto the
 //! original, evaluation (umesh-eval) measures the distance of every input
 //! vertex to a micro-mesh, and the Chamfer level-of-detail criterion
-//! (umesh-lod) measures distances both ways.
+//! (umesh-lod) measures distances both ways. The geometry error that
+//! evaluation reports ([`geometry_error`]) is defined here too, so that the
+//! differentiable build's held-out selection measures its candidates the
+//! same way.
 //!
 //! Queries take `&self` and are meant to run concurrently; the closest-point
 //! traversal keeps its stack in a caller-owned [`Scratch`], so a loop over
@@ -29,6 +32,10 @@
 //! ```
 #![deny(missing_docs)]
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::missing_panics_doc)]
+
+mod error;
+
+pub use error::{GeometryError, geometry_error, voronoi_areas};
 
 use glam::{Vec3, Vec3A};
 use obvhs::BvhBuildParams;
