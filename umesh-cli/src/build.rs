@@ -319,12 +319,12 @@ pub struct BuildOptions {
     /// diff: learning rate of the displacements at the start (the paper:
     /// 2e-3 for offsets and displacements; this is for the clipped
     /// gradient: with --clip-quantile 1, 1e-4).
-    #[arg(long, default_value_t = 3e-6, value_parser = parse_non_negative)]
+    #[arg(long, default_value_t = umesh_opt::DiffParams::default().lr, value_parser = parse_non_negative)]
     lr: f64,
     /// diff: clip the displacements' gradient at this quantile of its
     /// magnitudes at every render iteration (1: off; a few rare spikes
     /// otherwise set UniformAdam's step for all).
-    #[arg(long, default_value_t = 0.999, value_parser = parse_quantile)]
+    #[arg(long, default_value_t = umesh_opt::DiffParams::default().clip_quantile, value_parser = parse_quantile)]
     clip_quantile: f64,
     /// diff: precision of the micro-mesh's reparameterization solves (two
     /// per iteration; the base mesh's are always f64).
@@ -350,6 +350,11 @@ pub struct BuildOptions {
     /// diff: weight of the shell-variance loss.
     #[arg(long, default_value_t = 10.0, value_parser = parse_non_negative)]
     shell_weight: f64,
+    /// diff: weight of the render iterations' surface term, the input's
+    /// vertices on the micro-surface (as in the shading fit; it holds the
+    /// geometry error the pictures alone let grow; 0: off).
+    #[arg(long, default_value_t = umesh_opt::DiffParams::default().surface_weight, value_parser = parse_non_negative)]
+    surface_weight: f64,
     /// diff: steps of the shading fit before the renders (each
     /// micro-vertex's normal pulled towards the normal the original is
     /// shaded with at its point, anchored where it starts; 0: off).
@@ -536,6 +541,7 @@ pub fn run(args: &BuildArgs) -> Result<()> {
         },
         shell_weight: if args.options.no_shell_loss { 0.0 } else { args.options.shell_weight },
         iso_weight: if args.options.no_iso_loss { 0.0 } else { args.options.iso_weight },
+        surface_weight: args.options.surface_weight,
         shading_iterations: args.options.shading_iterations,
         shading_lr: args.options.shading_lr,
         shading_anchor: args.options.shading_anchor,

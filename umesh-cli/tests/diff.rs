@@ -67,9 +67,16 @@ fn diff_trains_and_stays_near_its_staged_start() {
     assert_eq!(report["parameters"]["method"], "diff");
     let curve = report["optimization"]["curve"].as_array().unwrap();
     assert_eq!(curve.len(), 120);
-    // The training loss at the final level: its last stretch below its first.
-    let last_level: Vec<f64> =
-        curve.iter().filter(|p| p["level"] == 2).map(|p| p["image"].as_f64().unwrap()).collect();
+    // The training loss at the final level (the image term and the
+    // weighted surface and shell terms; the base's isotropy does not move
+    // it): its last stretch below its first.
+    let weight = |k: &str| report["parameters"]["diff"][k].as_f64().unwrap();
+    let (surface, shell) = (weight("surface_weight"), weight("shell_weight"));
+    let loss = |p: &serde_json::Value| {
+        let term = |k: &str| p[k].as_f64().unwrap();
+        term("image") + surface * term("surface") + shell * term("shell")
+    };
+    let last_level: Vec<f64> = curve.iter().filter(|p| p["level"] == 2).map(loss).collect();
     assert!(last_level.len() >= 40, "{} iterations at the final level", last_level.len());
     let mean = |s: &[f64]| s.iter().sum::<f64>() / s.len() as f64;
     let (head, tail) = (mean(&last_level[..16]), mean(&last_level[last_level.len() - 16..]));

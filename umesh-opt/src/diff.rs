@@ -129,6 +129,12 @@ pub struct DiffParams {
     pub shell_weight: f64,
     /// Weight of the isotropy loss.
     pub iso_weight: f64,
+    /// Weight of the surface term in the render iterations
+    /// ([`SurfaceFit`], as in the shading fit: the original's vertices on
+    /// the micro-surface, here `mean r²` in normalized units, each vertex
+    /// matched to its closest point where each level starts; 0: off). It holds the geometry error that the image term alone
+    /// lets grow.
+    pub surface_weight: f64,
     /// Iterations of the shading fit that runs once the final level is
     /// reached, before the renders ([`NormalMatch`]: every micro-vertex's
     /// normal pulled towards the original's interpolated normal at its
@@ -226,6 +232,7 @@ impl Default for DiffParams {
             loss: ImageLoss::L2,
             shell_weight: 10.0,
             iso_weight: 100.0,
+            surface_weight: 0.0,
             shading_iterations: 200,
             shading_lr: 3e-3,
             shading_anchor: 3.0,
@@ -330,6 +337,7 @@ impl DiffParams {
             ("lambda_disp", self.lambda_disp),
             ("shell_weight", self.shell_weight),
             ("iso_weight", self.iso_weight),
+            ("surface_weight", self.surface_weight),
             ("shading_lr", self.shading_lr),
             ("shading_anchor", self.shading_anchor),
             ("shading_surface", self.shading_surface),
@@ -363,6 +371,18 @@ impl DiffParams {
         if self.final_iterations >= self.iterations {
             return bad("final_iterations", f64::from(self.final_iterations), "< iterations");
         }
+        // Progressive: the final tuning (and with adaptive levels its last
+        // decision) starts after the last level is reached.
+        if self.progressive
+            && let Some(&last) = scaled_milestones(&self.milestones, self.iterations).last()
+            && self.iterations - self.final_iterations <= last
+        {
+            return bad(
+                "final_iterations",
+                f64::from(self.final_iterations),
+                "fewer than the iterations after the last milestone with --progressive",
+            );
+        }
         if self.milestones.windows(2).any(|w| w[0] >= w[1]) {
             return bad("milestones", 0.0, "strictly ascending");
         }
@@ -383,6 +403,8 @@ pub struct CurvePoint {
     pub shell: f64,
     /// Isotropy loss (unweighted).
     pub iso: f64,
+    /// Surface term (unweighted; 0 with [`DiffParams::surface_weight`] 0).
+    pub surface: f64,
     /// Learning rate of `Ō` (0 when frozen).
     pub lr_offsets: f64,
     /// Learning rate of `D̄`.
@@ -757,6 +779,15 @@ struct Level {
     renderer: Renderer,
     shell: ShellVariance,
     reparam: Option<Reparam>,
+    /// The render iterations' surface term, matched on the level's start.
+    surface: Option<SurfaceFit>,
+}
+
+/// The original's vertices and their area-weighted normals, for the render
+/// iterations' surface term.
+struct SurfacePoints<'a> {
+    original: &'a TriMesh,
+    normals: Vec<Vec3>,
 }
 
 /// The original's shading, for [`NormalMatch`] targets: the original, its
@@ -948,6 +979,7 @@ struct Objective<'a> {
     loss: ImageLoss,
     shell_weight: f64,
     iso_weight: f64,
+    surface_weight: f64,
 }
 
 /// The objective's buffers, reused across iterations; after
@@ -993,6 +1025,7 @@ struct Terms {
     image: f64,
     shell: f64,
     iso: f64,
+    surface: f64,
 }
 
 impl Objective<'_> {
@@ -1075,6 +1108,10 @@ impl Objective<'_> {
             *g *= inv_batch;
         }
         image /= batch.len().max(1) as f64;
+        let surface = lvl
+            .surface
+            .as_ref()
+            .map_or(0.0, |s| s.loss_and_grad(&w.micro_pos, self.surface_weight, &mut w.g_micro));
 
         // Backward through the tessellation, then the regularizers.
         let t = Instant::now();
@@ -1085,7 +1122,7 @@ impl Objective<'_> {
         let t = Instant::now();
         let shell = lvl.shell.loss_and_grad(&w.d32, self.shell_weight, &mut w.g_d);
         let iso = isotropy_loss(&w.positions, self.triangles, self.iso_weight, &mut w.g_offsets);
-        for (term, x) in [("image", image), ("shell", shell), ("iso", iso)] {
+        for (term, x) in [("image", image), ("shell", shell), ("iso", iso), ("surface", surface)] {
             if !x.is_finite() {
                 return Err(DiffError::NonFinite { iteration: it, term });
             }
@@ -1104,7 +1141,7 @@ impl Objective<'_> {
         solve_into(reparam_base, &w.g_o64, 3, &mut w.g_obar, &mut w.solve_scratch, it)?;
         solve_into(lvl.reparam.as_ref(), &w.g_d64, 1, &mut w.g_dbar, &mut w.solve_scratch, it)?;
         timings.solves += t.elapsed().as_secs_f64();
-        Ok(Terms { image, shell, iso })
+        Ok(Terms { image, shell, iso, surface })
     }
 }
 
@@ -1177,6 +1214,10 @@ pub fn optimize_with(
     timings.reference = t.elapsed().as_secs_f64();
     // The original's shading, for the shading-normal loss's targets.
     let shading = (params.shading_iterations > 0).then(|| ShadingSource::new(original));
+    let points = (params.surface_weight > 0.0).then(|| SurfacePoints {
+        original,
+        normals: shading.as_ref().map_or_else(|| vertex_normals(original), |s| s.normals.clone()),
+    });
 
     // The schedule: milestones that raise the level.
     let first_level = if params.progressive { 0 } else { level };
@@ -1317,8 +1358,14 @@ pub fn optimize_with(
         Some(c) => c.anchor_on_input,
         None => top.is_some() && first_level == last_level,
     };
-    let (d, mut lvl) =
-        new_level(&anchor.0, &directions, tess, anchor.1.clone(), params, first_iteration)?;
+    let (d, mut lvl) = new_level(
+        &anchor.0,
+        &directions,
+        tess,
+        anchor.1.clone(),
+        (params, points.as_ref()),
+        first_iteration,
+    )?;
     let mut reparam_base = if params.reparam {
         Some(reparam_of(base, params.lambda_base, Precision::Double, 0)?)
     } else {
@@ -1362,6 +1409,7 @@ pub fn optimize_with(
         loss: params.loss,
         shell_weight: params.shell_weight,
         iso_weight: params.iso_weight,
+        surface_weight: params.surface_weight,
     };
     let mut curve = Vec::with_capacity(params.iterations as usize);
     if let Some(c) = hooks.resume {
@@ -1541,7 +1589,8 @@ pub fn optimize_with(
             let d64: Vec<f64> = d_new.iter().map(|&x| f64::from(x)).collect();
             anchor = (w.positions.clone(), d64.clone());
             anchor_on_input = false;
-            (w.d, lvl) = new_level(&w.positions, &directions, tess, d64, params, it)?;
+            (w.d, lvl) =
+                new_level(&w.positions, &directions, tess, d64, (params, points.as_ref()), it)?;
             if let Some(r) = reparam_base.as_mut() {
                 r.refactor(&w.positions)
                     .map_err(|source| DiffError::Reparam { iteration: it, source })?;
@@ -1581,7 +1630,8 @@ pub fn optimize_with(
                 let d64: Vec<f64> = d_new.iter().map(|&x| f64::from(x)).collect();
                 anchor = (w.positions.clone(), d64.clone());
                 anchor_on_input = false;
-                (w.d, lvl) = new_level(&w.positions, &directions, tess, d64, params, it)?;
+                (w.d, lvl) =
+                    new_level(&w.positions, &directions, tess, d64, (params, points.as_ref()), it)?;
                 d_bar = to_differential(lvl.reparam.as_ref(), &w.d, 1);
                 opt_d = make_opt(d_bar.len(), lr_d);
             }
@@ -1597,7 +1647,7 @@ pub fn optimize_with(
         opt_d.set_lr(lr_d_now);
 
         let batch: Vec<usize> = (0..params.batch).map(|_| views.take()).collect();
-        let Terms { image, shell, iso } = objective.evaluate(
+        let Terms { image, shell, iso, surface } = objective.evaluate(
             &lvl,
             reparam_base.as_ref(),
             &directions,
@@ -1623,6 +1673,7 @@ pub fn optimize_with(
             image,
             shell,
             iso,
+            surface,
             lr_offsets: if frozen { 0.0 } else { lr_o },
             lr_displacements: lr_d_now,
         });
@@ -1900,7 +1951,7 @@ fn new_level(
     directions: &[Vec3],
     tess: Tessellation,
     d: Vec<f64>,
-    params: &DiffParams,
+    (params, points): (&DiffParams, Option<&SurfacePoints>),
     iteration: u32,
 ) -> Result<(Vec<f64>, Level), DiffError> {
     let level = tess.topology().max_level();
@@ -1915,7 +1966,14 @@ fn new_level(
     } else {
         None
     };
-    Ok((d, Level { level, tess, renderer, shell, reparam }))
+    // In normalized units (the original's diagonal is 1), every vertex
+    // matched wherever its closest point lies: the square of the geometry
+    // error `umesh eval` reports, where the shading fit's term holds each
+    // vertex within a micro-edge.
+    let surface = points
+        .filter(|_| params.surface_weight > 0.0)
+        .map(|p| SurfaceFit::new(&micro, &p.original.positions, &p.normals, 1.0, 1.0));
+    Ok((d, Level { level, tess, renderer, shell, reparam, surface }))
 }
 
 /// Milestones given for the paper's 1600 iterations, scaled to
@@ -2020,6 +2078,11 @@ mod tests {
             DiffParams { batch: 193, ..d() },
             DiffParams { train_res: 8, ..d() },
             DiffParams { final_iterations: 800, ..d() },
+            // Progressive, 700 would start before the last milestone
+            // (800 × 800 / 1600 = 400).
+            DiffParams { progressive: true, final_iterations: 700, ..d() },
+            DiffParams { surface_weight: -1.0, ..d() },
+            DiffParams { surface_weight: f64::INFINITY, ..d() },
             DiffParams { milestones: vec![50, 50], ..d() },
             DiffParams { lambda_disp: -1.0, ..d() },
             DiffParams { decay_offsets: 0.0, ..d() },
@@ -2309,8 +2372,16 @@ mod tests {
         // reparameterization flips fewer of the 48² pixels, whose hard
         // coverage a finite difference cannot follow (the code path is the
         // same for any λ).
-        let params =
-            DiffParams { views: 2, train_res: 48, lambda_disp: 10.0, ..Default::default() };
+        // The surface term at a weight where its gradient is a good part of
+        // the whole (checked below).
+        let params = DiffParams {
+            views: 2,
+            train_res: 48,
+            lambda_disp: 10.0,
+            surface_weight: 100.0,
+            ..Default::default()
+        };
+        let points = SurfacePoints { original: &original, normals: vertex_normals(&original) };
         let base = &staged.micro.base;
         let nb = base.vertex_count();
         let sh = Sh9::default_environment();
@@ -2327,7 +2398,9 @@ mod tests {
             .map(f64::from)
             .collect();
         let tess = Tessellation::uniform(base, 1).unwrap();
-        let (d, lvl) = new_level(&base.positions, &directions, tess, d0, &params, 0).unwrap();
+        let (d, lvl) =
+            new_level(&base.positions, &directions, tess, d0, (&params, Some(&points)), 0).unwrap();
+        assert!(lvl.surface.as_ref().is_some_and(|s| !s.is_empty()));
         let reparam_base = reparam_of(base, params.lambda_base, Precision::Double, 0).unwrap();
         // Both image losses, at steps of 1e-4 and 3e-5: at 1e-5 the f32
         // rounding of the renders' outline blends (which every outline
@@ -2344,6 +2417,7 @@ mod tests {
                 loss,
                 shell_weight: params.shell_weight,
                 iso_weight: params.iso_weight,
+                surface_weight: params.surface_weight,
             };
             let o0 = vec![0.0; 3 * nb];
             let d_bar0 = to_differential(lvl.reparam.as_ref(), &d, 1);
@@ -2363,10 +2437,29 @@ mod tests {
                     )
                     .unwrap();
                 // The terms come unweighted, the gradients weighted.
-                t.image + params.shell_weight * t.shell + params.iso_weight * t.iso
+                t.image
+                    + params.shell_weight * t.shell
+                    + params.iso_weight * t.iso
+                    + params.surface_weight * t.surface
             };
             eval(&o0, &d_bar0, &mut w);
             let (g_o, g_d) = (w.g_obar.clone(), w.g_dbar.clone());
+            let without = Objective { surface_weight: 0.0, ..objective };
+            without
+                .evaluate(
+                    &lvl,
+                    Some(&reparam_base),
+                    &directions,
+                    (&o0, &d_bar0),
+                    &[0, 1],
+                    &mut w,
+                    &mut DiffTimings::default(),
+                    0,
+                )
+                .unwrap();
+            let norm = |g: &[f64]| g.iter().map(|x| x * x).sum::<f64>().sqrt();
+            let share = norm(&g_d.iter().zip(&w.g_dbar).map(|(a, b)| a - b).collect::<Vec<_>>());
+            assert!(share > 0.1 * norm(&g_d), "{loss:?}: surface term {share} of {}", norm(&g_d));
             let mut rng = SplitMix64::new(3);
             for (what, scale_o, scale_d) in
                 [("offsets", 1.0, 0.0), ("displacements", 0.0, 1.0), ("both", 1.0, 1.0)]
