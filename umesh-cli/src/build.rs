@@ -294,11 +294,11 @@ pub struct BuildOptions {
     #[arg(long)]
     no_snap: bool,
     /// diff: iterations in all (the paper: 1600).
-    #[arg(long, default_value_t = 800, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
+    #[arg(long, default_value_t = umesh_opt::DiffParams::default().iterations, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
     iterations: u32,
     /// diff: the last iterations, in which the base is frozen and the
     /// displacements' learning rate falls to 0 along a cosine (fewer than
-    /// --iterations) [default: --iterations / 8]
+    /// --iterations) [default: 7/8 of --iterations; 1/8 with --progressive]
     #[arg(long, value_name = "N")]
     final_iterations: Option<u32>,
     /// diff: training views (a Fibonacci sphere; the paper: 48).
@@ -514,7 +514,16 @@ pub fn run(args: &BuildArgs) -> Result<()> {
     let defaults = umesh_opt::DiffParams::default();
     let diff = umesh_opt::DiffParams {
         iterations: args.options.iterations,
-        final_iterations: args.options.final_iterations.unwrap_or(args.options.iterations / 8),
+        final_iterations: args
+            .options
+            .final_iterations
+            // The paper's 200 of 1600 with its progressive schedule,
+            // whose last level starts at 800 of 1600.
+            .unwrap_or(if args.options.progressive {
+                args.options.iterations / 8
+            } else {
+                args.options.iterations * 7 / 8
+            }),
         views: usize::from(args.options.views),
         batch: usize::from(args.options.batch),
         train_res: args.options.train_res,

@@ -199,29 +199,39 @@ pub struct DiffParams {
 impl Default for DiffParams {
     /// Chosen by measurement on nefertiti, ogre and igea (BENCHMARKS.md),
     /// not the paper's schedule: from the staged bake, the shading fit,
-    /// then 800 iterations at the final level with 192 views and the L2
-    /// image loss (nefertiti +0.62 dB over the staged build; the paper's
-    /// progressive schedule ended 0.2 dB lower). The paper's schedule is
-    /// `progressive: true`, `iterations: 1600`, `final_iterations: 200`,
-    /// `views: 48`, `lr: 2e-3`, `loss: ImageLoss::L1`,
-    /// `shading_iterations: 0`.
+    /// then the paper's 1600 iterations but all at the final level, with
+    /// 192 views, the L2 image loss, the surface term and the rate annealed
+    /// over the last seven eighths (nefertiti +0.62 dB over the staged
+    /// build in session 10; the paper's progressive schedule ended 0.2 dB
+    /// lower). The paper's schedule is `progressive: true`,
+    /// `final_iterations: 200`, `views: 48`, `lr: 2e-3`, `loss:
+    /// ImageLoss::L1`, `shading_iterations: 0`, `surface_weight: 0`,
+    /// `clip_quantile: 1`.
     fn default() -> Self {
         Self {
-            // 800 against 400 (BENCHMARKS.md, session 11): +0.01 / +0.03 /
-            // +0.08 dB on nefertiti / ogre / igea, igea's build 2.6 → 5.3
-            // minutes; 1200 gave igea 0.01 dB more.
-            iterations: 800,
+            // The paper's. 800 against 400 (BENCHMARKS.md, session 11):
+            // +0.01 / +0.03 / +0.08 dB on nefertiti / ogre / igea; with
+            // the outline's gradients (session 22) and the surface term
+            // (session 23) more iterations pay again: 1600 against 800,
+            // ogre +0.16 dB.
+            iterations: 1600,
             milestones: vec![50, 150, 400, 800],
             // Measured on nefertiti (BENCHMARKS.md): from the staged bake,
             // moving the base costs more than it gains (the isotropy loss
             // slides the micro-surface with it). With the gradient clipped
             // the steps are about 100× larger than unclipped at the same
-            // rate: 3e-6 against 1e-5 (session 14); unclipped, 1e-4.
-            lr: 3e-6,
+            // rate: 3e-6 against 1e-5 (session 14); unclipped, 1e-4. With
+            // the long cosine anneal (session 23) 9e-6: 6e-6 and 1.2e-5
+            // gave ogre 0.06 and 0.24 dB less (800 iterations, before the
+            // surface term).
+            lr: 9e-6,
             offsets_lr_scale: 0.0,
             decay_offsets: 0.8,
             decay_displacements: 0.95,
-            final_iterations: 100,
+            // Session 23 (BENCHMARKS.md): the rate annealed along a cosine
+            // over the last seven eighths from 3× the old constant one,
+            // whose anneal took the last eighth.
+            final_iterations: 1400,
             lambda_base: 10.0,
             // Swept on nefertiti before the shading fit's surface term
             // (BENCHMARKS.md, session 10): 0.3 / 1 / 3 / 10 / 30 gave
@@ -232,7 +242,11 @@ impl Default for DiffParams {
             loss: ImageLoss::L2,
             shell_weight: 10.0,
             iso_weight: 100.0,
-            surface_weight: 0.0,
+            // Session 23 (BENCHMARKS.md): without it ogre's optimized
+            // micro-mesh lay 1.46× as far from the input as the staged
+            // build (the selection kept a damped one at 1.18×), with 300
+            // 1.07× and 0.03 dB more; 1000 held it at 0.75× for 0.13 dB.
+            surface_weight: 300.0,
             shading_iterations: 200,
             shading_lr: 3e-3,
             shading_anchor: 3.0,
@@ -247,7 +261,7 @@ impl Default for DiffParams {
             // Session 14 (BENCHMARKS.md): clipped, the loop raises the
             // interior's PSNR by up to 3 dB (igea), and with the smooth
             // part of its change scaled down the outlines keep their place.
-            clip_quantile: 0.999,
+            clip_quantile: 0.99,
             smooth_scales: vec![0.5, 0.25, 0.0],
             init: Init::Staged,
             progressive: false,
@@ -2077,10 +2091,10 @@ mod tests {
             DiffParams { lr: f64::NAN, ..d() },
             DiffParams { batch: 193, ..d() },
             DiffParams { train_res: 8, ..d() },
-            DiffParams { final_iterations: 800, ..d() },
-            // Progressive, 700 would start before the last milestone
-            // (800 × 800 / 1600 = 400).
-            DiffParams { progressive: true, final_iterations: 700, ..d() },
+            DiffParams { final_iterations: 1600, ..d() },
+            // Progressive, the default 1400 would start before the last
+            // milestone (800 of 1600).
+            DiffParams { progressive: true, ..d() },
             DiffParams { surface_weight: -1.0, ..d() },
             DiffParams { surface_weight: f64::INFINITY, ..d() },
             DiffParams { milestones: vec![50, 50], ..d() },

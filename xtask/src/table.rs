@@ -322,7 +322,16 @@ pub fn ablations() -> Vec<(&'static str, BuildParams)> {
         ("diff, no reparameterization", with(|p| p.diff.reparam = false)),
         ("diff, no shell loss", with(|p| p.diff.shell_weight = 0.0)),
         ("diff, no isotropy loss", with(|p| p.diff.iso_weight = 0.0)),
-        ("diff, progressive", with(|p| p.diff.progressive = true)),
+        (
+            "diff, progressive",
+            with(|p| {
+                // The paper's final eighth: the default seven eighths would
+                // start before the last level.
+                p.diff.progressive = true;
+                p.diff.final_iterations = p.diff.iterations / 8;
+            }),
+        ),
+        ("diff, no surface term in the render iterations", with(|p| p.diff.surface_weight = 0.0)),
         ("diff, no shading fit", with(|p| p.diff.shading_iterations = 0)),
         ("diff, no surface term in the shading fit", with(|p| p.diff.shading_surface = 0.0)),
         (
@@ -560,6 +569,13 @@ fn write(out: &Path, results: &Results, title: &str) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_ablation_is_a_valid_build() {
+        for (label, params) in ablations() {
+            assert!(params.validate().is_ok(), "{label}: {:?}", params.validate());
+        }
+    }
 
     #[test]
     fn peer_templates() {
