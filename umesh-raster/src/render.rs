@@ -454,11 +454,24 @@ impl PairLine {
         Some(((au + s * du - self.cu) * self.dir, dv.abs() >= du.abs()))
     }
 
-    /// The blend of the pair `(q, o)` with the edge `a → b` crossing at `f`.
-    fn record(&self, pair: (usize, usize), f: f32, edge: (u32, u32)) -> AaRecord {
-        AaRecord::new(pair, f, edge, self.vertical, self.dir, self.cv)
+    /// The blend of the pair `(q, o)` with the silhouette edge `a → b`
+    /// crossing at `f` ([`PairLine::crossing`]), if the edge runs more
+    /// across the pair than along it and `f` is within [`REACH`] of the
+    /// segment between the two centres.
+    fn record(
+        &self,
+        pair: (usize, usize),
+        (f, steep): (f32, bool),
+        edge: (u32, u32),
+    ) -> Option<AaRecord> {
+        (steep && (-REACH..=1.0 + REACH).contains(&f))
+            .then(|| AaRecord::new(pair, f, edge, self.vertical, self.dir, self.cv))
     }
 }
+
+/// How far past the segment between a pair's two centres a silhouette
+/// edge may cross and still blend the pair (clamped onto it).
+const REACH: f32 = 1.0 / 16.0;
 
 /// Triangles an outline walk crosses at most ([`Renderer::walk`]).
 const WALK: usize = 64;
@@ -1102,14 +1115,11 @@ impl Renderer {
                 }
             }
             let (k, f, steep) = exit?;
-            if f > 1.0 + 1.0 / 16.0 {
+            if f > 1.0 + REACH {
                 return None;
             }
             if self.mesh.silhouette_edges(t, facing) & (1 << k) != 0 {
-                if !steep || f < -1.0 / 16.0 {
-                    return None;
-                }
-                return Some(line.record((q, o), f, (tri[k], tri[(k + 1) % 3])));
+                return line.record((q, o), (f, steep), (tri[k], tri[(k + 1) % 3]));
             }
             from = Some(t);
             t = self.mesh.neighbour(t, k)?;
@@ -1135,9 +1145,8 @@ impl Renderer {
         let tri = self.mesh.triangles[frame.triangle[q] as usize];
         let corners = [pv[tri[0] as usize], pv[tri[1] as usize], pv[tri[2] as usize]];
         (0..3).filter(|&k| mask & (1 << k) != 0).find_map(|k| {
-            let (f, steep) = line.crossing(&corners[k], &corners[(k + 1) % 3])?;
-            (steep && (-1.0 / 16.0..=1.0 + 1.0 / 16.0).contains(&f))
-                .then(|| line.record((q, o), f, (tri[k], tri[(k + 1) % 3])))
+            let crossing = line.crossing(&corners[k], &corners[(k + 1) % 3])?;
+            line.record((q, o), crossing, (tri[k], tri[(k + 1) % 3]))
         })
     }
 
