@@ -514,16 +514,12 @@ pub fn run(args: &BuildArgs) -> Result<()> {
     let defaults = umesh_opt::DiffParams::default();
     let diff = umesh_opt::DiffParams {
         iterations: args.options.iterations,
-        final_iterations: args
-            .options
-            .final_iterations
-            // The paper's 200 of 1600 with its progressive schedule,
-            // whose last level starts at 800 of 1600.
-            .unwrap_or(if args.options.progressive {
-                args.options.iterations / 8
-            } else {
-                args.options.iterations * 7 / 8
-            }),
+        final_iterations: args.options.final_iterations.unwrap_or(
+            umesh_opt::DiffParams::default_final_iterations(
+                args.options.iterations,
+                args.options.progressive,
+            ),
+        ),
         views: usize::from(args.options.views),
         batch: usize::from(args.options.batch),
         train_res: args.options.train_res,

@@ -132,8 +132,8 @@ pub struct DiffParams {
     /// Weight of the surface term in the render iterations
     /// ([`SurfaceFit`], as in the shading fit: the original's vertices on
     /// the micro-surface, here `mean r²` in normalized units, each vertex
-    /// matched to its closest point where each level starts; 0: off). It holds the geometry error that the image term alone
-    /// lets grow.
+    /// matched to its closest point where each level starts; 0: off). It
+    /// holds the geometry error that the image term alone lets grow.
     pub surface_weight: f64,
     /// Iterations of the shading fit that runs once the final level is
     /// reached, before the renders ([`NormalMatch`]: every micro-vertex's
@@ -183,8 +183,9 @@ pub struct DiffParams {
     /// ([`crate::select`]); 0 keeps the optimized one unchecked.
     pub validation_views: usize,
     /// The held-out selection keeps only candidates whose geometry error
-    /// (`umesh eval`'s `error_avg`) is at most this many times the staged
-    /// start's (≥ 1; infinity: PSNR alone).
+    /// (`umesh eval`'s `error_avg`) is at most this many times that of
+    /// what the staged method builds with the same options (≥ 1; infinity:
+    /// PSNR alone).
     pub max_distance_ratio: f64,
     /// Narrow each result's bounds, base vertex by base vertex, to within
     /// the staged bake's ([`MicroMesh::narrow_to_shell_of`]; started from
@@ -231,7 +232,7 @@ impl Default for DiffParams {
             // Session 23 (BENCHMARKS.md): the rate annealed along a cosine
             // over the last seven eighths from 3× the old constant one,
             // whose anneal took the last eighth.
-            final_iterations: 1400,
+            final_iterations: Self::default_final_iterations(1600, false),
             lambda_base: 10.0,
             // Swept on nefertiti before the shading fit's surface term
             // (BENCHMARKS.md, session 10): 0.3 / 1 / 3 / 10 / 30 gave
@@ -326,6 +327,16 @@ pub enum DiffError {
 }
 
 impl DiffParams {
+    /// The default [`DiffParams::final_iterations`] of a run of
+    /// `iterations`: seven eighths of it at the final level, the paper's
+    /// last eighth with its progressive schedule, whose last level starts
+    /// at half the run.
+    #[must_use]
+    pub const fn default_final_iterations(iterations: u32, progressive: bool) -> u32 {
+        // 7/8 of the run, rounded down, without overflow.
+        if progressive { iterations / 8 } else { iterations / 8 * 7 + iterations % 8 * 7 / 8 }
+    }
+
     /// Checks every option.
     ///
     /// # Errors
@@ -1984,9 +1995,8 @@ fn new_level(
     // matched wherever its closest point lies: the square of the geometry
     // error `umesh eval` reports, where the shading fit's term holds each
     // vertex within a micro-edge.
-    let surface = points
-        .filter(|_| params.surface_weight > 0.0)
-        .map(|p| SurfaceFit::new(&micro, &p.original.positions, &p.normals, 1.0, 1.0));
+    let surface =
+        points.map(|p| SurfaceFit::new(&micro, &p.original.positions, &p.normals, 1.0, 1.0));
     Ok((d, Level { level, tess, renderer, shell, reparam, surface }))
 }
 
@@ -2085,6 +2095,16 @@ mod tests {
     fn options_are_checked() {
         let d = DiffParams::default;
         assert!(d().validate().is_ok());
+        for n in [1, 7, 8, 9, 800, 1599, 1600] {
+            assert_eq!(DiffParams::default_final_iterations(n, false), n * 7 / 8);
+            assert_eq!(DiffParams::default_final_iterations(n, true), n / 8);
+            for progressive in [false, true] {
+                let final_iterations = DiffParams::default_final_iterations(n, progressive);
+                let p = DiffParams { iterations: n, final_iterations, progressive, ..d() };
+                assert!(p.validate().is_ok() || n < 8, "{n} {progressive}");
+            }
+        }
+        assert_eq!(DiffParams::default_final_iterations(u32::MAX, false), 3_758_096_383);
         assert!(DiffParams { max_distance_ratio: f64::INFINITY, ..d() }.validate().is_ok());
         for bad in [
             DiffParams { iterations: 0, ..d() },

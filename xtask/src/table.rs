@@ -325,10 +325,9 @@ pub fn ablations() -> Vec<(&'static str, BuildParams)> {
         (
             "diff, progressive",
             with(|p| {
-                // The paper's final eighth: the default seven eighths would
-                // start before the last level.
                 p.diff.progressive = true;
-                p.diff.final_iterations = p.diff.iterations / 8;
+                p.diff.final_iterations =
+                    umesh_opt::DiffParams::default_final_iterations(p.diff.iterations, true);
             }),
         ),
         ("diff, no surface term in the render iterations", with(|p| p.diff.surface_weight = 0.0)),
