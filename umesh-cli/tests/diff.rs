@@ -164,6 +164,7 @@ fn bad_optimizer_options_are_usage_errors() {
         &["--train-res", "8"],
         &["--lr", "nan"],
         &["--lambda-base", "-1"],
+        &["--surface-weight", "-1"],
     ] {
         let run = umesh()
             .args(["build", "--method", "diff", "-o"])
@@ -188,6 +189,24 @@ fn bad_optimizer_options_are_usage_errors() {
     assert_eq!(run.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&run.stderr).contains("batch"));
     assert!(!d.join("y").exists());
+    // So are a final tuning as long as the run, one that would start
+    // before a progressive run's last level, and a distance ratio below 1.
+    for (flags, name) in [
+        (&["--iterations", "100", "--final-iterations", "100"][..], "final_iterations"),
+        (&["--progressive", "--final-iterations", "1400"], "final_iterations"),
+        (&["--max-distance-ratio", "0.5"], "max_distance_ratio"),
+    ] {
+        let run = umesh()
+            .args(["build", "--method", "diff", "-o"])
+            .arg(d.join("z"))
+            .args(flags)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&run.stderr);
+        assert_eq!(run.status.code(), Some(1), "{flags:?}: {stderr}");
+        assert!(stderr.contains(name), "{flags:?}: {stderr}");
+        assert!(!d.join("z").exists(), "{flags:?}");
+    }
 }
 
 /// A diff build killed after its first checkpoint and resumed with
