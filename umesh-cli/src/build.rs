@@ -11,6 +11,7 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
+use std::time::Instant;
 use umesh_io::bary::Layout;
 use umesh_io::{BaryValues, MicromeshOptions, Overwrite};
 use umesh_opt::{
@@ -666,7 +667,9 @@ pub fn run(args: &BuildArgs) -> Result<()> {
         resume: resume.as_ref(),
     };
 
+    let read_at = Instant::now();
     let mesh = crate::read_input(args.input.as_deref())?;
+    let read_seconds = read_at.elapsed().as_secs_f64();
     // The evaluation compares with the input cleaned the way `umesh eval`
     // cleans it.
     let original = (!args.options.no_eval).then(|| {
@@ -689,6 +692,7 @@ pub fn run(args: &BuildArgs) -> Result<()> {
     let staging = Staging(args.output.join(format!(".umesh-build.{}.tmp", std::process::id())));
     std::fs::create_dir_all(&staging.0)
         .with_context(|| format!("creating {}", staging.0.display()))?;
+    let write_at = Instant::now();
     let written = umesh_io::write_micromesh(
         &staging.0,
         &name,
@@ -705,6 +709,8 @@ pub fn run(args: &BuildArgs) -> Result<()> {
     )?;
     let tess_name = format!("{name}.tess.glb");
     umesh_io::write_mesh(staging.0.join(&tess_name), &built.tessellation, Overwrite::Yes)?;
+    let write_seconds = write_at.elapsed().as_secs_f64();
+    let evaluate_at = Instant::now();
     // The evaluation measures the files as written, read back.
     let eval_params = umesh_eval::EvalParams { keep_images: true, ..Default::default() };
     // A failed evaluation does not fail the build: the files are good, the
@@ -737,12 +743,19 @@ pub fn run(args: &BuildArgs) -> Result<()> {
         Some(e) => crate::html::write_views(&staging.0, e, eval_params.resolution, Overwrite::Yes)?,
         None => Vec::new(),
     };
+    let mut build = built.report.clone();
+    add_cli_stages(
+        &mut build.timings,
+        read_seconds,
+        write_seconds,
+        original.is_some().then(|| evaluate_at.elapsed().as_secs_f64()),
+    );
     let report = ReportFile {
         input: args
             .input
             .as_ref()
             .map_or(umesh_core::sample::SAMPLE_NAME.to_string(), |p| relative_to(&args.output, p)),
-        build: &built.report,
+        build: &build,
         output: OutputOptions {
             name: name.clone(),
             layout: args.options.layout,
@@ -812,7 +825,8 @@ pub fn run(args: &BuildArgs) -> Result<()> {
         let _ = std::fs::remove_file(checkpoint_path(dir));
     }
     spinner.finish();
-    let r = &built.report;
+    // `build`: the report's timings, whose total is the whole run's.
+    let r = &build;
     println!(
         "{}: {} base faces, {} micro-faces, shell volume {:.4e} (normalized), {:.2} s",
         args.output.join(&base_files[0]).display(),
@@ -822,6 +836,29 @@ pub fn run(args: &BuildArgs) -> Result<()> {
         r.timings.last().map_or(0.0, |t| t.seconds)
     );
     Ok(())
+}
+
+/// The CLI's own stages in the library's `timings`: `read` (the input)
+/// first, then before `total` `write` (the micro-mesh and `.tess.glb`
+/// files) and `evaluate` (reading them back and `umesh eval`, when it runs,
+/// with its views' images); `total` grows by them, so that it is the
+/// build's wall time but for report.html and report.json themselves.
+fn add_cli_stages(
+    timings: &mut Vec<umesh_opt::Timing>,
+    read: f64,
+    write: f64,
+    evaluate: Option<f64>,
+) {
+    use umesh_opt::Timing;
+    timings.insert(0, Timing { stage: "read", seconds: read });
+    let at = timings.iter().position(|t| t.stage == "total").unwrap_or(timings.len());
+    let mut added = vec![Timing { stage: "write", seconds: write }];
+    added.extend(evaluate.map(|seconds| Timing { stage: "evaluate", seconds }));
+    let extra: f64 = read + added.iter().map(|t| t.seconds).sum::<f64>();
+    timings.splice(at..at, added);
+    if let Some(total) = timings.iter_mut().find(|t| t.stage == "total") {
+        total.seconds += extra;
+    }
 }
 
 /// The metrics table of a build's report.html (keys of report.json).

@@ -176,6 +176,17 @@ fn build_writes_every_output_and_refuses_to_overwrite() {
         report["counts"]["base_faces"].as_u64().unwrap() * 16
     );
     assert!(report["shell_volume"].as_f64().unwrap() > 0.0);
+    // The CLI's stages around the library's: reading first, writing and
+    // evaluating before `total`, which covers every stage.
+    let timings = report["timings"].as_array().unwrap();
+    let stages: Vec<&str> = timings.iter().map(|t| t["stage"].as_str().unwrap()).collect();
+    assert_eq!(stages[0], "read");
+    assert_eq!(stages[stages.len() - 3..], ["write", "evaluate", "total"]);
+    let seconds: Vec<f64> = timings.iter().map(|t| t["seconds"].as_f64().unwrap()).collect();
+    let (total, parts) = seconds.split_last().unwrap();
+    assert!(parts.iter().all(|&s| s >= 0.0));
+    assert!(parts.iter().sum::<f64>() <= *total * (1.0 + 1e-9), "{timings:?}");
+    assert!(seconds[stages.len() - 2] > 0.0, "the evaluation took no time");
     let micro = umesh_io::read_micromesh(dir.join("build_in.gltf")).unwrap();
     let tess = umesh_io::read_mesh(dir.join("build_in.tess.glb")).unwrap().mesh;
     for (a, b) in micro.positions().iter().zip(&tess.positions) {

@@ -135,7 +135,11 @@ fn a_harmful_optimization_gives_back_the_staged_result() {
     assert_eq!(v["kept"], "staged");
     assert_eq!(v["views"], 6);
     assert!(v["psnr_staged"].as_f64().unwrap() > v["psnr_optimized"].as_f64().unwrap());
-    assert!(report["timings"].as_array().unwrap().iter().any(|t| t["stage"] == "validate"));
+    let timings = report["timings"].as_array().unwrap();
+    assert!(timings.iter().any(|t| t["stage"] == "validate"));
+    // `--no-eval`: the files are written, not evaluated.
+    let last: Vec<_> = timings[timings.len() - 2..].iter().map(|t| &t["stage"]).collect();
+    assert_eq!(last, ["write", "total"]);
     // What was written is the staged build's micro-mesh, byte for byte.
     for f in ["sphere.bary", "sphere.bin"] {
         assert_eq!(

@@ -44,7 +44,8 @@ pub use diff::{
 pub use optim::{Adam, Optimizer, OptimizerState, UniformAdam};
 pub use pipeline::{
     BoundaryChoice, BoundaryMode, BuildError, BuildParams, BuildReport, Built, Method,
-    OptimizationReport, RegularizationChoice, RegularizationMode, construct, construct_with,
+    OptimizationReport, RegularizationChoice, RegularizationMode, Timing, construct,
+    construct_with,
 };
 pub use schedule::Schedule;
 pub use umesh_bake::Directions;
