@@ -743,7 +743,7 @@ pub fn run(args: &BuildArgs) -> Result<()> {
         Some(e) => crate::html::write_views(&staging.0, e, eval_params.resolution, Overwrite::Yes)?,
         None => Vec::new(),
     };
-    let mut build = built.report.clone();
+    let mut build = built.report;
     add_cli_stages(
         &mut build.timings,
         read_seconds,
@@ -787,7 +787,7 @@ pub fn run(args: &BuildArgs) -> Result<()> {
             json: &json,
             parameters: json.get("parameters"),
             metrics: build_metrics(&json),
-            curve: built.report.optimization.as_ref().map(|o| o.curve.as_slice()),
+            curve: build.optimization.as_ref().map(|o| o.curve.as_slice()),
             evaluation: evaluation.as_ref(),
             views: &views,
         },
@@ -838,11 +838,12 @@ pub fn run(args: &BuildArgs) -> Result<()> {
     Ok(())
 }
 
-/// The CLI's own stages in the library's `timings`: `read` (the input)
-/// first, then before `total` `write` (the micro-mesh and `.tess.glb`
-/// files) and `evaluate` (reading them back and `umesh eval`, when it runs,
-/// with its views' images); `total` grows by them, so that it is the
-/// build's wall time but for report.html and report.json themselves.
+/// The CLI's own stages in the library's `timings` (which end with
+/// `total`): `read` (the input) first, then before `total` `write` (the
+/// micro-mesh and `.tess.glb` files) and `evaluate` (reading them back and
+/// `umesh eval`, when it runs, with its views' images); `total` grows by
+/// them, so that it is the build's wall time but for report.html and
+/// report.json themselves.
 fn add_cli_stages(
     timings: &mut Vec<umesh_opt::Timing>,
     read: f64,
@@ -850,15 +851,13 @@ fn add_cli_stages(
     evaluate: Option<f64>,
 ) {
     use umesh_opt::Timing;
+    let total =
+        timings.pop_if(|t| t.stage == "total").unwrap_or(Timing { stage: "total", seconds: 0.0 });
     timings.insert(0, Timing { stage: "read", seconds: read });
-    let at = timings.iter().position(|t| t.stage == "total").unwrap_or(timings.len());
-    let mut added = vec![Timing { stage: "write", seconds: write }];
-    added.extend(evaluate.map(|seconds| Timing { stage: "evaluate", seconds }));
-    let extra: f64 = read + added.iter().map(|t| t.seconds).sum::<f64>();
-    timings.splice(at..at, added);
-    if let Some(total) = timings.iter_mut().find(|t| t.stage == "total") {
-        total.seconds += extra;
-    }
+    timings.push(Timing { stage: "write", seconds: write });
+    timings.extend(evaluate.map(|seconds| Timing { stage: "evaluate", seconds }));
+    let seconds = total.seconds + read + write + evaluate.unwrap_or(0.0);
+    timings.push(Timing { seconds, ..total });
 }
 
 /// The metrics table of a build's report.html (keys of report.json).

@@ -163,6 +163,14 @@ fn a_harmful_optimization_gives_back_the_staged_result() {
 #[test]
 fn bad_optimizer_options_are_usage_errors() {
     let d = Scratch::new("diff-usage");
+    let build = |out: &str, flags: &[&str]| {
+        umesh()
+            .args(["build", "--method", "diff", "-o"])
+            .arg(d.join(out))
+            .args(flags)
+            .output()
+            .unwrap()
+    };
     for flags in [
         &["--iterations", "0"][..],
         &["--train-res", "8"],
@@ -170,12 +178,7 @@ fn bad_optimizer_options_are_usage_errors() {
         &["--lambda-base", "-1"],
         &["--surface-weight", "-1"],
     ] {
-        let run = umesh()
-            .args(["build", "--method", "diff", "-o"])
-            .arg(d.join("x"))
-            .args(flags)
-            .output()
-            .unwrap();
+        let run = build("x", flags);
         assert_eq!(
             run.status.code(),
             Some(2),
@@ -183,33 +186,21 @@ fn bad_optimizer_options_are_usage_errors() {
             String::from_utf8_lossy(&run.stderr)
         );
     }
-    // A batch larger than the views passes clap and is refused by the
-    // library before any work.
-    let run = umesh()
-        .args(["build", "--method", "diff", "--views", "4", "--batch", "8", "-o"])
-        .arg(d.join("y"))
-        .output()
-        .unwrap();
-    assert_eq!(run.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&run.stderr).contains("batch"));
-    assert!(!d.join("y").exists());
-    // So are a final tuning as long as the run, one that would start
-    // before a progressive run's last level, and a distance ratio below 1.
+    // These pass clap and are refused by the library before any work: a
+    // batch larger than the views, a final tuning as long as the run, one
+    // that would start before a progressive run's last level, and a
+    // distance ratio below 1.
     for (flags, name) in [
-        (&["--iterations", "100", "--final-iterations", "100"][..], "final_iterations"),
+        (&["--views", "4", "--batch", "8"][..], "batch"),
+        (&["--iterations", "100", "--final-iterations", "100"], "final_iterations"),
         (&["--progressive", "--final-iterations", "1400"], "final_iterations"),
         (&["--max-distance-ratio", "0.5"], "max_distance_ratio"),
     ] {
-        let run = umesh()
-            .args(["build", "--method", "diff", "-o"])
-            .arg(d.join("z"))
-            .args(flags)
-            .output()
-            .unwrap();
+        let run = build("y", flags);
         let stderr = String::from_utf8_lossy(&run.stderr);
         assert_eq!(run.status.code(), Some(1), "{flags:?}: {stderr}");
         assert!(stderr.contains(name), "{flags:?}: {stderr}");
-        assert!(!d.join("z").exists(), "{flags:?}");
+        assert!(!d.join("y").exists(), "{flags:?}");
     }
 }
 
