@@ -6,8 +6,9 @@
 //! view on its own (`forward` + `backward`) and the views sharing one
 //! prepared geometry (`prepare`, `forward_prepared`, `backward_prepared`,
 //! `geometry_backward`); and a view of a prepared pose with its L1 loss,
-//! the vertices moved and their normals computed outside the timing as
-//! Mitsuba's `params.update()` does (what its forward time leaves out).
+//! the vertices moved, their normals and their clusters' boxes made
+//! outside the timing, as Mitsuba's `params.update()` recomputes its
+//! normals and BVH (what its forward time leaves out).
 //! In `render_512_peer_scene`, the forward pass and a prepared view with
 //! its L1 loss at 1M triangles in the scene where
 //! `../shared/bench/bench_mitsuba.py` times Mitsuba 3
@@ -60,8 +61,9 @@ fn bench(c: &mut Criterion) {
             let reference = Image::filled(512, 512, Vec3::splat(0.3));
             let (mut gimg, mut grad) = (Vec::new(), vec![Vec3::ZERO; mesh.vertex_count()]);
             // Mitsuba's split of the work (`../shared/bench/bench_mitsuba.py`):
-            // the vertices moved and their normals computed outside the
-            // timing (its `params.update()`), then one view and its L1 loss.
+            // the vertices moved, their normals and clusters' boxes made
+            // outside the timing (its `params.update()`), then one view and
+            // its L1 loss.
             let poses: Vec<Geometry> = (0..7)
                 .map(|_| {
                     moved(&mut pos);
@@ -139,7 +141,8 @@ fn bench(c: &mut Criterion) {
     let (mut saved, mut img) = (RenderSaved::default(), Image::default());
     // Seven poses made in advance, as `bench_mitsuba.py` scales its
     // vertices by 1 + 0.001 k before each call; the prepared ones with
-    // their normals, which Mitsuba's `params.update()` computes untimed.
+    // their normals and clusters' boxes, as Mitsuba's `params.update()`
+    // computes its normals and BVH untimed.
     let poses: Vec<Vec<Vec3>> = (0..7)
         .map(|k| mesh.positions.iter().map(|p| *p * (1.0 + 1e-3 * k as f32)).collect())
         .collect();

@@ -4,14 +4,17 @@
 //! Prints the median and the minimum over `REPS` calls (default 20) of the
 //! projection, the rasterization, the whole forward pass (and the median
 //! of each of its stages), forward + L1 + backward, and a prepared view
-//! with its L1 loss (the normals computed outside the timing, as Mitsuba's
-//! `params.update()` does) on an icosphere of frequency `FREQ` (default
-//! 224: 1,003,520 triangles) at `RES`² (default 512), positions moved
-//! before every call.
+//! with its L1 loss (the normals and the clusters' boxes made outside the
+//! timing, as Mitsuba's `params.update()` makes its normals and BVH) on an
+//! icosphere of frequency `FREQ` (default 224: 1,003,520 triangles) at
+//! `RES`² (default 512), positions moved before every call.
 //!
 //! With `mitsuba`, the scene of `../shared/bench/bench_mitsuba.py` on the
 //! mesh of its `meshgen.py FREQ` (`umesh_core::sample::peer_bench_scene`):
-//! the triangles on the pixels Mitsuba's forward pass is timed on.
+//! the triangles on the pixels Mitsuba's forward pass is timed on. Also
+//! prints how many triangles the prepared view's occlusion test skipped,
+//! and the rasterizer's time with and without that test, one call of each
+//! in turn.
 
 use std::time::Instant;
 use umesh_core::{
@@ -21,8 +24,9 @@ use umesh_core::{
     sample::{icosphere, peer_bench_scene},
 };
 use umesh_raster::{
-    BackwardScratch, Cull, ForwardTimes, Frame, Geometry, Image, Projected, Rasterizer,
-    RenderParams, RenderSaved, Renderer, Sh9, l1_loss, project_into,
+    BackwardScratch, ClusterBounds, Cull, EdgeMesh, ForwardTimes, Frame, Geometry, Image,
+    Occluders, Projected, Rasterizer, RenderParams, RenderSaved, Renderer, Sh9, l1_loss,
+    project_into,
 };
 
 fn time(name: &str, reps: usize, mut f: impl FnMut(usize)) {
@@ -118,8 +122,8 @@ fn main() {
     // Mitsuba's split (`../shared/bench/bench_mitsuba.py`): its forward
     // time has the vertex normals already computed (`params.update()`
     // recomputes them with the BVH) and includes the L1 loss. Here: the
-    // normals prepared per pose outside the timing, then a view and its
-    // L1 loss.
+    // normals and clusters' boxes prepared per pose outside the timing,
+    // then a view and its L1 loss.
     let geometries: Vec<Geometry> = positions
         .iter()
         .map(|p| {
@@ -132,6 +136,43 @@ fn main() {
         renderer.forward_prepared(&geometries[k % 7], &cam, &sh, &params, &mut saved, &mut img);
         l1_loss(&img, &reference, &mut g);
     });
+    let skipped = saved.skipped_triangles();
+    println!("{:>20}  {skipped} of {} triangles (prepared)", "skipped", mesh.face_count());
+    // The rasterizer with and without the occlusion test, one call of each
+    // in turn on the same projected poses, so that the machine's slow and
+    // quick minutes fall on both alike.
+    let edges = EdgeMesh::new(&mesh);
+    let views: Vec<(Vec<Projected>, ClusterBounds)> = positions
+        .iter()
+        .map(|p| {
+            let mut pv = vec![Projected::default(); mesh.vertex_count()];
+            project_into(p, &m, res, res, &mut pv);
+            let mut bounds = ClusterBounds::default();
+            edges.bound_clusters(p, &mut bounds);
+            (pv, bounds)
+        })
+        .collect();
+    let mut bounds = ClusterBounds::default();
+    time("bound clusters", reps, |k| edges.bound_clusters(&positions[k % 7], &mut bounds));
+    let mut ms = [Vec::new(), Vec::new()];
+    for k in 0..2 * (reps + 1) {
+        let (pv, bounds) = &views[(k / 2) % 7];
+        frame.resize(res, res);
+        let t = Instant::now();
+        if k % 2 == 0 {
+            r.rasterize_with_silhouettes(pv, &edges, Cull::None, &mut frame);
+        } else {
+            let occluders = Occluders { bounds, matrix: &m };
+            r.rasterize_occluded(pv, &edges, occluders, Cull::None, &mut frame);
+        }
+        if k >= 2 {
+            ms[k % 2].push(t.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    for (name, v) in ["rasterize, plain", "rasterize, occluded"].iter().zip(&mut ms) {
+        v.sort_by(f64::total_cmp);
+        println!("{name:>20}: median {:6.2} ms, min {:6.2} ms (in turn)", v[v.len() / 2], v[0]);
+    }
     let grad_sum = fnv(&mut grad.iter().flat_map(|c| c.to_array()).map(f32::to_bits));
     println!("checksums: image {image_sum:016x}, gradient {grad_sum:016x}");
 }

@@ -63,10 +63,12 @@
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::missing_panics_doc)]
 
 mod lanes;
+pub mod occlusion;
 pub mod raster;
 mod render;
 pub mod sh;
 
+pub use occlusion::{ClusterBounds, Facings, Occluders};
 pub use raster::{
     Cull, EMPTY, EdgeMesh, Facing, Frame, Projected, RasterTimes, Rasterizer, project_into,
     rasterize_reference,

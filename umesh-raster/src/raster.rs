@@ -24,8 +24,13 @@
 //! directions, so exactly one of them owns it: no cracks, no double hits.
 //! Triangles with a vertex at or behind the eye plane (`w ≤ 1e-6`) are
 //! skipped (no near-plane clipping: cameras frame the mesh from outside).
+//! A fragment's depth is held within its corners' depths, so that
+//! [`Rasterizer::rasterize_occluded`] can skip whole clusters of
+//! triangles behind nearer ones and still draw the same frame
+//! ([`crate::occlusion`]).
 
 use crate::lanes::LANES;
+use crate::occlusion::{Clusters, Facings, Occluders, Occlusion};
 use glam::{Mat4, Vec3};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -143,6 +148,8 @@ pub struct EdgeMesh {
     /// direction (an inconsistently oriented pair), or is [`NONE`] (a
     /// boundary or non-manifold edge).
     across: Vec<[u32; 3]>,
+    /// The triangles in runs for the occlusion test.
+    pub(crate) clusters: Clusters,
 }
 
 impl EdgeMesh {
@@ -181,7 +188,8 @@ impl EdgeMesh {
                 across[(h1 / 3) as usize][(h1 % 3) as usize] = (h0 / 3) | same;
             }
         }
-        Self { triangles: mesh.triangles.clone(), across }
+        let clusters = Clusters::new(&mesh.triangles);
+        Self { triangles: mesh.triangles.clone(), across, clusters }
     }
 
     /// The triangle across edge `k` of triangle `t`, if any.
@@ -203,20 +211,20 @@ impl EdgeMesh {
     /// screen, once their windings of the edge are taken into account), and
     /// every edge of a triangle with no area.
     #[must_use]
-    pub fn silhouette_edges(&self, t: usize, facing: &[Facing]) -> u8 {
-        silhouette_mask(facing[t], self.across[t], facing)
+    pub fn silhouette_edges(&self, t: usize, facing: Facings<'_>) -> u8 {
+        silhouette_mask(facing.get(t), self.across[t], facing)
     }
 }
 
 /// [`EdgeMesh::silhouette_edges`] of a triangle facing `own` with
 /// neighbours `across`.
 #[inline(always)]
-fn silhouette_mask(own: Facing, across: [u32; 3], facing: &[Facing]) -> u8 {
+fn silhouette_mask(own: Facing, across: [u32; 3], facing: Facings<'_>) -> u8 {
     let interior = |n: u32| {
         if n == NONE || own == Facing::None {
             return false;
         }
-        let other = facing[(n & !EdgeMesh::SAME_WINDING) as usize];
+        let other = facing.get((n & !EdgeMesh::SAME_WINDING) as usize);
         other != Facing::None && ((own == other) == (n & EdgeMesh::SAME_WINDING == 0))
     };
     u8::from(!interior(across[0]))
@@ -235,6 +243,8 @@ pub struct Rasterizer {
     facing: Vec<Facing>,
     /// The last call's stage times.
     times: RasterTimes,
+    /// The occlusion test's storage and its last call's decisions.
+    occlusion: Occlusion,
     /// A call began and did not finish (it panicked): the keys may hold
     /// fragments.
     dirty: bool,
@@ -276,7 +286,7 @@ pub enum Facing {
 
 impl Facing {
     /// The facing of a triangle with snapped corners `s`, in `i64`.
-    fn of(s: [Snapped; 3]) -> Self {
+    pub(crate) fn of(s: [Snapped; 3]) -> Self {
         if s.contains(&Snapped::INVALID) {
             return Self::None;
         }
@@ -293,7 +303,7 @@ impl Facing {
 /// A vertex snapped to fixed point, or [`Snapped::INVALID`] (behind the eye,
 /// not finite, or too far off screen).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-struct Snapped {
+pub(crate) struct Snapped {
     x: i32,
     y: i32,
 }
@@ -410,7 +420,8 @@ impl Interp {
         Some(Self { vs, inv_area: 1.0 / farea })
     }
 
-    /// Linear barycentrics of the pixel centre `(x, y)` and its NDC depth.
+    /// Linear barycentrics of the pixel centre `(x, y)` and its NDC depth,
+    /// held within the corners' ([`depth_within`]).
     #[inline(always)]
     fn at(&self, x: i64, y: i64) -> ([f32; 3], f32) {
         let (vs, inv_area) = (&self.vs, self.inv_area);
@@ -421,7 +432,7 @@ impl Interp {
             fe(&vs[0], &vs[1], fx, fy) * inv_area,
         ];
         let d = l[0] * vs[0].z + l[1] * vs[1].z + l[2] * vs[2].z;
-        (l, d)
+        (l, depth_within(d, vs))
     }
 
     /// Perspective-correct weights `(b1, b2)` of corners 1 and 2.
@@ -431,6 +442,26 @@ impl Interp {
         let q = [l[0] * (1.0 / vs[0].w), l[1] * (1.0 / vs[1].w), l[2] * (1.0 / vs[2].w)];
         let sum = q[0] + q[1] + q[2];
         [q[1] / sum, q[2] / sum]
+    }
+}
+
+/// The interpolated depth `d` held within the depths of the corners `vs`.
+/// Coverage is decided on the snapped corners and the barycentrics on the
+/// unsnapped ones, so a covered pixel centre can lie a little outside the
+/// floating-point triangle, and a sliver's extrapolated depth far outside
+/// its corners'. Held within them, a fragment is never nearer than its
+/// nearest corner, which the occlusion test of whole clusters relies on. A
+/// NaN stays NaN (and is no fragment).
+#[inline(always)]
+fn depth_within(d: f32, vs: &[Projected; 3]) -> f32 {
+    let lo = vs[0].z.min(vs[1].z).min(vs[2].z);
+    let hi = vs[0].z.max(vs[1].z).max(vs[2].z);
+    if d < lo {
+        lo
+    } else if d > hi {
+        hi
+    } else {
+        d
     }
 }
 
@@ -495,11 +526,17 @@ fn key(depth: f32, id: u32) -> u64 {
     (u64::from(ordered) << 32) | u64::from(id)
 }
 
+/// The depth part of a fragment's [`key`].
+#[inline(always)]
+pub(crate) fn ordered_depth(depth: f32) -> u32 {
+    (key(depth, 0) >> 32) as u32
+}
+
 /// No fragment.
 const EMPTY_KEY: u64 = u64::MAX;
 
 /// Triangles per parallel task of the triangle pass.
-const CHUNK: usize = 4096;
+pub(crate) const CHUNK: usize = 4096;
 
 /// Triangles whose bounds span fewer than this many subpixels in x and in
 /// y take the lane path: their edge functions are exact in `i32`.
@@ -522,19 +559,19 @@ impl LaneHit {
     const SLOW: u32 = 1 << 8;
 }
 
-/// The shared inputs of the triangle pass over one chunk.
-struct TrianglePass<'a> {
+/// The shared inputs of the triangle pass.
+pub(crate) struct TrianglePass<'a> {
     snapped: &'a [Snapped],
     vertices: &'a [Projected],
-    keys: &'a [AtomicU64],
-    width: u32,
-    height: u32,
+    pub(crate) keys: &'a [AtomicU64],
+    pub(crate) width: u32,
+    pub(crate) height: u32,
     cull: Cull,
 }
 
 /// One chunk of the triangle pass, compiled for the CPU's instruction set.
 struct ChunkRun<'a> {
-    pass: TrianglePass<'a>,
+    pass: &'a TrianglePass<'a>,
     first: u32,
     chunk: &'a [[u32; 3]],
     facing: &'a mut [Facing],
@@ -556,7 +593,7 @@ impl TrianglePass<'_> {
     /// 2 × 2 candidate pixels) take the scalar setup. Writes each
     /// triangle's facing into `facing`.
     #[inline(always)]
-    fn run(&self, first: u32, chunk: &[[u32; 3]], facing: &mut [Facing]) {
+    pub(crate) fn run(&self, first: u32, chunk: &[[u32; 3]], facing: &mut [Facing]) {
         let mut groups = chunk.chunks_exact(LANES);
         let mut faces = facing.chunks_exact_mut(LANES);
         let mut id = first;
@@ -771,14 +808,39 @@ impl Rasterizer {
         cull: Cull,
         frame: &mut Frame,
     ) {
-        self.rasterize(vertices, &mesh.triangles, Some(&mesh.across), cull, frame);
+        self.rasterize(vertices, &mesh.triangles, Some((mesh, None)), cull, frame);
+    }
+
+    /// [`Rasterizer::rasterize_with_silhouettes`], the same frame and
+    /// facings bit for bit, with the triangles taken in clusters, and those
+    /// that `occluders` bound behind what nearer clusters drew skipped
+    /// whole (see the [`occlusion`](crate::occlusion) module). `occluders`
+    /// must bound the positions `vertices` were projected from, with the
+    /// matrix they were projected with.
+    ///
+    /// # Panics
+    /// When `occluders` bound another number of clusters than `mesh` has.
+    pub fn rasterize_occluded(
+        &mut self,
+        vertices: &[Projected],
+        mesh: &EdgeMesh,
+        occluders: Occluders<'_>,
+        cull: Cull,
+        frame: &mut Frame,
+    ) {
+        assert_eq!(
+            occluders.bounds.len(),
+            mesh.clusters.len(),
+            "cluster bounds of this mesh (EdgeMesh::bound_clusters)"
+        );
+        self.rasterize(vertices, &mesh.triangles, Some((mesh, Some(occluders))), cull, frame);
     }
 
     fn rasterize(
         &mut self,
         vertices: &[Projected],
         triangles: &[[u32; 3]],
-        across: Option<&[[u32; 3]]>,
+        mesh: Option<(&EdgeMesh, Option<Occluders<'_>>)>,
         cull: Cull,
         frame: &mut Frame,
     ) {
@@ -804,17 +866,31 @@ impl Rasterizer {
         let snapped = &self.snapped;
         let arch = pulp::Arch::new();
         let snapped_at = Instant::now();
-        // Every entry is written below.
+        // Every entry is written below, or its cluster is skipped.
         self.facing.resize(triangles.len(), Facing::None);
-        let facing = self.facing.par_chunks_mut(CHUNK);
-        triangles.par_chunks(CHUNK).zip(facing).enumerate().for_each(|(c, (chunk, facing))| {
-            let pass = TrianglePass { snapped, vertices, keys, width, height, cull };
-            // AVX2 where the CPU has it: the same operations on wider
-            // registers, so the same bits.
-            arch.dispatch(ChunkRun { pass, first: (c * CHUNK) as u32, chunk, facing });
-        });
+        let pass = TrianglePass { snapped, vertices, keys, width, height, cull };
+        match mesh {
+            Some((mesh, Some(occluders))) => {
+                let (clusters, facing) = ((&mesh.clusters, occluders), &mut self.facing);
+                self.occlusion.run(&pass, clusters, triangles, facing);
+            }
+            _ => {
+                self.occlusion.clear();
+                let facing = self.facing.par_chunks_mut(CHUNK);
+                triangles.par_chunks(CHUNK).zip(facing).enumerate().for_each(
+                    |(c, (chunk, facing))| {
+                        // AVX2 where the CPU has it: the same operations on
+                        // wider registers, so the same bits.
+                        let first = (c * CHUNK) as u32;
+                        arch.dispatch(ChunkRun { pass: &pass, first, chunk, facing });
+                    },
+                );
+            }
+        }
         let covered_at = Instant::now();
-        let resolve = Resolve { keys, triangles, vertices, width: w, across, facing: &self.facing };
+        let facing = self.occlusion.facings(&self.facing, snapped, triangles);
+        let across = mesh.map(|(m, _)| &m.across[..]);
+        let resolve = Resolve { keys, triangles, vertices, width: w, across, facing };
         frame
             .triangle
             .par_chunks_mut(w)
@@ -843,11 +919,20 @@ impl Rasterizer {
         };
     }
 
-    /// The [`Facing`] of every triangle of the last
-    /// [`Rasterizer::rasterize_into`] call, culled or not, on screen or not.
+    /// The [`Facing`] of every triangle of the last call, culled or not,
+    /// on screen or not, skipped by the occlusion test or not; `triangles`
+    /// are the call's.
     #[must_use]
-    pub fn facing(&self) -> &[Facing] {
-        &self.facing
+    pub fn facings<'a>(&'a self, triangles: &'a [[u32; 3]]) -> Facings<'a> {
+        self.occlusion.facings(&self.facing, &self.snapped, triangles)
+    }
+
+    /// How many triangles the last call's occlusion test skipped (none
+    /// without one): those of clusters off the frame, and of clusters
+    /// behind every pixel they could reach.
+    #[must_use]
+    pub fn skipped_triangles(&self) -> usize {
+        self.occlusion.skipped(self.facing.len())
     }
 
     /// The stage times of the last [`Rasterizer::rasterize_into`] call.
@@ -867,7 +952,7 @@ struct Resolve<'a> {
     /// The neighbours of the triangles ([`EdgeMesh`]), for the silhouette
     /// masks.
     across: Option<&'a [[u32; 3]]>,
-    facing: &'a [Facing],
+    facing: Facings<'a>,
 }
 
 /// One row of the resolve, compiled for the CPU's instruction set.
@@ -940,7 +1025,7 @@ impl pulp::WithSimd for ResolveRow<'_> {
                 while bits != 0 {
                     let i = bits.trailing_zeros() as usize;
                     bits &= bits - 1;
-                    let own = resolve.facing[ids[i] as usize];
+                    let own = resolve.facing.get(ids[i] as usize);
                     sil[i] = silhouette_mask(own, across[i], resolve.facing);
                 }
             }
@@ -1018,7 +1103,7 @@ fn resolve_lanes(
             fe(&p[2], &p[0], fx, fy) * inv_area,
             fe(&p[0], &p[1], fx, fy) * inv_area,
         ];
-        depth[i] = l[0] * p[0].z + l[1] * p[1].z + l[2] * p[2].z;
+        depth[i] = depth_within(l[0] * p[0].z + l[1] * p[1].z + l[2] * p[2].z, &p);
         let q = [l[0] * (1.0 / p[0].w), l[1] * (1.0 / p[1].w), l[2] * (1.0 / p[2].w)];
         let sum = q[0] + q[1] + q[2];
         bary[i] = [q[1] / sum, q[2] / sum];
@@ -1239,7 +1324,10 @@ mod tests {
         let mut seen = 0;
         for (i, (&t, p)) in frame.triangle.iter().zip(&pairs).enumerate() {
             if t != EMPTY {
-                assert_eq!(frame.silhouette[i], edges.silhouette_edges(t as usize, r.facing()));
+                assert_eq!(
+                    frame.silhouette[i],
+                    edges.silhouette_edges(t as usize, r.facings(&mesh.triangles))
+                );
                 assert!(p.iter().all(|&e| border(e)), "pixel {i}: {p:?}");
                 seen += p.len();
             }
@@ -1266,7 +1354,8 @@ mod tests {
         let pairs_folded = silhouette_pairs(&folded, &frame_folded);
         assert!(pairs_folded.iter().flatten().any(|&e| ridge(e)), "no ridge edge seen");
         assert!(pairs_folded.iter().flatten().all(|&e| ridge(e) || border(e)));
-        assert!(rf.facing().contains(&Facing::Back) && rf.facing().contains(&Facing::Front));
+        let facings: Vec<Facing> = rf.facings(&folded.triangles).iter().collect();
+        assert!(facings.contains(&Facing::Back) && facings.contains(&Facing::Front));
         // Without the neighbours, no masks.
         let mut plain = Frame::default();
         plain.reset(96, 96);
@@ -1420,11 +1509,21 @@ mod tests {
                     .iter()
                     .map(|t| Facing::of(t.map(|v| Snapped::of(&vertices[v as usize]))))
                     .collect();
-                prop_assert_eq!(r.facing(), &facing[..]);
+                let got: Vec<Facing> = r.facings(&triangles).iter().collect();
+                prop_assert_eq!(got, facing);
                 let bits = |f: &Frame| -> Vec<u32> {
                     f.depth.iter().map(|d| d.to_bits()).chain(f.bary.iter().flat_map(|b| b.map(f32::to_bits))).collect()
                 };
                 prop_assert_eq!(bits(&fast), bits(&reference));
+                // Every fragment's depth within its corners' (which the
+                // occlusion test's bounds rely on).
+                for (t, d) in fast.corners.iter().zip(&fast.depth) {
+                    if t[0] != EMPTY {
+                        let z = t.map(|v| vertices[v as usize].z);
+                        let (lo, hi) = (z[0].min(z[1]).min(z[2]), z[0].max(z[1]).max(z[2]));
+                        prop_assert!(*d >= lo && *d <= hi);
+                    }
+                }
             }
         }
     }

@@ -36,9 +36,8 @@
 //! [`RenderSaved`], so the backward pass takes none of them again.
 
 use crate::lanes::{F8, LANES, V8};
-use crate::raster::{
-    Cull, EMPTY, EdgeMesh, Facing, Frame, Projected, RasterTimes, Rasterizer, project,
-};
+use crate::occlusion::{ClusterBounds, Facings, Occluders};
+use crate::raster::{Cull, EMPTY, EdgeMesh, Frame, Projected, RasterTimes, Rasterizer, project};
 use crate::sh::Sh9;
 use glam::{Mat4, Vec3};
 use rayon::prelude::*;
@@ -594,6 +593,8 @@ pub struct Geometry {
     face_cross: Vec<Vec3>,
     vertex_sum: Vec<Vec3>,
     normals: Vec<Vec3>,
+    /// The world boxes of the triangles' clusters, for the occlusion test.
+    bounds: ClusterBounds,
     triangle_count: usize,
     /// Unique per [`Renderer::prepare`] call, so that a saved pass can be
     /// matched to the geometry it shaded with; `None` before the first.
@@ -647,6 +648,13 @@ impl RenderSaved {
     #[must_use]
     pub fn times(&self) -> ForwardTimes {
         self.times
+    }
+
+    /// How many triangles the last forward pass into this state skipped
+    /// in its occlusion test ([`Rasterizer::skipped_triangles`]).
+    #[must_use]
+    pub fn skipped_triangles(&self) -> usize {
+        self.rasterizer.skipped_triangles()
     }
 }
 
@@ -785,10 +793,11 @@ impl Renderer {
     /// When `positions` does not have one entry per vertex.
     pub fn prepare(&self, positions: &[Vec3], geometry: &mut Geometry) {
         assert_eq!(positions.len(), self.vertex_count, "one position per vertex");
-        let Geometry { positions: kept, face_cross, vertex_sum, normals, .. } = geometry;
+        let Geometry { positions: kept, face_cross, vertex_sum, normals, bounds, .. } = geometry;
         kept.clear();
         kept.extend_from_slice(positions);
         self.vertex_normals(positions, |_| true, face_cross, vertex_sum, normals);
+        self.mesh.bound_clusters(positions, bounds);
         geometry.triangle_count = self.mesh.triangles.len();
         geometry.generation = Some(GENERATION.fetch_add(1, Ordering::Relaxed));
     }
@@ -868,7 +877,11 @@ impl Renderer {
         // The rasterizer writes every pixel: sizes only, no clearing.
         saved.frame.resize(w, h);
         let (pv, frame) = (&saved.projected, &mut saved.frame);
-        if params.antialias {
+        if let (true, Some(g)) = (params.antialias, geometry) {
+            // The prepared pose's clusters bound what each view can skip.
+            let occluders = Occluders { bounds: &g.bounds, matrix: &saved.matrix };
+            saved.rasterizer.rasterize_occluded(pv, &self.mesh, occluders, Cull::None, frame);
+        } else if params.antialias {
             saved.rasterizer.rasterize_with_silhouettes(pv, &self.mesh, Cull::None, frame);
         } else {
             saved.rasterizer.rasterize_into(pv, &self.mesh.triangles, Cull::None, frame);
@@ -1024,7 +1037,7 @@ impl Renderer {
         // Each covered pixel's silhouette edges, from the rasterizer: most
         // pixel pairs stop at a zero mask, before any corner is loaded.
         let sil = &frame.silhouette;
-        let facing = saved.rasterizer.facing();
+        let facing = saved.rasterizer.facings(&self.mesh.triangles);
         saved.row_records.resize_with(h, Vec::new);
         saved.row_records.par_iter_mut().enumerate().for_each(|(y, out)| {
             out.clear();
@@ -1091,7 +1104,7 @@ impl Renderer {
         &self,
         frame: &Frame,
         pv: &[Projected],
-        facing: &[Facing],
+        facing: Facings<'_>,
         (q, o): (usize, usize),
         vertical: bool,
         (x, y): (usize, usize),
@@ -1859,7 +1872,10 @@ mod tests {
             let want = if t == EMPTY {
                 0
             } else {
-                renderer.mesh.silhouette_edges(t as usize, saved.rasterizer.facing())
+                renderer.mesh.silhouette_edges(
+                    t as usize,
+                    saved.rasterizer.facings(&renderer.mesh.triangles),
+                )
             };
             assert_eq!(saved.frame.silhouette[i], want, "pixel {i}");
             if t != EMPTY {
@@ -1891,7 +1907,7 @@ mod tests {
                     let direct = (sil[q] != 0)
                         .then(|| renderer.crossing(frame, pv, sil[q], (q, o), vertical, (x, y)))
                         .flatten();
-                    let facing = saved.rasterizer.facing();
+                    let facing = saved.rasterizer.facings(&renderer.mesh.triangles);
                     let walked = || {
                         (frame.triangle[o] == EMPTY)
                             .then(|| renderer.walk(frame, pv, facing, (q, o), vertical, (x, y)))
