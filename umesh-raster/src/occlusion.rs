@@ -504,29 +504,9 @@ mod tests {
     fn a_coplanar_copy_loses_on_its_id() {
         // A grid drawn twice over (the same depths), the second copy's
         // clusters after the first's: every pixel keeps the first copy.
-        let mut positions = Vec::new();
-        let mut triangles = Vec::new();
-        let n = 24u32;
-        for y in 0..=n {
-            for x in 0..=n {
-                positions.push(Vec3::new(
-                    x as f32 / n as f32 - 0.5,
-                    y as f32 / n as f32 - 0.5,
-                    0.0,
-                ));
-            }
-        }
-        for copy in 0..2 {
-            for y in 0..n {
-                for x in 0..n {
-                    let at = |x: u32, y: u32| y * (n + 1) + x;
-                    triangles.push([at(x, y), at(x + 1, y), at(x + 1, y + 1)]);
-                    triangles.push([at(x, y), at(x + 1, y + 1), at(x, y + 1)]);
-                }
-            }
-            let _ = copy;
-        }
-        let mesh = TriMesh::new(positions, triangles);
+        let grid = crate::raster::tests::grid(24);
+        let triangles = [grid.triangles.as_slice(), &grid.triangles].concat();
+        let mesh = TriMesh::new(grid.positions, triangles);
         let cam = Camera::look_at(Vec3::new(0.1, 0.2, 1.6), Vec3::ZERO, DEFAULT_FOV);
         let (plain, culled, _) = both(&mesh, &cam, 80, 2);
         assert_eq!(plain, culled);

@@ -1129,7 +1129,7 @@ pub fn rasterize_reference(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use proptest::prelude::*;
     use umesh_core::{Camera, TriMesh, camera::DEFAULT_FOV, sample};
@@ -1251,7 +1251,7 @@ mod tests {
 
     /// A flat `n × n` grid of quads in the plane z = 0, each split in two
     /// counter-clockwise triangles seen from +z.
-    fn grid(n: u32) -> TriMesh {
+    pub(crate) fn grid(n: u32) -> TriMesh {
         let mut positions = Vec::new();
         for y in 0..=n {
             for x in 0..=n {
