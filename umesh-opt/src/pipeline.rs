@@ -806,10 +806,19 @@ pub fn construct_with(
     if let Some(v) = optimization.as_ref().and_then(|o| o.validation.as_ref())
         && v.kept == Kept::Staged
     {
-        warnings.push(format!(
-            "the optimized micro-mesh rendered worse than its staged start on {} held-out views ({:.2} dB against {:.2} dB): the staged result is kept (validation_views 0 keeps the optimized one)",
-            v.views, v.psnr_optimized, v.psnr_staged
-        ));
+        warnings.push(match v.best_rejected() {
+            Some((psnr, ratio)) => format!(
+                "the best optimized micro-mesh on {} held-out views ({psnr:.3} dB against the staged start's {:.3} dB) lies {} as far from the input as the staged build (at most {:.2}× allowed): the staged result is kept (validation_views 0 keeps the optimized one)",
+                v.views,
+                v.psnr_staged,
+                if ratio.is_finite() { format!("{ratio:.2}×") } else { "infinitely".into() },
+                v.max_distance_ratio
+            ),
+            None => format!(
+                "the optimized micro-mesh rendered no better than its staged start on {} held-out views ({:.3} dB against {:.3} dB): the staged result is kept (validation_views 0 keeps the optimized one)",
+                v.views, v.psnr_optimized, v.psnr_staged
+            ),
+        });
         if lod.is_some() {
             warnings.push("the staged micro-mesh kept is baked at the optimized levels".into());
         }

@@ -59,6 +59,21 @@ pub struct Validation {
     pub max_distance_ratio: f64,
 }
 
+impl Validation {
+    /// The candidate with the highest held-out PSNR above the staged
+    /// start's that the distance guard turned away, as `(psnr, distance
+    /// ratio)`: why a build kept its start although it rendered worse.
+    #[must_use]
+    pub fn best_rejected(&self) -> Option<(f64, f64)> {
+        let shaded = self.psnr_shaded.zip(self.distance_ratio_shaded);
+        std::iter::once((self.psnr_optimized, self.distance_ratio_optimized))
+            .chain(self.damped.iter().map(|d| (d.psnr, d.distance_ratio)))
+            .chain(shaded)
+            .filter(|&(psnr, ratio)| psnr > self.psnr_staged && ratio > self.max_distance_ratio)
+            .max_by(|a, b| a.0.total_cmp(&b.0))
+    }
+}
+
 /// A damped candidate's held-out PSNR.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct DampedPsnr {
@@ -344,6 +359,13 @@ mod tests {
         let error = umesh_query::geometry_error(&unit, &worse.tessellate(), &|_, _, _| {});
         assert_eq!(Some(v.distance_staged), error.map(|e| e.avg));
         assert_eq!(v.kept, Kept::Staged);
+        assert_eq!(v.best_rejected(), None, "it rendered worse: nothing was turned away");
+        // A better-rendering candidate turned away by the guard is named.
+        let c = Candidates { staged: &worse, optimized: &staged, staged_build: Some(&staged), ..c };
+        let v = select(&unit, c, 4, 64, 0.5);
+        assert_eq!(v.kept, Kept::Staged, "{v:?}");
+        assert!(v.psnr_optimized > v.psnr_staged, "{v:?}");
+        assert_eq!(v.best_rejected(), Some((v.psnr_optimized, 1.0)));
     }
 
     #[test]
