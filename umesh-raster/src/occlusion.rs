@@ -17,7 +17,7 @@
 //! facings of the skipped triangles are worked out when asked
 //! ([`Facings`]).
 
-use crate::raster::{Facing, Snapped, TrianglePass};
+use crate::raster::{Big, Facing, Snapped, TrianglePass, chunk_len};
 use glam::{DMat4, DVec3, DVec4, Mat4, Vec3};
 use rayon::prelude::*;
 use std::sync::atomic::Ordering;
@@ -335,19 +335,40 @@ fn wave(
     tiles: Option<(&[u32], usize)>,
 ) {
     let arch = pulp::Arch::new();
-    let chunk = crate::raster::CHUNK;
+    let chunk = chunk_len(triangles.len());
     let per_chunk = chunk / CLUSTER;
     let facing = facing.par_chunks_mut(chunk);
     let states = state.par_chunks_mut(per_chunk).zip(bounds.par_chunks(per_chunk));
-    triangles.par_chunks(chunk).zip(facing).zip(states).enumerate().for_each(
-        |(c, ((triangles, facing), (state, bounds)))| {
-            if !state.contains(&want) {
-                return;
+    let big = triangles
+        .par_chunks(chunk)
+        .zip(facing)
+        .zip(states)
+        .enumerate()
+        .fold(Vec::new, |mut big, (c, ((triangles, facing), (state, bounds)))| {
+            if state.contains(&want) {
+                let first = (c * chunk) as u32;
+                let big = &mut big;
+                arch.dispatch(Wave {
+                    pass,
+                    first,
+                    triangles,
+                    facing,
+                    state,
+                    bounds,
+                    want,
+                    tiles,
+                    big,
+                });
             }
-            let first = (c * chunk) as u32;
-            arch.dispatch(Wave { pass, first, triangles, facing, state, bounds, want, tiles });
-        },
-    );
+            big
+        })
+        .reduce(Vec::new, |mut a, mut b| {
+            a.append(&mut b);
+            a
+        });
+    // Before the tiles read the keys: the same tiles as with every
+    // triangle drawn in its chunk.
+    pass.draw_big(&big);
 }
 
 /// One chunk of a wave, compiled for the CPU's instruction set.
@@ -360,6 +381,7 @@ struct Wave<'a> {
     bounds: &'a [Option<Bound>],
     want: State,
     tiles: Option<(&'a [u32], usize)>,
+    big: &'a mut Vec<Big>,
 }
 
 impl pulp::WithSimd for Wave<'_> {
@@ -367,7 +389,7 @@ impl pulp::WithSimd for Wave<'_> {
 
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _: S) {
-        let Self { pass, first, triangles, facing, state, bounds, want, tiles } = self;
+        let Self { pass, first, triangles, facing, state, bounds, want, tiles, big } = self;
         let clusters = triangles.chunks(CLUSTER).zip(facing.chunks_mut(CLUSTER));
         for (k, ((triangles, facing), (state, bound))) in
             clusters.zip(state.iter_mut().zip(bounds)).enumerate()
@@ -386,7 +408,7 @@ impl pulp::WithSimd for Wave<'_> {
                     continue;
                 }
             }
-            pass.run(first + (k * CLUSTER) as u32, triangles, facing);
+            pass.run(first + (k * CLUSTER) as u32, triangles, facing, big);
         }
     }
 }

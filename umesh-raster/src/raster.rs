@@ -6,8 +6,13 @@
 //! At a million triangles on 512² most triangles cover one pixel centre or
 //! none, so the setup and coverage of eight triangles at a time run on
 //! lanes (exact in `i32` for triangles under 8 px), and only the larger
-//! ones take the scalar setup; the lanes and the resolve are compiled for
-//! AVX2 where the CPU has it (the same operations, so the same bits).
+//! ones take the scalar setup, which covers each row's exact span of pixel
+//! centres (an integer division per edge) and interpolates its depths on
+//! lanes; triangles of a thousand pixels or more are drawn after their
+//! chunk in bands of rows spread over the threads, and a small mesh's
+//! chunks are shorter, so that a few large triangles no longer run on one
+//! thread. The lanes and the resolve are compiled for AVX2 where the CPU
+//! has it (the same operations, so the same bits).
 //!
 //! The triangle pass also keeps every triangle's [`Facing`] (the sign of
 //! its fixed-point area). Given an [`EdgeMesh`] (each triangle's neighbours
@@ -30,7 +35,7 @@
 //! ([`crate::occlusion`]).
 
 use crate::lanes::LANES;
-use crate::occlusion::{Clusters, Facings, Occluders, Occlusion};
+use crate::occlusion::{CLUSTER, Clusters, Facings, Occluders, Occlusion};
 use glam::{Mat4, Vec3};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -492,6 +497,33 @@ fn for_each_covered(s: &Setup, mut hit: impl FnMut(i64, i64)) {
     }
 }
 
+/// The pixel centres of row `y` (within the triangle's bounds) that
+/// [`for_each_covered`] covers, as an inclusive range `(lo, hi)`, empty
+/// when `lo > hi`. Each edge's test `e + bias ≥ 0` is linear in the pixel
+/// x, `e = k − 256·Δy·x`, so it holds on a half-line whose end is an
+/// integer division: exact, like the per-pixel test, and three divisions a
+/// row instead of three edge functions a pixel.
+#[inline(always)]
+fn row_span(s: &Setup, y: i64) -> (i64, i64) {
+    let [a, b, c] = s.p;
+    let sub = SUBPIXEL as i64;
+    let py = y * sub + sub / 2;
+    let (mut lo, mut hi) = (s.x0, s.x1);
+    for (p, q) in [(b, c), (c, a), (a, b)] {
+        let (dx, dy) = (q.0 - p.0, q.1 - p.1);
+        // `edge(p, q, (x·256 + 128, py)) + bias` = k − 256·dy·x.
+        let k = dx * (py - p.1) - dy * (sub / 2 - p.0) + bias(p, q);
+        match dy.cmp(&0) {
+            std::cmp::Ordering::Equal if k < 0 => return (1, 0),
+            std::cmp::Ordering::Equal => {}
+            std::cmp::Ordering::Greater => hi = hi.min(k.div_euclid(sub * dy)),
+            // x ≥ k / (256·dy), a positive divisor for `div_ceil`.
+            std::cmp::Ordering::Less => lo = lo.max(div_ceil(-k, -sub * dy)),
+        }
+    }
+    (lo, hi)
+}
+
 /// Rasterizes one triangle into the whole frame, in the order of the scalar
 /// reference: a fragment wins if it is strictly nearer than what the pixel
 /// holds.
@@ -535,8 +567,32 @@ pub(crate) fn ordered_depth(depth: f32) -> u32 {
 /// No fragment.
 const EMPTY_KEY: u64 = u64::MAX;
 
-/// Triangles per parallel task of the triangle pass.
+/// Triangles per parallel task of the triangle pass, at most.
 pub(crate) const CHUNK: usize = 4096;
+
+/// Triangles per parallel task of the triangle pass over `triangles` of
+/// them: [`CHUNK`], or fewer (a multiple of [`CLUSTER`]) for a mesh of
+/// under 16 chunks, so that a small mesh's triangles still spread over the
+/// threads. The frame does not depend on it.
+pub(crate) fn chunk_len(triangles: usize) -> usize {
+    (triangles / 16).next_multiple_of(CLUSTER).clamp(CLUSTER, CHUNK)
+}
+
+/// Triangles whose bounds hold at least this many pixels are drawn after
+/// their chunk, in bands of rows spread over the threads ([`Big`]).
+const BIG: i64 = 1024;
+
+/// Pixels of a large triangle's bounds per band.
+const BAND: i64 = 4096;
+
+/// A triangle of at least [`BIG`] pixels of bounds, set up and left for
+/// [`TrianglePass::draw_big`]: one triangle alone would otherwise hold up
+/// its chunk's thread while the others wait.
+pub(crate) struct Big {
+    id: u32,
+    setup: Setup,
+    ip: Interp,
+}
 
 /// Triangles whose bounds span fewer than this many subpixels in x and in
 /// y take the lane path: their edge functions are exact in `i32`.
@@ -575,6 +631,7 @@ struct ChunkRun<'a> {
     first: u32,
     chunk: &'a [[u32; 3]],
     facing: &'a mut [Facing],
+    big: &'a mut Vec<Big>,
 }
 
 impl pulp::WithSimd for ChunkRun<'_> {
@@ -582,7 +639,32 @@ impl pulp::WithSimd for ChunkRun<'_> {
 
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _: S) {
-        self.pass.run(self.first, self.chunk, self.facing);
+        self.pass.run(self.first, self.chunk, self.facing, self.big);
+    }
+}
+
+/// One band of rows of a [`Big`] triangle, compiled for the CPU's
+/// instruction set.
+struct BandRun<'a> {
+    pass: &'a TrianglePass<'a>,
+    big: &'a [Big],
+    /// The triangle and its first and last rows.
+    band: (usize, i64, i64),
+}
+
+impl pulp::WithSimd for BandRun<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _: S) {
+        let (k, y0, y1) = self.band;
+        let b = &self.big[k];
+        for y in y0..=y1 {
+            let (lo, hi) = row_span(&b.setup, y);
+            if lo <= hi {
+                self.pass.span(&b.ip, b.id, y, (lo, hi));
+            }
+        }
     }
 }
 
@@ -590,10 +672,17 @@ impl TrianglePass<'_> {
     /// Rasterizes `chunk`, whose first triangle has id `first`, into the
     /// keys: groups of [`LANES`] triangles are tested on lanes, and only
     /// the triangles the lanes cannot decide (large ones, or more than
-    /// 2 × 2 candidate pixels) take the scalar setup. Writes each
-    /// triangle's facing into `facing`.
+    /// 2 × 2 candidate pixels) take the scalar setup, and the largest of
+    /// those are pushed to `big` for [`TrianglePass::draw_big`]. Writes
+    /// each triangle's facing into `facing`.
     #[inline(always)]
-    pub(crate) fn run(&self, first: u32, chunk: &[[u32; 3]], facing: &mut [Facing]) {
+    pub(crate) fn run(
+        &self,
+        first: u32,
+        chunk: &[[u32; 3]],
+        facing: &mut [Facing],
+        big: &mut Vec<Big>,
+    ) {
         let mut groups = chunk.chunks_exact(LANES);
         let mut faces = facing.chunks_exact_mut(LANES);
         let mut id = first;
@@ -616,7 +705,7 @@ impl TrianglePass<'_> {
             while slow != 0 {
                 let i = slow.trailing_zeros() as usize;
                 slow &= slow - 1;
-                self.scalar(id + i as u32, &group[i], corners[i]);
+                self.scalar(id + i as u32, &group[i], corners[i], big);
             }
             while live != 0 {
                 let i = live.trailing_zeros() as usize;
@@ -637,7 +726,7 @@ impl TrianglePass<'_> {
         for (t, f) in groups.remainder().iter().zip(faces.into_remainder()) {
             let corners = t.map(|v| self.snapped[v as usize]);
             *f = Facing::of(corners);
-            self.scalar(id, t, corners);
+            self.scalar(id, t, corners, big);
             id += 1;
         }
     }
@@ -744,15 +833,96 @@ impl TrianglePass<'_> {
         })
     }
 
-    /// The scalar setup and coverage of one triangle.
-    fn scalar(&self, id: u32, t: &[u32; 3], corners: [Snapped; 3]) {
+    /// The scalar setup and coverage of one triangle, row span by row
+    /// span ([`row_span`]), or, with [`BIG`] pixels of bounds or more, its
+    /// setup pushed to `big`.
+    fn scalar(&self, id: u32, t: &[u32; 3], corners: [Snapped; 3], big: &mut Vec<Big>) {
         let Some(s) = setup_snapped(corners, self.width, self.height, self.cull) else { return };
+        if (s.x1 - s.x0 + 1) * (s.y1 - s.y0 + 1) >= BIG {
+            // No fragment either way without a floating-point area.
+            if let Some(ip) = Interp::new(self.corners(t)) {
+                big.push(Big { id, setup: s, ip });
+            }
+            return;
+        }
         // The corners' floats are loaded only once a pixel is covered.
         let mut ip = None;
-        for_each_covered(&s, |x, y| {
-            if let Some(ip) = ip.get_or_insert_with(|| Interp::new(self.corners(t))) {
-                self.fragment(ip, id, x, y);
+        for y in s.y0..=s.y1 {
+            let (lo, hi) = row_span(&s, y);
+            if lo > hi {
+                continue;
             }
+            match ip.get_or_insert_with(|| Interp::new(self.corners(t))) {
+                Some(ip) => self.span(ip, id, y, (lo, hi)),
+                None => return,
+            }
+        }
+    }
+
+    /// [`TrianglePass::fragment`] of the pixels `lo..=hi` of row `y`, the
+    /// depths of [`LANES`] pixels at a time: [`Interp::at`]'s operations in
+    /// its order (the per-row and per-triangle factors taken out are the
+    /// same products of the same operands), so the same bits.
+    #[inline(always)]
+    fn span(&self, ip: &Interp, id: u32, y: i64, (lo, hi): (i64, i64)) {
+        let vs = &ip.vs;
+        let fy = y as f32 + 0.5;
+        // `fe(a, b, fx, fy)` = (b.x − a.x)·(fy − a.y) − (b.y − a.y)·(fx − a.x).
+        let edge = |a: &Projected, b: &Projected| ((b.x - a.x) * (fy - a.y), b.y - a.y, a.x);
+        let e = [edge(&vs[1], &vs[2]), edge(&vs[2], &vs[0]), edge(&vs[0], &vs[1])];
+        let zlo = vs[0].z.min(vs[1].z).min(vs[2].z);
+        let zhi = vs[0].z.max(vs[1].z).max(vs[2].z);
+        let row = &self.keys[y as usize * self.width as usize..];
+        let mut x = lo;
+        while x <= hi {
+            let mut d = [0f32; LANES];
+            for (i, d) in d.iter_mut().enumerate() {
+                let fx = (x + i as i64) as f32 + 0.5;
+                let l = e.map(|(k, dy, ax)| (k - dy * (fx - ax)) * ip.inv_area);
+                let z = l[0] * vs[0].z + l[1] * vs[1].z + l[2] * vs[2].z;
+                // `depth_within`.
+                *d = if z < zlo {
+                    zlo
+                } else if z > zhi {
+                    zhi
+                } else {
+                    z
+                };
+            }
+            let n = ((hi - x + 1) as usize).min(LANES);
+            for (i, &d) in d.iter().enumerate().take(n) {
+                if (-1.0..1.0).contains(&d) {
+                    let key = key(d, id);
+                    let slot = &row[x as usize + i];
+                    if key < slot.load(Ordering::Relaxed) {
+                        slot.fetch_min(key, Ordering::Relaxed);
+                    }
+                }
+            }
+            x += LANES as i64;
+        }
+    }
+
+    /// Draws the triangles [`TrianglePass::run`] left in `big`, in bands of
+    /// about [`BAND`] pixels of bounds, the bands in parallel: the same
+    /// fragments, and the keys' minimum makes their order irrelevant.
+    pub(crate) fn draw_big(&self, big: &[Big]) {
+        if big.is_empty() {
+            return;
+        }
+        let mut bands = Vec::new();
+        for (k, b) in big.iter().enumerate() {
+            let s = &b.setup;
+            let rows = (BAND / (s.x1 - s.x0 + 1)).max(1);
+            let mut y = s.y0;
+            while y <= s.y1 {
+                bands.push((k, y, (y + rows - 1).min(s.y1)));
+                y += rows;
+            }
+        }
+        let arch = pulp::Arch::new();
+        bands.par_iter().with_max_len(1).for_each(|&band| {
+            arch.dispatch(BandRun { pass: self, big, band });
         });
     }
 
@@ -876,15 +1046,30 @@ impl Rasterizer {
             }
             _ => {
                 self.occlusion.clear();
-                let facing = self.facing.par_chunks_mut(CHUNK);
-                triangles.par_chunks(CHUNK).zip(facing).enumerate().for_each(
-                    |(c, (chunk, facing))| {
+                let len = chunk_len(triangles.len());
+                let facing = self.facing.par_chunks_mut(len);
+                let big = triangles
+                    .par_chunks(len)
+                    .zip(facing)
+                    .enumerate()
+                    .fold(Vec::new, |mut big, (c, (chunk, facing))| {
                         // AVX2 where the CPU has it: the same operations on
                         // wider registers, so the same bits.
-                        let first = (c * CHUNK) as u32;
-                        arch.dispatch(ChunkRun { pass: &pass, first, chunk, facing });
-                    },
-                );
+                        let first = (c * len) as u32;
+                        arch.dispatch(ChunkRun {
+                            pass: &pass,
+                            first,
+                            chunk,
+                            facing,
+                            big: &mut big,
+                        });
+                        big
+                    })
+                    .reduce(Vec::new, |mut a, mut b| {
+                        a.append(&mut b);
+                        a
+                    });
+                pass.draw_big(&big);
             }
         }
         let covered_at = Instant::now();
@@ -1367,6 +1552,56 @@ pub(crate) mod tests {
         assert_eq!(plain.triangle, frame.triangle);
     }
 
+    /// Triangles of up to the whole frame, in bands of a few rows each on
+    /// several threads, and enough of them for several chunks: the
+    /// reference's frame bit for bit.
+    #[test]
+    fn large_triangles_drawn_in_bands_equal_the_reference() {
+        let (w, h) = (320, 240);
+        let mut state = 0x2545_f491_4f6c_dd1d_u64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 40) as f32 / (1u64 << 24) as f32
+        };
+        let vertices: Vec<Projected> = (0..600)
+            .map(|_| Projected {
+                x: next() * 400.0 - 40.0,
+                y: next() * 300.0 - 30.0,
+                z: next() * 1.8 - 0.9,
+                w: 0.5 + next(),
+            })
+            .collect();
+        // Large triangles (three far-apart corners) and small ones, mixed.
+        let triangles: Vec<[u32; 3]> = (0..300u32)
+            .map(|i| {
+                if i % 3 == 0 { [i, i + 1, i + 2] } else { [i, (i * 7) % 600, (i * 13 + 5) % 600] }
+            })
+            .collect();
+        let mut reference = Frame::default();
+        reference.reset(w, h);
+        rasterize_reference(&vertices, &triangles, Cull::None, &mut reference);
+        assert!(reference.triangle.iter().filter(|&&t| t != EMPTY).count() > 50_000);
+        for threads in [1, 2, 5] {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            let mut fast = Frame::default();
+            fast.reset(w, h);
+            pool.install(|| {
+                Rasterizer::default().rasterize_into(&vertices, &triangles, Cull::None, &mut fast);
+            });
+            assert_eq!(fast.triangle, reference.triangle, "{threads} threads");
+            let bits = |f: &Frame| -> Vec<u32> {
+                f.depth
+                    .iter()
+                    .map(|d| d.to_bits())
+                    .chain(f.bary.iter().flat_map(|b| b.map(f32::to_bits)))
+                    .collect()
+            };
+            assert_eq!(bits(&fast), bits(&reference), "{threads} threads");
+        }
+    }
+
     fn arb_soup() -> impl Strategy<Value = (Vec<Projected>, Vec<[u32; 3]>)> {
         // Few distinct depths and shared corners, so that ties, duplicates,
         // degenerate and off-screen triangles are common.
@@ -1430,6 +1665,33 @@ pub(crate) mod tests {
             let mut got = Vec::new();
             if let Some(setup) = setup_snapped(s, 40, 30, Cull::None) {
                 for_each_covered(&setup, |x, y| got.push((x, y)));
+            }
+            prop_assert_eq!(got, brute_force_coverage(s, 40, 30));
+        }
+
+        #[test]
+        fn row_spans_are_the_covered_pixels(
+            corners in prop::array::uniform3((-3000i32..13000, -3000i32..10000)),
+            huge in prop::array::uniform3((-256_000_000i32..256_000_000, -256_000_000i32..256_000_000)),
+            which in 0u32..3,
+        ) {
+            // Corners near the frame, one far off (the `i64` products at
+            // their largest), or all three as far as `Snapped::of` lets them.
+            let s: [Snapped; 3] = std::array::from_fn(|k| {
+                let (x, y) = match which {
+                    0 => corners[k],
+                    1 if k == 0 => huge[0],
+                    1 => corners[k],
+                    _ => huge[k],
+                };
+                Snapped { x, y }
+            });
+            let mut got = Vec::new();
+            if let Some(setup) = setup_snapped(s, 40, 30, Cull::None) {
+                for y in setup.y0..=setup.y1 {
+                    let (lo, hi) = row_span(&setup, y);
+                    got.extend((lo..=hi).map(|x| (x, y)));
+                }
             }
             prop_assert_eq!(got, brute_force_coverage(s, 40, 30));
         }
