@@ -163,6 +163,11 @@ fn internal_gradient(saved: &RenderSaved, d_image: &[Vec3], g: &mut Vec<Vec3>) {
     }
 }
 
+/// The entries of the sorted `list` in `lo..hi`.
+fn within(list: &[u32], lo: u32, hi: u32) -> &[u32] {
+    &list[list.partition_point(|&v| v < lo)..list.partition_point(|&v| v < hi)]
+}
+
 /// The backward pass of the antialiasing blends, in record order: the
 /// colour gradient `g_shaded` of the shaded image (before blending), and the
 /// edge-crossing gradients added to `d_proj` (`∂/∂(x, y, w)` per vertex).
@@ -563,6 +568,14 @@ pub struct RenderSaved {
     face_cross: Vec<Vec3>,
     vertex_sum: Vec<Vec3>,
     normals: Vec<Vec3>,
+    /// The vertices seen by the last plain pass, in order, when
+    /// `vertex_sum` and `normals` are zero everywhere else (`listed`).
+    seen_list: Vec<u32>,
+    listed: bool,
+    /// The list before last, kept for its memory.
+    spare_list: Vec<u32>,
+    /// How many vertices the last plain pass saw (`None` before the first).
+    seen_count: Option<usize>,
     shaded: Vec<Vec3>,
     /// The antialiased image at the internal resolution (supersampling only).
     antialiased: Vec<Vec3>,
@@ -942,18 +955,72 @@ impl Renderer {
                 }
             }
         });
-        let seen = |v: usize| seen[v].load(Ordering::Relaxed);
-        let (face_cross, vertex_sum, normals) =
-            (&mut saved.face_cross, &mut saved.vertex_sum, &mut saved.normals);
-        self.vertex_normals(positions, seen, face_cross, vertex_sum, normals);
+        let was_listed = std::mem::take(&mut saved.listed);
+        let (vertex_sum, normals) = (&mut saved.vertex_sum, &mut saved.normals);
+        // The way the last pass's count of seen vertices calls for (the
+        // same bits either way); a view usually sees what the last one saw.
+        if saved.seen_count.is_some_and(|n| 4 * n >= nv) {
+            let seen = |v: usize| seen[v].load(Ordering::Relaxed);
+            let face_cross = &mut saved.face_cross;
+            saved.seen_count =
+                Some(self.vertex_normals(positions, seen, face_cross, vertex_sum, normals));
+        } else {
+            // One thread: rayon's collect of a filter costs more than the scan.
+            let mut wanted = std::mem::take(&mut saved.spare_list);
+            wanted.clear();
+            wanted.extend((0..nv as u32).filter(|&v| seen[v as usize].load(Ordering::Relaxed)));
+            // A few seen vertices of many: each sums its faces' cross
+            // products itself, and only the last pass's entries are zeroed.
+            let old = &saved.seen_list[..];
+            let reset = !was_listed || vertex_sum.len() != nv || normals.len() != nv;
+            if reset {
+                vertex_sum.clear();
+                vertex_sum.resize(nv, Vec3::ZERO);
+                normals.clear();
+                normals.resize(nv, Vec3::ZERO);
+            }
+            let tris = &self.mesh.triangles;
+            vertex_sum.par_chunks_mut(4096).zip(normals.par_chunks_mut(4096)).enumerate().for_each(
+                |(b, (sums, units))| {
+                    let lo = (b * 4096) as u32;
+                    let hi = lo + sums.len() as u32;
+                    if !reset {
+                        for &v in within(old, lo, hi) {
+                            sums[(v - lo) as usize] = Vec3::ZERO;
+                            units[(v - lo) as usize] = Vec3::ZERO;
+                        }
+                    }
+                    for &v in within(&wanted, lo, hi) {
+                        // `vertex_normals`' sum, each face's cross product
+                        // the same expression.
+                        let sum: Vec3 = self
+                            .incident
+                            .of(v as usize)
+                            .iter()
+                            .map(|&f| {
+                                let [a, b, d] = tris[f as usize].map(|i| positions[i as usize]);
+                                (b - a).cross(d - a)
+                            })
+                            .sum();
+                        sums[(v - lo) as usize] = sum;
+                        units[(v - lo) as usize] = sum.normalize_or_zero();
+                    }
+                },
+            );
+            saved.seen_count = Some(wanted.len());
+            saved.spare_list = std::mem::replace(&mut saved.seen_list, wanted);
+            saved.listed = true;
+        }
     }
 
     /// The vertex sums of the incident faces' cross products and their
     /// normalized vertex normals, of the vertices `wanted` (zero at every
     /// other), with each face's cross product computed once (not once per
     /// corner) for the faces around a wanted vertex, the only ones read.
-    /// Plain and prepared passes both compute their normals here, so a
-    /// vertex's normal has the same bits in either.
+    /// Plain and prepared passes both compute their normals here (or with
+    /// the same sums, each wanted vertex's own: [`Renderer::normals`]), so a
+    /// vertex's normal has the same bits in either. Returns how many
+    /// vertices were wanted.
     fn vertex_normals(
         &self,
         positions: &[Vec3],
@@ -961,7 +1028,7 @@ impl Renderer {
         face_cross: &mut Vec<Vec3>,
         vertex_sum: &mut Vec<Vec3>,
         normals: &mut Vec<Vec3>,
-    ) {
+    ) -> usize {
         face_cross.resize(self.mesh.triangles.len(), Vec3::ZERO);
         face_cross.par_iter_mut().zip(self.mesh.triangles.par_iter()).with_min_len(4096).for_each(
             |(c, t)| {
@@ -979,14 +1046,16 @@ impl Renderer {
             .zip(normals.par_iter_mut())
             .enumerate()
             .with_min_len(4096)
-            .for_each(|(v, (s, n))| {
+            .map(|(v, (s, n))| {
                 if !wanted(v) {
                     (*s, *n) = (Vec3::ZERO, Vec3::ZERO);
-                    return;
+                    return 0;
                 }
                 *s = self.incident.of(v).iter().map(|&f| face_cross[f as usize]).sum();
                 *n = s.normalize_or_zero();
-            });
+                1
+            })
+            .sum()
     }
 
     /// Flags the corners of every face around a vertex `from` holds: the
@@ -1839,6 +1908,52 @@ mod tests {
     /// An icosphere of `frequency` with a cap of faces dropped (so that
     /// boundary edges show beside folds and interior edges), rendered by
     /// a camera framing `radius` from above at `size`.
+    /// The plain pass's normals, by whichever way it sums them (a few
+    /// seen vertices of many, or many, one view after another), are the
+    /// prepared ones bit for bit at every seen vertex and zero elsewhere,
+    /// and so are the images.
+    #[test]
+    fn plain_normals_either_way_are_the_prepared_ones() {
+        let mesh = icosphere(24);
+        let renderer = Renderer::new(&mesh);
+        let sh = Sh9::default_environment();
+        let mut geometry = Geometry::default();
+        renderer.prepare(&mesh.positions, &mut geometry);
+        let (mut saved, mut image) = (RenderSaved::default(), Image::default());
+        let (mut prepared, mut expected) = (RenderSaved::default(), Image::default());
+        let bits = |v: &[Vec3]| -> Vec<[u32; 3]> {
+            v.iter().map(|p| p.to_array().map(f32::to_bits)).collect()
+        };
+        let mut ways = Vec::new();
+        for (k, size) in [16, 16, 256, 256, 16, 24, 256, 16].into_iter().enumerate() {
+            let dir = Vec3::new(0.3 + k as f32, 0.5, 1.0 - 0.4 * k as f32);
+            let camera = Camera::framing(dir, 1.2, DEFAULT_FOV);
+            let params = RenderParams { width: size, height: size, ..Default::default() };
+            ways.push(saved.seen_count.map(|n| 4 * n >= mesh.vertex_count()));
+            renderer.forward(&mesh.positions, &camera, &sh, &params, &mut saved, &mut image);
+            renderer.forward_prepared(
+                &geometry,
+                &camera,
+                &sh,
+                &params,
+                &mut prepared,
+                &mut expected,
+            );
+            assert_eq!(bits(&image.data), bits(&expected.data), "view {k}");
+            for v in 0..mesh.vertex_count() {
+                if saved.seen.0[v].load(Ordering::Relaxed) {
+                    assert_eq!(saved.normals[v].to_array(), geometry.normals[v].to_array());
+                    assert_eq!(saved.vertex_sum[v].to_array(), geometry.vertex_sum[v].to_array());
+                } else {
+                    assert_eq!((saved.normals[v], saved.vertex_sum[v]), (Vec3::ZERO, Vec3::ZERO));
+                }
+            }
+        }
+        // Both ways ran, and one after the other.
+        assert!(ways.contains(&Some(true)) && ways.contains(&Some(false)), "{ways:?}");
+        assert!(ways.windows(2).any(|w| w == [Some(true), Some(false)]), "{ways:?}");
+    }
+
     fn open_sphere_seen_from_above(
         frequency: u32,
         radius: f32,
