@@ -339,36 +339,15 @@ fn wave(
     let per_chunk = chunk / CLUSTER;
     let facing = facing.par_chunks_mut(chunk);
     let states = state.par_chunks_mut(per_chunk).zip(bounds.par_chunks(per_chunk));
-    let big = triangles
-        .par_chunks(chunk)
-        .zip(facing)
-        .zip(states)
-        .enumerate()
-        .fold(Vec::new, |mut big, (c, ((triangles, facing), (state, bounds)))| {
-            if state.contains(&want) {
-                let first = (c * chunk) as u32;
-                let big = &mut big;
-                arch.dispatch(Wave {
-                    pass,
-                    first,
-                    triangles,
-                    facing,
-                    state,
-                    bounds,
-                    want,
-                    tiles,
-                    big,
-                });
-            }
-            big
-        })
-        .reduce(Vec::new, |mut a, mut b| {
-            a.append(&mut b);
-            a
-        });
-    // Before the tiles read the keys: the same tiles as with every
-    // triangle drawn in its chunk.
-    pass.draw_big(&big);
+    let chunks = triangles.par_chunks(chunk).zip(facing).zip(states).enumerate();
+    // The large triangles are drawn before the tiles read the keys: the
+    // same tiles as with every triangle drawn in its chunk.
+    pass.run_chunks(chunks, |(c, ((triangles, facing), (state, bounds))), big| {
+        if state.contains(&want) {
+            let first = (c * chunk) as u32;
+            arch.dispatch(Wave { pass, first, triangles, facing, state, bounds, want, tiles, big });
+        }
+    });
 }
 
 /// One chunk of a wave, compiled for the CPU's instruction set.

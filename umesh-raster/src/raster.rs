@@ -578,6 +578,19 @@ pub(crate) fn chunk_len(triangles: usize) -> usize {
     (triangles / 16).next_multiple_of(CLUSTER).clamp(CLUSTER, CHUNK)
 }
 
+/// The fragment of triangle `id` at depth `d` into its pixel's key: kept
+/// if it lies in the depth range and is nearer (or, at the same depth, of
+/// a lower id) than what the key holds.
+#[inline(always)]
+fn depth_test(slot: &AtomicU64, d: f32, id: u32) {
+    if (-1.0..1.0).contains(&d) {
+        let key = key(d, id);
+        if key < slot.load(Ordering::Relaxed) {
+            slot.fetch_min(key, Ordering::Relaxed);
+        }
+    }
+}
+
 /// Triangles whose bounds hold at least this many pixels are drawn after
 /// their chunk, in bands of rows spread over the threads ([`Big`]).
 const BIG: i64 = 1024;
@@ -870,8 +883,6 @@ impl TrianglePass<'_> {
         // `fe(a, b, fx, fy)` = (b.x − a.x)·(fy − a.y) − (b.y − a.y)·(fx − a.x).
         let edge = |a: &Projected, b: &Projected| ((b.x - a.x) * (fy - a.y), b.y - a.y, a.x);
         let e = [edge(&vs[1], &vs[2]), edge(&vs[2], &vs[0]), edge(&vs[0], &vs[1])];
-        let zlo = vs[0].z.min(vs[1].z).min(vs[2].z);
-        let zhi = vs[0].z.max(vs[1].z).max(vs[2].z);
         let row = &self.keys[y as usize * self.width as usize..];
         let mut x = lo;
         while x <= hi {
@@ -879,34 +890,41 @@ impl TrianglePass<'_> {
             for (i, d) in d.iter_mut().enumerate() {
                 let fx = (x + i as i64) as f32 + 0.5;
                 let l = e.map(|(k, dy, ax)| (k - dy * (fx - ax)) * ip.inv_area);
-                let z = l[0] * vs[0].z + l[1] * vs[1].z + l[2] * vs[2].z;
-                // `depth_within`.
-                *d = if z < zlo {
-                    zlo
-                } else if z > zhi {
-                    zhi
-                } else {
-                    z
-                };
+                *d = depth_within(l[0] * vs[0].z + l[1] * vs[1].z + l[2] * vs[2].z, vs);
             }
             let n = ((hi - x + 1) as usize).min(LANES);
             for (i, &d) in d.iter().enumerate().take(n) {
-                if (-1.0..1.0).contains(&d) {
-                    let key = key(d, id);
-                    let slot = &row[x as usize + i];
-                    if key < slot.load(Ordering::Relaxed) {
-                        slot.fetch_min(key, Ordering::Relaxed);
-                    }
-                }
+                depth_test(&row[x as usize + i], d, id);
             }
             x += LANES as i64;
         }
     }
 
+    /// `run(item, big)` for every item of `chunks` (each a chunk of
+    /// triangles for [`TrianglePass::run`], which leaves its large ones in
+    /// `big`), then the large triangles of all of them
+    /// ([`TrianglePass::draw_big`]).
+    pub(crate) fn run_chunks<I: ParallelIterator>(
+        &self,
+        chunks: I,
+        run: impl Fn(I::Item, &mut Vec<Big>) + Sync + Send,
+    ) {
+        let big = chunks
+            .fold(Vec::new, |mut big, item| {
+                run(item, &mut big);
+                big
+            })
+            .reduce(Vec::new, |mut a, mut b| {
+                a.append(&mut b);
+                a
+            });
+        self.draw_big(&big);
+    }
+
     /// Draws the triangles [`TrianglePass::run`] left in `big`, in bands of
     /// about [`BAND`] pixels of bounds, the bands in parallel: the same
     /// fragments, and the keys' minimum makes their order irrelevant.
-    pub(crate) fn draw_big(&self, big: &[Big]) {
+    fn draw_big(&self, big: &[Big]) {
         if big.is_empty() {
             return;
         }
@@ -935,13 +953,7 @@ impl TrianglePass<'_> {
     #[inline(always)]
     fn fragment(&self, ip: &Interp, id: u32, x: i64, y: i64) {
         let (_, d) = ip.at(x, y);
-        if (-1.0..1.0).contains(&d) {
-            let key = key(d, id);
-            let slot = &self.keys[y as usize * self.width as usize + x as usize];
-            if key < slot.load(Ordering::Relaxed) {
-                slot.fetch_min(key, Ordering::Relaxed);
-            }
-        }
+        depth_test(&self.keys[y as usize * self.width as usize + x as usize], d, id);
     }
 }
 
@@ -1048,28 +1060,13 @@ impl Rasterizer {
                 self.occlusion.clear();
                 let len = chunk_len(triangles.len());
                 let facing = self.facing.par_chunks_mut(len);
-                let big = triangles
-                    .par_chunks(len)
-                    .zip(facing)
-                    .enumerate()
-                    .fold(Vec::new, |mut big, (c, (chunk, facing))| {
-                        // AVX2 where the CPU has it: the same operations on
-                        // wider registers, so the same bits.
-                        let first = (c * len) as u32;
-                        arch.dispatch(ChunkRun {
-                            pass: &pass,
-                            first,
-                            chunk,
-                            facing,
-                            big: &mut big,
-                        });
-                        big
-                    })
-                    .reduce(Vec::new, |mut a, mut b| {
-                        a.append(&mut b);
-                        a
-                    });
-                pass.draw_big(&big);
+                let chunks = triangles.par_chunks(len).zip(facing).enumerate();
+                pass.run_chunks(chunks, |(c, (chunk, facing)), big| {
+                    // AVX2 where the CPU has it: the same operations on
+                    // wider registers, so the same bits.
+                    let first = (c * len) as u32;
+                    arch.dispatch(ChunkRun { pass: &pass, first, chunk, facing, big });
+                });
             }
         }
         let covered_at = Instant::now();
