@@ -1905,9 +1905,6 @@ mod tests {
         assert!((value - sequential).abs() <= 1e-12 * sequential, "{value} vs {sequential}");
     }
 
-    /// An icosphere of `frequency` with a cap of faces dropped (so that
-    /// boundary edges show beside folds and interior edges), rendered by
-    /// a camera framing `radius` from above at `size`.
     /// The plain pass's normals, by whichever way it sums them (a few
     /// seen vertices of many, or many, one view after another), are the
     /// prepared ones bit for bit at every seen vertex and zero elsewhere,
@@ -1954,6 +1951,9 @@ mod tests {
         assert!(ways.windows(2).any(|w| w == [Some(true), Some(false)]), "{ways:?}");
     }
 
+    /// An icosphere of `frequency` with a cap of faces dropped (so that
+    /// boundary edges show beside folds and interior edges), rendered by
+    /// a camera framing `radius` from above at `size`.
     fn open_sphere_seen_from_above(
         frequency: u32,
         radius: f32,
