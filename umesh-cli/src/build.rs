@@ -334,7 +334,7 @@ pub struct BuildOptions {
     /// diff: further held-out candidates, the render loop's change with its
     /// smooth part scaled by each of these (comma-separated, in [0, 1);
     /// `none`: no such candidates).
-    #[arg(long, default_value = "0.5,0.25,0", value_parser = parse_scales)]
+    #[arg(long, default_value = "0.5,0.375,0.25,0.125,0", value_parser = parse_scales)]
     smooth_scales: Scales,
     /// diff: the base offsets' learning rate as a multiple of --lr (0 keeps
     /// the staged base mesh in place).

@@ -263,7 +263,7 @@ impl Default for DiffParams {
             // interior's PSNR by up to 3 dB (igea), and with the smooth
             // part of its change scaled down the outlines keep their place.
             clip_quantile: 0.99,
-            smooth_scales: vec![0.5, 0.25, 0.0],
+            smooth_scales: vec![0.5, 0.375, 0.25, 0.125, 0.0],
             init: Init::Staged,
             progressive: false,
             reparam: true,
@@ -2287,8 +2287,8 @@ mod tests {
             assert_eq!(saved.len(), 5, "checkpoints at 4, 8, 12, 16, 20");
             assert!(full.shading.is_some() && full.shaded.is_some());
             let scales: Vec<f64> = full.damped.iter().map(|(s, _)| *s).collect();
-            assert_eq!(scales, [0.5, 0.25, 0.0]);
-            assert_ne!(full.damped[2].1, full.micro, "the smooth part of the change is removed");
+            assert_eq!(scales, [0.5, 0.375, 0.25, 0.125, 0.0]);
+            assert_ne!(full.damped[4].1, full.micro, "the smooth part of the change is removed");
             for json in &saved {
                 let c: Checkpoint = serde_json::from_str(json).unwrap();
                 let hooks = Hooks { resume: Some(&c), ..Hooks::default() };
