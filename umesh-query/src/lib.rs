@@ -92,6 +92,15 @@ pub struct Surface {
     faces: Vec<u32>,
     /// The group of every BVH primitive (empty: no groups).
     groups: Vec<u32>,
+    /// Per BVH node, bit `g % 64` set for every group `g` of a primitive
+    /// under it (empty: no groups): a grouped closest-point query passes by
+    /// the subtrees that hold none of its group.
+    masks: Vec<u64>,
+}
+
+/// A group's bit in [`Surface`]'s node masks.
+fn group_bit(g: u32) -> u64 {
+    1 << (g % 64)
 }
 
 impl Surface {
@@ -124,7 +133,7 @@ impl Surface {
         let order = &bvh.primitive_indices;
         let corners = order.iter().map(|&i| corners[i as usize]).collect();
         let faces = order.iter().map(|&i| faces[i as usize]).collect();
-        Self { bvh, corners, faces, groups: Vec::new() }
+        Self { bvh, corners, faces, groups: Vec::new(), masks: Vec::new() }
     }
 
     /// [`new`](Self::new), with a group id per face of `mesh` (its
@@ -137,6 +146,7 @@ impl Surface {
         assert_eq!(groups.len(), mesh.face_count(), "one group per face");
         let mut s = Self::new(mesh);
         s.groups = s.faces.iter().map(|&f| groups[f as usize]).collect();
+        s.masks = node_masks(&s.bvh.nodes, &s.groups);
         s
     }
 
@@ -236,6 +246,17 @@ impl Surface {
             let d = (n.aabb.min - pa).max(pa - n.aabb.max).max(Vec3A::ZERO);
             d.length_squared()
         };
+        // A subtree without a primitive of `group` cannot change the
+        // result: passing it by visits the others in the same order, with
+        // the same pruning, so the answer is the same, bit for bit.
+        let bit = match group {
+            Some(g) if !self.masks.is_empty() => group_bit(g),
+            _ => u64::MAX,
+        };
+        let holds = |i: u32| self.masks.get(i as usize).is_none_or(|&m| m & bit != 0);
+        if !holds(0) {
+            return None;
+        }
         let mut best = (Vec3::ZERO, f32::INFINITY, 0usize);
         let stack = &mut scratch.stack;
         stack.clear();
@@ -261,12 +282,11 @@ impl Surface {
                 let (l, r) = (n.first_index, n.first_index + 1);
                 let (dl, dr) = (box_dist(l as usize), box_dist(r as usize));
                 // Visit the nearer child first (pushed last).
-                if dl < dr {
-                    stack.push((r, dr));
-                    stack.push((l, dl));
-                } else {
-                    stack.push((l, dl));
-                    stack.push((r, dr));
+                let order = if dl < dr { [(r, dr), (l, dl)] } else { [(l, dl), (r, dr)] };
+                for (c, dc) in order {
+                    if holds(c) {
+                        stack.push((c, dc));
+                    }
                 }
             }
         }
@@ -276,6 +296,35 @@ impl Surface {
             face: self.faces[best.2],
         })
     }
+}
+
+/// Per node of `nodes`, the OR of [`group_bit`] over the groups of the
+/// primitives under it (`groups` in BVH primitive order).
+fn node_masks(nodes: &[obvhs::bvh2::node::Bvh2Node], groups: &[u32]) -> Vec<u64> {
+    let mut masks = vec![0u64; nodes.len()];
+    if nodes.is_empty() {
+        return masks;
+    }
+    // Pre-order from the root, then children before parents.
+    let mut order = Vec::with_capacity(nodes.len());
+    let mut stack = vec![0u32];
+    while let Some(i) = stack.pop() {
+        order.push(i);
+        let n = &nodes[i as usize];
+        if n.prim_count == 0 {
+            stack.extend([n.first_index, n.first_index + 1]);
+        }
+    }
+    for &i in order.iter().rev() {
+        let n = &nodes[i as usize];
+        masks[i as usize] = if n.prim_count > 0 {
+            let prims = n.first_index as usize..(n.first_index + n.prim_count) as usize;
+            groups[prims].iter().fold(0, |m, &g| m | group_bit(g))
+        } else {
+            masks[n.first_index as usize] | masks[n.first_index as usize + 1]
+        };
+    }
+    masks
 }
 
 /// Two-sided Möller–Trumbore intersection with a small tolerance on the
@@ -432,6 +481,42 @@ mod tests {
         let c = s.closest_point(far, &mut scratch).unwrap();
         assert!((c.point.length() - 2.0).abs() < 0.02 && groups[c.face as usize] == 1);
         assert!(s.closest_point_in(far, &mut scratch, Some(7)).is_none());
+    }
+
+    proptest::proptest! {
+        /// The node masks only pass by subtrees without a primitive of the
+        /// query's group: the same answers, bit for bit, as the traversal
+        /// without them, on soups of many groups (more than 64, so that
+        /// groups share bits) and for groups that have no face.
+        #[test]
+        fn group_masks_change_no_answer(
+            corners in proptest::collection::vec(
+                proptest::array::uniform9(-1.0f32..1.0), 1..300),
+            labels in proptest::collection::vec(0u32..150, 300),
+            points in proptest::collection::vec(proptest::array::uniform3(-1.5f32..1.5), 1..40),
+            asked in proptest::collection::vec(0u32..200, 40),
+        ) {
+            let positions: Vec<Vec3> = corners
+                .iter()
+                .flat_map(|c| [0, 3, 6].map(|k| Vec3::new(c[k], c[k + 1] * 0.1 + c[k] * 0.3, c[k + 2])))
+                .collect();
+            let triangles: Vec<[u32; 3]> =
+                (0..corners.len() as u32).map(|t| [3 * t, 3 * t + 1, 3 * t + 2]).collect();
+            let mesh = TriMesh::new(positions, triangles);
+            let groups = &labels[..mesh.face_count()];
+            let masked = Surface::with_groups(&mesh, groups);
+            let mut plain = Surface::with_groups(&mesh, groups);
+            plain.masks.clear();
+            let mut scratch = Scratch::default();
+            for (p, &g) in points.iter().zip(&asked) {
+                let p = Vec3::from_array(*p);
+                for group in [Some(g), Some(groups[g as usize % groups.len()]), None] {
+                    let a = masked.closest_point_in(p, &mut scratch, group);
+                    let b = plain.closest_point_in(p, &mut scratch, group);
+                    proptest::prop_assert_eq!(a, b);
+                }
+            }
+        }
     }
 
     #[test]
