@@ -547,14 +547,64 @@ pub fn snap_outliers_of(
     input_parts: Option<&[u32]>,
     parts: Option<&[u32]>,
 ) -> usize {
-    let labels = |given: Option<&[u32]>, n: usize| match given {
+    snap_outliers_onto(micro, &InputSurface::new(input, input_parts), parts)
+}
+
+/// [`snap_outliers_of`] onto an input whose surface is already built
+/// (shared by several micro-meshes of one input).
+pub fn snap_outliers_onto(
+    micro: &mut MicroMesh,
+    input: &InputSurface<'_>,
+    parts: Option<&[u32]>,
+) -> usize {
+    let parts = part_labels(parts, micro.base.face_count());
+    snap_outliers(micro, input.mesh, &input.surface, &input.parts, &parts)
+}
+
+/// `given` if it labels all `n` faces, else one part.
+fn part_labels(given: Option<&[u32]>, n: usize) -> Vec<u32> {
+    match given {
         Some(p) if p.len() == n => p.to_vec(),
         _ => vec![0; n],
-    };
-    let input_parts = labels(input_parts, input.face_count());
-    let parts = labels(parts, micro.base.face_count());
-    let surface = Surface::with_groups(input, &input_parts);
-    snap_outliers(micro, input, &surface, &input_parts, &parts)
+    }
+}
+
+/// The input's surface with its faces' parts, built once for the
+/// finishing of several micro-meshes of it ([`rebake_with_detail_from`],
+/// [`snap_outliers_onto`]).
+pub struct InputSurface<'a> {
+    mesh: &'a TriMesh,
+    /// Per input face, its part (all 0 without parts).
+    parts: Vec<u32>,
+    /// Whether parts were given: casts onto the input then stay in their
+    /// part.
+    grouped: bool,
+    surface: Surface,
+}
+
+impl<'a> InputSurface<'a> {
+    /// The surface of `input`, its faces labelled by `input_parts` (as
+    /// [`Staged::input_parts`]; `None`, or not one label per face: one
+    /// part).
+    #[must_use]
+    pub fn new(input: &'a TriMesh, input_parts: Option<&[u32]>) -> Self {
+        let grouped = input_parts.is_some_and(|p| p.len() == input.face_count());
+        let parts = part_labels(input_parts, input.face_count());
+        let surface = Surface::with_groups(input, &parts);
+        Self { mesh: input, parts, grouped, surface }
+    }
+}
+
+/// A [`MicroSurface`]'s BVH, built once for several casts onto it
+/// ([`rebake_with_detail_from`]'s start).
+pub struct MicroSurfaceBvh(Surface);
+
+impl MicroSurface<'_> {
+    /// The BVH of the micro-triangles, grouped by their base face's part.
+    #[must_use]
+    pub fn bvh(&self) -> MicroSurfaceBvh {
+        MicroSurfaceBvh(self.surface())
+    }
 }
 
 /// Pulls the micro-mesh onto the input vertices it misses most (see the
@@ -815,18 +865,38 @@ pub fn rebake_with_detail(
     input: &TriMesh,
     input_parts: Option<&[u32]>,
 ) -> usize {
-    let (onto_s, from_s) = (onto.surface(), from.surface());
-    let input_s = match input_parts {
-        Some(p) if p.len() == input.face_count() => Surface::with_groups(input, p),
-        _ => Surface::new(input),
-    };
+    let onto_s = onto.surface();
+    let from = from.bvh();
+    let input = InputSurface::new(input, input_parts);
+    rebake_with_detail_in(micro, (&onto_s, onto.parts), &from, &input)
+}
+
+/// [`rebake_with_detail`] with the start's BVH (`from.bvh()`) and the
+/// input's surface built beforehand, as several micro-meshes over one
+/// start share them.
+pub fn rebake_with_detail_from(
+    micro: &mut MicroMesh,
+    onto: &MicroSurface<'_>,
+    from: &MicroSurfaceBvh,
+    input: &InputSurface<'_>,
+) -> usize {
+    rebake_with_detail_in(micro, (&onto.surface(), onto.parts), from, input)
+}
+
+fn rebake_with_detail_in(
+    micro: &mut MicroMesh,
+    (onto_s, onto_parts): (&Surface, Option<&[u32]>),
+    from: &MicroSurfaceBvh,
+    input: &InputSurface<'_>,
+) -> usize {
+    let (from_s, input_s) = (&from.0, &input.surface);
     let carried = AtomicU64::new(0);
-    recast_each(micro, onto.parts, |o, s, t, group| {
-        let moved = cast_on_line(&onto_s, o, s, t, group)?;
-        let input_group = group.filter(|_| input_parts.is_some());
+    recast_each(micro, onto_parts, |o, s, t, group| {
+        let moved = cast_on_line(onto_s, o, s, t, group)?;
+        let input_group = group.filter(|_| input.grouped);
         let detail = match (
-            cast_on_line(&from_s, o, s, t, group),
-            cast_on_line(&input_s, o, s, t, input_group),
+            cast_on_line(from_s, o, s, t, group),
+            cast_on_line(input_s, o, s, t, input_group),
         ) {
             (Some(a), Some(b)) => {
                 carried.fetch_add(1, Ordering::Relaxed);

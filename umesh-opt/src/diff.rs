@@ -1753,15 +1753,16 @@ pub fn optimize_with(
     // Every candidate fitted and quantized.
     let t = Instant::now();
     let from = anchor_on_input.then_some(&anchor);
-    let micro = finish.micro_mesh(&tess, &positions, &directions, &d, from, &mut saved);
+    let shared = finish.shared(&tess, &directions, from, &mut saved);
+    let micro = finish.micro_mesh(&tess, &positions, &directions, &d, &shared, &mut saved);
     let damped = damped_d
         .into_iter()
         .map(|(scale, d)| {
-            (scale, finish.micro_mesh(&tess, &positions, &directions, &d, from, &mut saved))
+            (scale, finish.micro_mesh(&tess, &positions, &directions, &d, &shared, &mut saved))
         })
         .collect();
     let shaded =
-        shaded.map(|(p, d)| finish.micro_mesh(&tess, &p, &directions, &d, from, &mut saved));
+        shaded.map(|(p, d)| finish.micro_mesh(&tess, &p, &directions, &d, &shared, &mut saved));
     timings.finish = t.elapsed().as_secs_f64();
     Ok(DiffOutcome { micro, shaded, damped, curve, timings, lod: lod_steps, shading: shading_fit })
 }
@@ -1798,20 +1799,48 @@ struct Finish<'a> {
     shell: Option<&'a MicroMesh>,
 }
 
-impl Finish<'_> {
+/// What every candidate's finish shares: the input's surface, and the
+/// surface of the level's start where it started on the input.
+struct Shared<'a> {
+    input: Option<umesh_bake::InputSurface<'a>>,
+    from: Option<umesh_bake::MicroSurfaceBvh>,
+}
+
+impl<'a> Finish<'a> {
+    /// The surfaces [`Finish::micro_mesh`] casts onto for every candidate
+    /// on `tess` and `directions`, with `from` (the level's start on the
+    /// input, as base positions and displacements) where the input's detail
+    /// is carried over.
+    fn shared(
+        &self,
+        tess: &Tessellation,
+        directions: &[Vec3],
+        from: Option<&(Vec<Vec3>, Vec<f64>)>,
+        saved: &mut Saved,
+    ) -> Shared<'a> {
+        let from = from.map(|(from_base, from_d)| {
+            let mut start = vec![Vec3::ZERO; tess.vertex_count()];
+            tess.forward(from_base, directions, &to_f32(from_d), saved, &mut start);
+            MicroSurface { topology: tess.topology(), positions: &start, parts: self.parts }.bvh()
+        });
+        let input = (from.is_some() || self.snap_outliers)
+            .then(|| umesh_bake::InputSurface::new(self.original, self.input_parts));
+        Shared { input, from }
+    }
+
     /// Bounds fitted to `d` on `tess` over the base at `positions`, values
     /// quantized, and every micro-vertex cast along its line of the file's
-    /// model onto the surface of `d`: with `from` (the level's start on the
-    /// input, as base positions and displacements) carrying the input's
-    /// detail over; inverted prismoids unfolded; narrowed to the staged
-    /// bake's shell; snapped onto the outliers.
+    /// model onto the surface of `d`: with `shared.from` (the level's start
+    /// on the input) carrying the input's detail over; inverted prismoids
+    /// unfolded; narrowed to the staged bake's shell; snapped onto the
+    /// outliers.
     fn micro_mesh(
         &self,
         tess: &Tessellation,
         positions: &[Vec3],
         directions: &[Vec3],
         d: &[f64],
-        from: Option<&(Vec<Vec3>, Vec<f64>)>,
+        shared: &Shared<'_>,
         saved: &mut Saved,
     ) -> MicroMesh {
         let offset_base = TriMesh::new(positions.to_vec(), self.base.triangles.clone());
@@ -1823,21 +1852,11 @@ impl Finish<'_> {
         let mut exact = vec![Vec3::ZERO; tess.vertex_count()];
         tess.forward(&micro.base.positions, &micro.directions, &d32, saved, &mut exact);
         let onto = MicroSurface { topology: tess.topology(), positions: &exact, parts: self.parts };
-        if let Some((from_base, from_d)) = from {
+        if let (Some(from), Some(input)) = (&shared.from, &shared.input) {
             // Started on the input: the optimized surface is the staged one
             // moved, and the input's shape between its micro-vertices, which
             // the piecewise-linear surface lost, is carried over.
-            let mut start = vec![Vec3::ZERO; tess.vertex_count()];
-            tess.forward(from_base, &micro.directions, &to_f32(from_d), saved, &mut start);
-            let from =
-                MicroSurface { topology: tess.topology(), positions: &start, parts: self.parts };
-            umesh_bake::rebake_with_detail(
-                &mut micro,
-                &onto,
-                &from,
-                self.original,
-                self.input_parts,
-            );
+            umesh_bake::rebake_with_detail_from(&mut micro, &onto, from, input);
         } else {
             umesh_bake::rebake_onto(&mut micro, &onto);
         }
@@ -1847,11 +1866,11 @@ impl Finish<'_> {
             // staged bake's).
             micro.narrow_to_shell_of(outer);
         }
-        if self.snap_outliers {
+        if let (true, Some(input)) = (self.snap_outliers, &shared.input) {
             // As the staged build does: onto the input vertices the
             // micro-mesh misses most (within the shell: each micro-vertex
             // moves along its line, between values 0 and 1).
-            umesh_bake::snap_outliers_of(&mut micro, self.original, self.input_parts, self.parts);
+            umesh_bake::snap_outliers_onto(&mut micro, input, self.parts);
         }
         micro
     }
