@@ -1040,8 +1040,8 @@ struct Work {
     g_obar: Vec<f64>,
     g_dbar: Vec<f64>,
     solve_scratch: SolveScratch,
-    /// The gradient's magnitudes, for the clipping quantile.
-    magnitudes: Vec<f64>,
+    /// The clipping quantile's buffers.
+    magnitudes: Magnitudes,
 }
 
 /// The loss terms of one evaluation, unweighted (the gradients carry the
@@ -1774,17 +1774,53 @@ fn damp(d: &[f64], smooth: &[f64], scale: f64) -> Vec<f64> {
 }
 
 /// Clips every entry of `g` to `±` the `q`-quantile of the magnitudes
-/// (`scratch` holds them; the selection is deterministic).
-fn clip_at_quantile(g: &mut [f64], q: f64, scratch: &mut Vec<f64>) {
+/// (the `⌊(n − 1)·q⌋`-th smallest; `scratch` holds the selection's
+/// buffers).
+fn clip_at_quantile(g: &mut [f64], q: f64, scratch: &mut Magnitudes) {
     if g.is_empty() {
         return;
     }
-    scratch.clear();
-    scratch.extend(g.iter().map(|x| x.abs()));
     let k = ((g.len() - 1) as f64 * q) as usize;
-    let (_, &mut c, _) = scratch.select_nth_unstable_by(k, f64::total_cmp);
+    let c = scratch.kth_smallest(g, k);
     for x in g {
         *x = x.clamp(-c, c);
+    }
+}
+
+/// The buffers of [`Magnitudes::kth_smallest`].
+#[derive(Debug, Default)]
+struct Magnitudes {
+    counts: Vec<u32>,
+    values: Vec<f64>,
+}
+
+impl Magnitudes {
+    /// Bits of a magnitude's pattern below its bucket's.
+    const SHIFT: u32 = 48;
+
+    /// The `k`-th smallest of the magnitudes of `g` (`k < g.len()`): the
+    /// value a full selection by [`f64::total_cmp`] gives, found from a
+    /// histogram of the magnitudes' top 16 bits (non-negative floats order
+    /// as their bit patterns) and a selection within the one bucket that
+    /// holds it, a fraction of a percent of a gradient's entries.
+    fn kth_smallest(&mut self, g: &[f64], k: usize) -> f64 {
+        let bucket = |x: f64| (x.abs().to_bits() >> Self::SHIFT) as usize;
+        self.counts.clear();
+        self.counts.resize(1 << (64 - Self::SHIFT), 0);
+        for &x in g {
+            self.counts[bucket(x)] += 1;
+        }
+        let (mut below, mut b) = (0, 0);
+        for (i, &c) in self.counts.iter().enumerate() {
+            if below + c as usize > k {
+                b = i;
+                break;
+            }
+            below += c as usize;
+        }
+        self.values.clear();
+        self.values.extend(g.iter().map(|x| x.abs()).filter(|&x| bucket(x) == b));
+        *self.values.select_nth_unstable_by(k - below, f64::total_cmp).1
     }
 }
 
@@ -2192,12 +2228,40 @@ mod tests {
         let mut g: Vec<f64> = (0..1000).map(|i| (f64::from(i) + 0.5) * (-1f64).powi(i)).collect();
         g.push(-1e9);
         let before = g.clone();
-        clip_at_quantile(&mut g, 0.999, &mut Vec::new());
+        let scratch = &mut Magnitudes::default();
+        clip_at_quantile(&mut g, 0.999, scratch);
         assert_eq!(g[1000], -999.5);
         assert_eq!(g[..1000], before[..1000], "everything at or below the quantile stays");
-        clip_at_quantile(&mut g, 0.5, &mut Vec::new());
+        clip_at_quantile(&mut g, 0.5, scratch);
         assert!(g.iter().all(|x| x.abs() <= 500.5) && g[3] == -3.5 && g[999] == -500.5);
-        clip_at_quantile(&mut [], 0.5, &mut Vec::new());
+        clip_at_quantile(&mut [], 0.5, scratch);
+    }
+
+    proptest::proptest! {
+        /// The histogram's selection is the full selection's value, on
+        /// magnitudes over many octaves, with repeats, zeros of both signs
+        /// and values that share a bucket.
+        #[test]
+        fn the_quantile_is_the_full_selections(
+            exps in proptest::collection::vec(-40i32..40, 1..2000),
+            mantissas in proptest::collection::vec(0u64..8, 2000),
+            q in 0.0f64..=1.0,
+        ) {
+            let g: Vec<f64> = exps
+                .iter()
+                .zip(&mantissas)
+                .map(|(&e, &m)| match m {
+                    0 => 0.0,
+                    1 => -0.0,
+                    _ => (1.0 + m as f64 / 64.0) * 2f64.powi(e) * if e % 3 == 0 { -1.0 } else { 1.0 },
+                })
+                .collect();
+            let k = ((g.len() - 1) as f64 * q) as usize;
+            let mut all: Vec<f64> = g.iter().map(|x| x.abs()).collect();
+            let want = *all.select_nth_unstable_by(k, f64::total_cmp).1;
+            let got = Magnitudes::default().kth_smallest(&g, k);
+            proptest::prop_assert_eq!(got.to_bits(), want.to_bits());
+        }
     }
 
     #[test]

@@ -143,7 +143,10 @@ impl Optimizer for UniformAdam {
     fn step(&mut self, params: &mut [f64], grads: &[f64]) {
         assert_eq!(params.len(), grads.len(), "parameter and gradient lengths");
         let (c1, c2) = self.state.update(grads);
-        let max = self.state.m2.iter().fold(0.0f64, |m, &v| m.max((v / c2).sqrt()));
+        // max √(v / c₂) = √(max v / c₂), bit for bit: the division by
+        // c₂ > 0 and the square root round correctly, so neither reverses
+        // an order.
+        let max = (self.state.m2.iter().fold(0.0f64, |m, &v| m.max(v)) / c2).sqrt();
         self.last_max = max;
         let scale = self.state.lr / (1e-8 + max);
         for (p, m1) in params.iter_mut().zip(&self.state.m1) {
