@@ -132,9 +132,8 @@ pub fn compare(
 /// The mean PSNR of each of the tessellated candidates `meshes`
 /// (normalized units) against `original` from `views` seeded held-out
 /// views at `resolution`², view by view (one image of each alive at a
-/// time: 48 views would otherwise hold 150 MB per candidate), each
-/// candidate's vertex normals and cluster bounds prepared once for all the
-/// views (about 30 MB per candidate at a million micro-triangles).
+/// time: 48 views of a million micro-triangles would otherwise hold 150 MB
+/// per candidate).
 fn psnrs(original: &TriMesh, meshes: &[TriMesh], views: usize, resolution: u32) -> Vec<f64> {
     let p = RenderParams { width: resolution, height: resolution, ..Default::default() };
     let cams = camera::evaluation_views(views, SEED, &[], 0.0, camera::DEFAULT_FOV)
@@ -158,22 +157,11 @@ fn psnrs(original: &TriMesh, meshes: &[TriMesh], views: usize, resolution: u32) 
     reference.prepare(&original.positions, &mut geometry);
     let (mut saved, mut want, mut got) =
         (RenderSaved::default(), Image::default(), Image::default());
-    // Each candidate's normals and cluster bounds once for all the views
-    // (`forward_prepared` draws `forward`'s image, bit for bit).
-    let prepared: Vec<Geometry> = renderer_of
-        .iter()
-        .zip(meshes)
-        .map(|(&r, m)| {
-            let mut g = Geometry::default();
-            renderers[r].prepare(&m.positions, &mut g);
-            g
-        })
-        .collect();
     let mut sums = vec![0.0; meshes.len()];
     for cam in &cams {
         reference.forward_prepared(&geometry, cam, &sh, &p, &mut saved, &mut want);
-        for ((&r, g), sum) in renderer_of.iter().zip(&prepared).zip(&mut sums) {
-            renderers[r].forward_prepared(g, cam, &sh, &p, &mut saved, &mut got);
+        for ((&r, m), sum) in renderer_of.iter().zip(meshes).zip(&mut sums) {
+            renderers[r].forward(&m.positions, cam, &sh, &p, &mut saved, &mut got);
             *sum += psnr(&got, &want);
         }
     }
