@@ -34,6 +34,10 @@ pub struct ShellVariance {
     /// Base vertex `v`'s list: the distinct micro-vertices of the faces
     /// around it, ascending.
     members: Lists,
+    /// Micro-vertex `m`'s list: the base vertices whose sets hold it (with
+    /// two members or more), ascending, so that its gradient sums their
+    /// terms in the order a loop over the sets adds them.
+    owners: Lists,
 }
 
 impl ShellVariance {
@@ -57,7 +61,10 @@ impl ShellVariance {
             .collect();
         let pairs =
             sets.iter().enumerate().flat_map(|(v, s)| s.iter().map(move |&m| (v as u32, m)));
-        Self { members: Lists::from_pairs(nb, pairs) }
+        let members = Lists::from_pairs(nb, pairs.clone());
+        let owned = pairs.filter(|&(v, _)| sets[v as usize].len() >= 2).map(|(v, m)| (m, v));
+        let owners = Lists::from_pairs(topology.vertex_count(), owned);
+        Self { members, owners }
     }
 
     /// `L_sv` of the displacements `d`, with `weight · ∂L_sv/∂d` added to
@@ -65,26 +72,43 @@ impl ShellVariance {
     ///
     /// # Panics
     /// When `grad` is shorter than `d` or a set refers past `d`.
+    ///
+    /// The sets' means and variances are computed in parallel, and each
+    /// micro-vertex's gradient sums its sets' terms in the sets' order:
+    /// the bits of a loop over the sets, for any thread count.
     pub fn loss_and_grad(&self, d: &[f32], weight: f64, grad: &mut [f32]) -> f64 {
         assert!(grad.len() >= d.len(), "one gradient entry per displacement");
         let count = self.members.keys().max(1) as f64;
         let weight = weight / count;
-        let mut loss = 0.0;
-        for v in 0..self.members.keys() {
-            let set = self.members.of(v);
-            if set.len() < 2 {
-                continue;
-            }
-            let k = set.len() as f64;
-            let mean = set.iter().map(|&m| f64::from(d[m as usize])).sum::<f64>() / k;
-            let var =
-                set.iter().map(|&m| (f64::from(d[m as usize]) - mean).powi(2)).sum::<f64>() / k;
-            loss += var;
-            let scale = weight * 2.0 / k;
-            for &m in set {
-                grad[m as usize] += (scale * (f64::from(d[m as usize]) - mean)) as f32;
-            }
-        }
+        let members = &self.members;
+        // Per base vertex, its set's mean and its gradient's scale.
+        let (mut stats, mut variances) = (Vec::new(), Vec::new());
+        (0..members.keys())
+            .into_par_iter()
+            .with_min_len(16)
+            .map(|v| {
+                let set = members.of(v);
+                if set.len() < 2 {
+                    return ((0.0, 0.0), None);
+                }
+                let k = set.len() as f64;
+                let mean = set.iter().map(|&m| f64::from(d[m as usize])).sum::<f64>() / k;
+                let var =
+                    set.iter().map(|&m| (f64::from(d[m as usize]) - mean).powi(2)).sum::<f64>() / k;
+                ((mean, weight * 2.0 / k), Some(var))
+            })
+            .unzip_into_vecs(&mut stats, &mut variances);
+        let loss: f64 = variances.iter().flatten().fold(0.0, |sum, v| sum + v);
+        let (owners, stats) = (&self.owners, &stats);
+        grad[..d.len().min(owners.keys())].par_iter_mut().enumerate().with_min_len(4096).for_each(
+            |(m, g)| {
+                let x = f64::from(d[m]);
+                for &v in owners.of(m) {
+                    let (mean, scale) = stats[v as usize];
+                    *g += (scale * (x - mean)) as f32;
+                }
+            },
+        );
         loss / count
     }
 }
@@ -461,6 +485,52 @@ mod tests {
         assert_eq!(dedup.len(), set0.len());
         // Vertex 0 of an icosahedron: 5 faces of 6 micro-vertices, shared.
         assert_eq!(set0.len(), 1 + 5 + 5 + 5);
+    }
+
+    /// The loop over the sets that [`ShellVariance::loss_and_grad`]
+    /// computes in parallel.
+    fn shell_variance_by_sets(sv: &ShellVariance, d: &[f32], weight: f64, grad: &mut [f32]) -> f64 {
+        let count = sv.members.keys().max(1) as f64;
+        let weight = weight / count;
+        let mut loss = 0.0;
+        for v in 0..sv.members.keys() {
+            let set = sv.members.of(v);
+            if set.len() < 2 {
+                continue;
+            }
+            let k = set.len() as f64;
+            let mean = set.iter().map(|&m| f64::from(d[m as usize])).sum::<f64>() / k;
+            let var =
+                set.iter().map(|&m| (f64::from(d[m as usize]) - mean).powi(2)).sum::<f64>() / k;
+            loss += var;
+            let scale = weight * 2.0 / k;
+            for &m in set {
+                grad[m as usize] += (scale * (f64::from(d[m as usize]) - mean)) as f32;
+            }
+        }
+        loss / count
+    }
+
+    #[test]
+    fn shell_variance_has_the_bits_of_a_loop_over_the_sets() {
+        // Adaptive levels (sets of different sizes), a gradient that
+        // already holds something, and 1, 2 and 5 threads.
+        let base = sample::icosphere(2);
+        let levels: Vec<u8> = (0..base.face_count()).map(|f| [2, 3][f % 2]).collect();
+        let topo = MicroTopology::new(&base, levels).unwrap();
+        let sv = ShellVariance::new(&topo);
+        let d: Vec<f32> =
+            (0..topo.vertex_count()).map(|i| 0.05 * (i as f32 * 0.37).sin().powi(3)).collect();
+        let start: Vec<f32> = (0..d.len()).map(|i| 1e-3 * (i as f32 * 1.3).cos()).collect();
+        let mut want = start.clone();
+        let loss = shell_variance_by_sets(&sv, &d, 10.0, &mut want);
+        for threads in [1, 2, 5] {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            let mut got = start.clone();
+            let l = pool.install(|| sv.loss_and_grad(&d, 10.0, &mut got));
+            assert_eq!(l.to_bits(), loss.to_bits(), "{threads} threads");
+            assert!(got.iter().zip(&want).all(|(a, b)| a.to_bits() == b.to_bits()), "{threads}");
+        }
     }
 
     #[test]
