@@ -347,12 +347,19 @@ impl NormalMatch {
 /// "Differentiable construction, session 10").
 #[derive(Clone, Debug)]
 pub struct SurfaceFit {
-    /// Per point: the micro-face's corners, the barycentrics, the face's
-    /// unit normal and the point.
+    /// Per point with a match: the micro-face's corners, the barycentrics,
+    /// the face's unit normal and the point, in the order of the faces'
+    /// first corners (so that both passes of
+    /// [`SurfaceFit::loss_and_grad`] run through the micro-vertices in
+    /// order instead of jumping about them).
     samples: Vec<Sample>,
     /// Per micro-vertex: `sample · 3 + corner` for the samples on the
-    /// faces around it.
+    /// faces around it, in the points' order (the order the gradient's
+    /// terms are summed in).
     refs: Lists,
+    /// Per point with a match, in the points' order: its sample (the
+    /// order the loss is summed in).
+    order: Vec<u32>,
     weight: f32,
     unit: f32,
 }
@@ -391,10 +398,19 @@ impl SurfaceFit {
                 Some((t, crate::diff::barycentric(hit.point, a, b, c), n, x))
             })
             .collect();
-        let samples: Vec<_> = found.into_iter().flatten().collect();
-        let faces: Vec<[u32; 3]> = samples.iter().map(|s| s.0).collect();
-        let refs = Lists::corners(&faces, micro.vertex_count());
-        Self { samples, refs, weight, unit }
+        let matched: Vec<Sample> = found.into_iter().flatten().collect();
+        let mut by_face: Vec<u32> = (0..matched.len() as u32).collect();
+        by_face.sort_by_key(|&i| matched[i as usize].0[0]);
+        let mut order = vec![0u32; matched.len()];
+        for (j, &i) in by_face.iter().enumerate() {
+            order[i as usize] = j as u32;
+        }
+        let samples = by_face.iter().map(|&i| matched[i as usize]).collect();
+        let pairs = matched.iter().zip(&order).flat_map(|(s, &j)| {
+            s.0.iter().enumerate().map(move |(k, &v)| (v, j * 3 + k as u32))
+        });
+        let refs = Lists::from_pairs(micro.vertex_count(), pairs);
+        Self { samples, refs, order, weight, unit }
     }
 
     /// Points with a match.
@@ -437,7 +453,7 @@ impl SurfaceFit {
                 *g += *n * (kg * r[i] * b[corner]);
             }
         });
-        r.iter().map(|&x| f64::from(k * x * x)).sum()
+        self.order.iter().map(|&j| f64::from(k * r[j as usize] * r[j as usize])).sum()
     }
 }
 
