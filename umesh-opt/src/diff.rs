@@ -451,7 +451,7 @@ pub struct DiffTimings {
     pub solves: f64,
     /// Factorizations at the milestones (and subdivision).
     pub refactorizations: f64,
-    /// Regularizers and optimizer steps.
+    /// Regularizers (the surface term included) and optimizer steps.
     pub optimizer: f64,
     /// The shading fit.
     pub shading: f64,
@@ -1133,10 +1133,12 @@ impl Objective<'_> {
             *g *= inv_batch;
         }
         image /= batch.len().max(1) as f64;
+        let t = Instant::now();
         let surface = lvl
             .surface
             .as_ref()
             .map_or(0.0, |s| s.loss_and_grad(&w.micro_pos, self.surface_weight, &mut w.g_micro));
+        timings.optimizer += t.elapsed().as_secs_f64();
 
         // Backward through the tessellation, then the regularizers.
         let t = Instant::now();

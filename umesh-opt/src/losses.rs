@@ -406,9 +406,10 @@ impl SurfaceFit {
             order[i as usize] = j as u32;
         }
         let samples = by_face.iter().map(|&i| matched[i as usize]).collect();
-        let pairs = matched.iter().zip(&order).flat_map(|(s, &j)| {
-            s.0.iter().enumerate().map(move |(k, &v)| (v, j * 3 + k as u32))
-        });
+        let pairs = matched
+            .iter()
+            .zip(&order)
+            .flat_map(|(s, &j)| s.0.iter().enumerate().map(move |(k, &v)| (v, j * 3 + k as u32)));
         let refs = Lists::from_pairs(micro.vertex_count(), pairs);
         Self { samples, refs, order, weight, unit }
     }
