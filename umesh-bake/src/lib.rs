@@ -865,10 +865,7 @@ pub fn rebake_with_detail(
     input: &TriMesh,
     input_parts: Option<&[u32]>,
 ) -> usize {
-    let onto_s = onto.surface();
-    let from = from.bvh();
-    let input = InputSurface::new(input, input_parts);
-    rebake_with_detail_in(micro, (&onto_s, onto.parts), &from, &input)
+    rebake_with_detail_from(micro, onto, &from.bvh(), &InputSurface::new(input, input_parts))
 }
 
 /// [`rebake_with_detail`] with the start's BVH (`from.bvh()`) and the
@@ -880,19 +877,10 @@ pub fn rebake_with_detail_from(
     from: &MicroSurfaceBvh,
     input: &InputSurface<'_>,
 ) -> usize {
-    rebake_with_detail_in(micro, (&onto.surface(), onto.parts), from, input)
-}
-
-fn rebake_with_detail_in(
-    micro: &mut MicroMesh,
-    (onto_s, onto_parts): (&Surface, Option<&[u32]>),
-    from: &MicroSurfaceBvh,
-    input: &InputSurface<'_>,
-) -> usize {
-    let (from_s, input_s) = (&from.0, &input.surface);
+    let (onto_s, from_s, input_s) = (onto.surface(), &from.0, &input.surface);
     let carried = AtomicU64::new(0);
-    recast_each(micro, onto_parts, |o, s, t, group| {
-        let moved = cast_on_line(onto_s, o, s, t, group)?;
+    recast_each(micro, onto.parts, |o, s, t, group| {
+        let moved = cast_on_line(&onto_s, o, s, t, group)?;
         let input_group = group.filter(|_| input.grouped);
         let detail = match (
             cast_on_line(from_s, o, s, t, group),
