@@ -553,6 +553,41 @@ impl Clone for Flags {
     }
 }
 
+/// The gradient of each face's cross product `c = e₁ × e₂` (`e₁ = p₁ − p₀`,
+/// `e₂ = p₂ − p₀`) with respect to its edges, from `G`, the sum of its
+/// corners' `∂/∂s` (each vertex sum `s` holds `c` once): `∂/∂e₁ = e₂ × G`
+/// and `∂/∂e₂ = G × e₁`, computed once per face and not once per corner.
+/// A face with `G = 0` is not live and gives nothing.
+#[derive(Clone, Debug, Default)]
+struct FaceGrads {
+    live: Vec<bool>,
+    /// `[e₂ × G, G × e₁]`, written for the live faces only.
+    parts: Vec<[Vec3; 2]>,
+}
+
+impl FaceGrads {
+    fn compute(&mut self, triangles: &[[u32; 3]], positions: &[Vec3], d_s: &[Vec3]) {
+        let n = triangles.len();
+        self.live.resize(n, false);
+        self.parts.resize(n, [Vec3::ZERO; 2]);
+        self.live
+            .par_chunks_mut(4096)
+            .zip(self.parts.par_chunks_mut(4096))
+            .zip(triangles.par_chunks(4096))
+            .for_each(|((live, parts), tris)| {
+                for ((l, d), t) in live.iter_mut().zip(parts).zip(tris) {
+                    let g = d_s[t[0] as usize] + d_s[t[1] as usize] + d_s[t[2] as usize];
+                    *l = g != Vec3::ZERO;
+                    if *l {
+                        let [p0, p1, p2] = t.map(|i| positions[i as usize]);
+                        let (e1, e2) = (p1 - p0, p2 - p0);
+                        *d = [e2.cross(g), g.cross(e1)];
+                    }
+                }
+            });
+    }
+}
+
 /// State of a forward pass for its backward pass.
 #[derive(Clone, Debug, Default)]
 pub struct RenderSaved {
@@ -719,7 +754,7 @@ pub struct BackwardScratch {
     d_n: Vec<Vec3>,
     d_proj: Vec<Vec3>,
     d_s: Vec<Vec3>,
-    near: Flags,
+    faces: FaceGrads,
 }
 
 /// Why [`Renderer::backward`] refused to run.
@@ -1058,22 +1093,6 @@ impl Renderer {
             .sum()
     }
 
-    /// Flags the corners of every face around a vertex `from` holds: the
-    /// vertices a gradient of those vertices' normals reaches.
-    fn flag_rings(&self, from: impl Fn(usize) -> bool + Sync, near: &mut Flags) {
-        near.reset(self.vertex_count);
-        let flags = &near.0;
-        (0..self.vertex_count).into_par_iter().with_min_len(4096).for_each(|v| {
-            if from(v) {
-                for &f in self.incident.of(v) {
-                    for c in self.mesh.triangles[f as usize] {
-                        flags[c as usize].store(true, Ordering::Relaxed);
-                    }
-                }
-            }
-        });
-    }
-
     /// The shaded colour of every pixel, eight pixels at a time, compiled
     /// for the CPU's instruction set.
     fn shade(
@@ -1255,30 +1274,21 @@ impl Renderer {
         }
         self.view_backward(saved, &saved.normals, d_image, scratch, grad.len())?;
         let (w, h) = (saved.width as usize, saved.height as usize);
-        let BackwardScratch { d_n, d_proj, d_s, near, .. } = scratch;
+        let BackwardScratch { d_n, d_proj, d_s, faces, .. } = scratch;
         // Normals: ∂N → ∂s (normalization) → per-face G → positions. Only
         // vertices that shade a pixel have a normal gradient, so only faces
-        // around them, and only their 1-ring, get anything.
+        // around them get anything.
         normalization_backward(d_n, &saved.vertex_sum, &saved.normals, d_s);
-        let seen = &saved.seen.0;
-        self.flag_rings(|v| seen[v].load(Ordering::Relaxed), near);
-        let near_flags = &near.0;
-        let d_s = &*d_s;
-        self.positions_backward(
-            &saved.positions,
-            saved,
-            d_proj,
-            |f| {
-                let t = self.mesh.triangles[f as usize];
-                d_s[t[0] as usize] + d_s[t[1] as usize] + d_s[t[2] as usize]
-            },
+        faces.compute(&self.mesh.triangles, &saved.positions, d_s);
+        let project = ProjectionBackward::new(&saved.matrix, w, h);
+        let (positions, d_proj, faces) = (&saved.positions, &*d_proj, &*faces);
+        grad.par_iter_mut().enumerate().with_min_len(2048).for_each(|(v, out)| {
             // The outline's edges can lie beyond the 1-ring of what is
             // seen (`Renderer::walk`); they have a projection gradient.
-            |v| near_flags[v].load(Ordering::Relaxed) || d_proj[v] != Vec3::ZERO,
-            w,
-            h,
-            grad,
-        );
+            let dp = d_proj[v];
+            let acc = if dp != Vec3::ZERO { project.grad(positions[v], dp) } else { Vec3::ZERO };
+            *out = self.add_face_grads(v, faces, acc);
+        });
         Ok(())
     }
 
@@ -1355,23 +1365,12 @@ impl Renderer {
         if grad.len() != nv {
             return Err(BackwardError::OutputSize { given: grad.len(), expected: nv });
         }
-        let BackwardScratch { d_s, near, .. } = scratch;
+        let BackwardScratch { d_s, faces, .. } = scratch;
         normalization_backward(&sums.normals, &geometry.vertex_sum, &geometry.normals, d_s);
-        let d_s = &*d_s;
-        self.flag_rings(|v| d_s[v] != Vec3::ZERO, near);
-        let near_flags = &near.0;
-        let positions = &geometry.positions;
+        faces.compute(&self.mesh.triangles, &geometry.positions, d_s);
+        let faces = &*faces;
         grad.par_iter_mut().enumerate().with_min_len(2048).for_each(|(v, out)| {
-            let acc = sums.projection[v];
-            *out = if near_flags[v].load(Ordering::Relaxed) {
-                let g_face = |f: u32| {
-                    let t = self.mesh.triangles[f as usize];
-                    d_s[t[0] as usize] + d_s[t[1] as usize] + d_s[t[2] as usize]
-                };
-                self.add_face_grads(v, positions, g_face, acc)
-            } else {
-                acc
-            };
+            *out = self.add_face_grads(v, faces, sums.projection[v]);
         });
         Ok(())
     }
@@ -1460,53 +1459,18 @@ impl Renderer {
         Ok(())
     }
 
-    /// Projection and face-normal backward, per vertex: `d_proj` holds
-    /// `∂/∂(x, y, w)`, `g_face(f)` is the gradient of face `f`'s cross
-    /// product, and vertices where `active` is false (no projection gradient
-    /// and no incident face with a gradient) get zero without work.
-    #[allow(clippy::too_many_arguments)]
-    fn positions_backward(
-        &self,
-        positions: &[Vec3],
-        saved: &RenderSaved,
-        d_proj: &[Vec3],
-        g_face: impl Fn(u32) -> Vec3 + Sync,
-        active: impl Fn(usize) -> bool + Sync,
-        w: usize,
-        h: usize,
-        grad: &mut [Vec3],
-    ) {
-        let project = ProjectionBackward::new(&saved.matrix, w, h);
-        grad.par_iter_mut().enumerate().with_min_len(2048).for_each(|(v, out)| {
-            if !active(v) {
-                *out = Vec3::ZERO;
-                return;
-            }
-            let dp = d_proj[v];
-            let acc = if dp != Vec3::ZERO { project.grad(positions[v], dp) } else { Vec3::ZERO };
-            *out = self.add_face_grads(v, positions, &g_face, acc);
-        });
-    }
-
-    /// `acc` plus vertex `v`'s part of the gradients `g_face(f)` of its
-    /// incident faces' cross products.
+    /// `acc` plus vertex `v`'s part of the gradients of its incident
+    /// faces' cross products ([`FaceGrads`]), face by face in incidence
+    /// order.
     #[inline]
-    fn add_face_grads(
-        &self,
-        v: usize,
-        positions: &[Vec3],
-        g_face: impl Fn(u32) -> Vec3,
-        mut acc: Vec3,
-    ) -> Vec3 {
+    fn add_face_grads(&self, v: usize, faces: &FaceGrads, mut acc: Vec3) -> Vec3 {
         for &f in self.incident.of(v) {
-            let gf = g_face(f);
-            if gf == Vec3::ZERO {
+            let f = f as usize;
+            if !faces.live[f] {
                 continue;
             }
-            let t = self.mesh.triangles[f as usize];
-            let [p0, p1, p2] = t.map(|i| positions[i as usize]);
-            let (e1, e2) = (p1 - p0, p2 - p0);
-            let (d1, d2) = (e2.cross(gf), gf.cross(e1));
+            let t = self.mesh.triangles[f];
+            let [d1, d2] = faces.parts[f];
             if t[0] == v as u32 {
                 acc -= d1 + d2;
             }
@@ -1604,16 +1568,30 @@ impl Renderer {
             .with_min_len(4096)
             .map(|t| d_s[t[0] as usize] + d_s[t[1] as usize] + d_s[t[2] as usize])
             .collect();
-        self.positions_backward(
-            positions,
-            saved,
-            &d_proj,
-            |f| g_face[f as usize],
-            |_| true,
-            w,
-            h,
-            grad,
-        );
+        // Each vertex's part of its faces' gradients, face by face.
+        let project = ProjectionBackward::new(&saved.matrix, w, h);
+        let tris = &self.mesh.triangles;
+        grad.par_iter_mut().enumerate().with_min_len(2048).for_each(|(v, out)| {
+            let dp = d_proj[v];
+            let mut acc =
+                if dp != Vec3::ZERO { project.grad(positions[v], dp) } else { Vec3::ZERO };
+            for &f in self.incident.of(v) {
+                let gf = g_face[f as usize];
+                if gf == Vec3::ZERO {
+                    continue;
+                }
+                let t = tris[f as usize];
+                let [p0, p1, p2] = t.map(|i| positions[i as usize]);
+                let (e1, e2) = (p1 - p0, p2 - p0);
+                let (d1, d2) = (e2.cross(gf), gf.cross(e1));
+                for (c, d) in t.into_iter().zip([-(d1 + d2), d1, d2]) {
+                    if c == v as u32 {
+                        acc += d;
+                    }
+                }
+            }
+            *out = acc;
+        });
     }
 
     /// [`Renderer::shade_grad`] for the `n ≤ 8` live pixels `pixels[..n]`
@@ -1649,12 +1627,14 @@ impl Renderer {
                 let nc = normals[tri[c] as usize];
                 (nv[c].x.0[l], nv[c].y.0[l], nv[c].z.0[l]) = (nc.x, nc.y, nc.z);
                 let q = pr[tri[c] as usize];
-                (vx[c].0[l], vy[c].0[l], iw[c].0[l]) = (q.x, q.y, 1.0 / q.w);
+                (vx[c].0[l], vy[c].0[l], iw[c].0[l]) = (q.x, q.y, q.w);
             }
             (px.0[l], py.0[l]) = ((i - y * w) as f32 + 0.5, y as f32 + 0.5);
             let e = g_shaded[i] * k;
             (d_e.x.0[l], d_e.y.0[l], d_e.z.0[l]) = (e.x, e.y, e.z);
         }
+        // `1 / w` on the lanes (the same bits as one by one).
+        let iw = iw.map(F8::recip);
         // Normal: interpolate, normalize, SH.
         let nrm = [0, 1, 2].iter().fold(V8::default(), |acc, &c| acc + nv[c].scale(b[c]));
         let len = nrm.dot(nrm).sqrt();
@@ -1696,18 +1676,19 @@ impl Renderer {
             gy[j2] += g_l[i] * (vx[j1] - px);
         }
         let gw = [0, 1, 2].map(|j| -(g_q[j] * lam[j] * iw[j] * iw[j]));
+        // Field by field into the record: a record built on the stack and
+        // copied stalls on loading it whole after its scalar stores.
         for (l, o) in out.iter_mut().take(n).enumerate() {
-            let dead = len.0[l] == 0.0 || area.0[l] == 0.0 || qs.0[l] == 0.0;
-            *o = if dead {
-                PixelGrad::DEAD
-            } else {
-                PixelGrad {
-                    g_n: Vec3::new(g_n.x.0[l], g_n.y.0[l], g_n.z.0[l]),
-                    b: [b[0].0[l], b[1].0[l], b[2].0[l]],
-                    d_p: [0, 1, 2].map(|j| Vec3::new(gx[j].0[l], gy[j].0[l], gw[j].0[l])),
-                    tri: tris[l],
-                }
-            };
+            if len.0[l] == 0.0 || area.0[l] == 0.0 || qs.0[l] == 0.0 {
+                *o = PixelGrad::DEAD;
+                continue;
+            }
+            o.g_n = Vec3::new(g_n.x.0[l], g_n.y.0[l], g_n.z.0[l]);
+            o.b = [b[0].0[l], b[1].0[l], b[2].0[l]];
+            o.d_p[0] = Vec3::new(gx[0].0[l], gy[0].0[l], gw[0].0[l]);
+            o.d_p[1] = Vec3::new(gx[1].0[l], gy[1].0[l], gw[1].0[l]);
+            o.d_p[2] = Vec3::new(gx[2].0[l], gy[2].0[l], gw[2].0[l]);
+            o.tri = tris[l];
         }
     }
 
