@@ -151,16 +151,21 @@ fn pixel_mean(
 }
 
 /// `∂loss/∂image` at the forward pass's internal resolution: each output
-/// pixel's gradient spread over its 2 × 2 samples when supersampled.
-fn internal_gradient(saved: &RenderSaved, d_image: &[Vec3], g: &mut Vec<Vec3>) {
-    let (w, h) = (saved.width as usize, saved.height as usize);
-    g.clear();
-    if saved.params.supersample {
-        let out_w = saved.params.width as usize;
-        g.extend((0..w * h).map(|i| d_image[(i / w / 2) * out_w + (i % w) / 2] * 0.25));
-    } else {
-        g.extend_from_slice(d_image);
+/// pixel's gradient spread over its 2 × 2 samples when supersampled (into
+/// `g`), `d_image` itself otherwise.
+fn internal_gradient<'a>(
+    saved: &RenderSaved,
+    d_image: &'a [Vec3],
+    g: &'a mut Vec<Vec3>,
+) -> &'a [Vec3] {
+    if !saved.params.supersample {
+        return d_image;
     }
+    let (w, h) = (saved.width as usize, saved.height as usize);
+    let out_w = saved.params.width as usize;
+    g.clear();
+    g.extend((0..w * h).map(|i| d_image[(i / w / 2) * out_w + (i % w) / 2] * 0.25));
+    g
 }
 
 /// The entries of the sorted `list` in `lo..hi`.
@@ -1406,7 +1411,7 @@ impl Renderer {
         let (w, h) = (saved.width as usize, saved.height as usize);
         let BackwardScratch { g, g_shaded, row_counts, pixels, d_n, d_proj, .. } = scratch;
         // Gradient at the internal resolution.
-        internal_gradient(saved, d_image, g);
+        let g = internal_gradient(saved, d_image, g);
         // Antialiasing: colour gradients and edge-crossing gradients, in
         // record order.
         d_proj.clear();
@@ -1505,12 +1510,12 @@ impl Renderer {
         assert_eq!(d_image.len(), (params.width * params.height) as usize, "gradient image size");
         let (w, h) = (saved.width as usize, saved.height as usize);
         // Gradient at the internal resolution, then antialiasing.
-        let mut g = Vec::new();
-        internal_gradient(saved, d_image, &mut g);
+        let mut buffer = Vec::new();
+        let g = internal_gradient(saved, d_image, &mut buffer);
         let mut d_proj = vec![Vec3::ZERO; self.vertex_count]; // (∂x, ∂y, ∂w)
         let mut g_shaded = Vec::new();
-        antialias_backward(saved, &g, &mut g_shaded, &mut d_proj);
-        drop(g);
+        antialias_backward(saved, g, &mut g_shaded, &mut d_proj);
+        drop(buffer);
         // Shading: per-band accumulators of ∂N (vertex normals) and ∂(x, y, w).
         let bands = rayon::current_num_threads().max(1);
         let rows_per = h.div_ceil(bands);
