@@ -168,11 +168,6 @@ fn internal_gradient<'a>(
     g
 }
 
-/// The entries of the sorted `list` in `lo..hi`.
-fn within(list: &[u32], lo: u32, hi: u32) -> &[u32] {
-    &list[list.partition_point(|&v| v < lo)..list.partition_point(|&v| v < hi)]
-}
-
 /// The backward pass of the antialiasing blends, in record order: the
 /// colour gradient `g_shaded` of the shaded image (before blending), and the
 /// edge-crossing gradients added to `d_proj` (`∂/∂(x, y, w)` per vertex).
@@ -593,6 +588,9 @@ impl FaceGrads {
     }
 }
 
+/// Vertices per chunk of the plain pass's normals.
+const NORMALS_CHUNK: usize = 4096;
+
 /// State of a forward pass for its backward pass.
 #[derive(Clone, Debug, Default)]
 pub struct RenderSaved {
@@ -608,12 +606,13 @@ pub struct RenderSaved {
     face_cross: Vec<Vec3>,
     vertex_sum: Vec<Vec3>,
     normals: Vec<Vec3>,
-    /// The vertices seen by the last plain pass, in order, when
-    /// `vertex_sum` and `normals` are zero everywhere else (`listed`).
+    /// The vertices seen by the last plain pass, when `vertex_sum` and
+    /// `normals` are zero everywhere else (`listed`): those of chunk `b`
+    /// (of [`NORMALS_CHUNK`] vertices) at the start of its own region,
+    /// `seen_counts[b]` of them.
     seen_list: Vec<u32>,
+    seen_counts: Vec<u32>,
     listed: bool,
-    /// The list before last, kept for its memory.
-    spare_list: Vec<u32>,
     /// How many vertices the last plain pass saw (`None` before the first).
     seen_count: Option<usize>,
     shaded: Vec<Vec3>,
@@ -1005,50 +1004,65 @@ impl Renderer {
             saved.seen_count =
                 Some(self.vertex_normals(positions, seen, face_cross, vertex_sum, normals));
         } else {
-            // One thread: rayon's collect of a filter costs more than the scan.
-            let mut wanted = std::mem::take(&mut saved.spare_list);
-            wanted.clear();
-            wanted.extend((0..nv as u32).filter(|&v| seen[v as usize].load(Ordering::Relaxed)));
-            // A few seen vertices of many: each sums its faces' cross
-            // products itself, and only the last pass's entries are zeroed.
-            let old = &saved.seen_list[..];
-            let reset = !was_listed || vertex_sum.len() != nv || normals.len() != nv;
+            // A few seen vertices of many: each chunk of vertices zeroes
+            // the entries its last list holds, lists its seen vertices in
+            // the list's place (a chunk's region of `seen_list`), and each
+            // of those sums its faces' cross products itself. The scan of
+            // the flags runs on every thread, within the chunks.
+            let reset = !was_listed
+                || vertex_sum.len() != nv
+                || normals.len() != nv
+                || saved.seen_list.len() != nv;
             if reset {
                 vertex_sum.clear();
                 vertex_sum.resize(nv, Vec3::ZERO);
                 normals.clear();
                 normals.resize(nv, Vec3::ZERO);
+                saved.seen_list.clear();
+                saved.seen_list.resize(nv, 0);
             }
+            saved.seen_counts.resize(nv.div_ceil(NORMALS_CHUNK), 0);
             let tris = &self.mesh.triangles;
-            vertex_sum.par_chunks_mut(4096).zip(normals.par_chunks_mut(4096)).enumerate().for_each(
-                |(b, (sums, units))| {
-                    let lo = (b * 4096) as u32;
-                    let hi = lo + sums.len() as u32;
+            let count = vertex_sum
+                .par_chunks_mut(NORMALS_CHUNK)
+                .zip(normals.par_chunks_mut(NORMALS_CHUNK))
+                .zip(saved.seen_list.par_chunks_mut(NORMALS_CHUNK))
+                .zip(saved.seen_counts.par_iter_mut())
+                .enumerate()
+                .map(|(b, (((sums, units), list), count))| {
+                    let lo = b * NORMALS_CHUNK;
                     if !reset {
-                        for &v in within(old, lo, hi) {
-                            sums[(v - lo) as usize] = Vec3::ZERO;
-                            units[(v - lo) as usize] = Vec3::ZERO;
+                        for &v in &list[..*count as usize] {
+                            sums[v as usize - lo] = Vec3::ZERO;
+                            units[v as usize - lo] = Vec3::ZERO;
                         }
                     }
-                    for &v in within(&wanted, lo, hi) {
+                    let mut n = 0;
+                    for (i, (s, u)) in sums.iter_mut().zip(units.iter_mut()).enumerate() {
+                        let v = lo + i;
+                        if !seen[v].load(Ordering::Relaxed) {
+                            continue;
+                        }
                         // `vertex_normals`' sum, each face's cross product
                         // the same expression.
                         let sum: Vec3 = self
                             .incident
-                            .of(v as usize)
+                            .of(v)
                             .iter()
                             .map(|&f| {
                                 let [a, b, d] = tris[f as usize].map(|i| positions[i as usize]);
                                 (b - a).cross(d - a)
                             })
                             .sum();
-                        sums[(v - lo) as usize] = sum;
-                        units[(v - lo) as usize] = sum.normalize_or_zero();
+                        (*s, *u) = (sum, sum.normalize_or_zero());
+                        list[n] = v as u32;
+                        n += 1;
                     }
-                },
-            );
-            saved.seen_count = Some(wanted.len());
-            saved.spare_list = std::mem::replace(&mut saved.seen_list, wanted);
+                    *count = n as u32;
+                    n
+                })
+                .sum();
+            saved.seen_count = Some(count);
             saved.listed = true;
         }
     }
